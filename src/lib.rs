@@ -1,0 +1,15 @@
+//! sensorimotor: a naive agent learns the shape of its tactile body from touch alone and plans
+//! arm movements on what it learned (Marcel, Argentieri, Gas, *Building a Sensorimotor
+//! Representation of a Naive Agent's Tactile Space*).
+//!
+//! One module per concept; see ARCHITECTURE.md for the code map and the invariants.
+
+pub mod body;
+pub mod config;
+pub mod embed;
+pub mod explore;
+pub mod map;
+pub mod metric;
+pub mod pipeline;
+pub mod plan;
+pub mod report;
