@@ -134,6 +134,25 @@ impl Body {
         [c[0] * x - s[0] * y, s[0] * x + c[0] * y, z]
     }
 
+    /// [`Body::point_in_base`] for a point on the tool axis, (0, 0, z): the one-fingertip hot path.
+    #[inline(always)]
+    pub fn axis_point_in_base(&self, t: &Trig, z_mm: f64) -> [f64; 3] {
+        let (c, s) = (&t.cos, &t.sin);
+        let r = s[4] * z_mm;
+        let (x, y, z) = (c[3] * r, s[3] * r, c[4] * z_mm + self.arm.forearm_mm);
+        let (x, z) = (c[2] * x + s[2] * z, -s[2] * x + c[2] * z + self.arm.upper_arm_mm);
+        let (x, z) = (c[1] * x + s[1] * z, -s[1] * x + c[1] * z + self.arm.shoulder_height_mm);
+        [c[0] * x - s[0] * y, s[0] * x + c[0] * y, z]
+    }
+
+    /// The tool point of the one fingertip, when it lies on the tool axis.
+    pub fn single_axis_tip_mm(&self) -> Option<f64> {
+        match self.tool_points.as_slice() {
+            [p] if p[0] == 0.0 && p[1] == 0.0 => Some(p[2]),
+            _ => None,
+        }
+    }
+
     /// Where the fingertips are (truth).
     pub fn tips(&self, q: &Motor) -> Tips {
         self.tips_trig(&Trig::of(q))
@@ -164,10 +183,23 @@ impl Body {
         (0.0..=self.skin_mm).contains(&depth)
     }
 
-    /// Whether `depth_mm` could be a touch once rounding of an approximate pose is allowed for.
+    /// Whether a point could touch once `margin_mm` of rounding (of an approximate pose) is allowed
+    /// for. Cheaper than [`Body::depth_mm`]: no square root.
     #[inline(always)]
-    pub fn near_skin(&self, depth_mm: f64, margin_mm: f64) -> bool {
-        depth_mm >= -margin_mm && depth_mm <= self.skin_mm + margin_mm
+    pub fn near_skin(&self, x: &[f64; 3], margin_mm: f64) -> bool {
+        let d = [x[0] - self.center[0], x[1] - self.center[1], x[2] - self.center[2]];
+        match self.shape {
+            Shape::Sphere => {
+                let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                let outer = self.half_size_mm + margin_mm;
+                let inner = (self.half_size_mm - self.skin_mm - margin_mm).max(0.0);
+                r2 <= outer * outer && r2 >= inner * inner
+            }
+            Shape::Cube => {
+                let depth = self.half_size_mm - d[0].abs().max(d[1].abs()).max(d[2].abs());
+                depth >= -margin_mm && depth <= self.skin_mm + margin_mm
+            }
+        }
     }
 
     /// Eq. 7 (one tip) and Eq. 8 (two tips: both must touch, s_i = max over tips). Writes S values

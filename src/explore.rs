@@ -1,1 +1,319 @@
-//! explore (in progress).
+//! Motor babbling (Eq. 9): L random walks of V steps in the motor torus, executed through the body,
+//! keeping the contact samples (motor configuration + sensation) in arrival order.
+//!
+//! The hot path fuses the walk with the body's kinematics and updates each joint's sine and cosine
+//! incrementally (a rotation by the step μ, with sin μ and cos μ from short series), resynchronised
+//! exactly every [`RESYNC_STEPS`] steps. A pose that might touch is re-evaluated with exact
+//! trigonometry, so which samples are contacts, and their sensations, do not depend on the
+//! approximation. Walks are split over threads and merged in walk order: the result is the same
+//! for a given seed whatever the thread count.
+
+use std::f64::consts::PI;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use rand::{Rng, SeedableRng};
+use rand_distr::StandardNormal;
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+use crate::body::{Body, Motor, Trig, JOINTS};
+use crate::config::ExploreSpec;
+
+/// Exact sin/cos recomputation period of the incremental update.
+pub const RESYNC_STEPS: u64 = 64;
+
+/// A pose within this distance of the skin (mm) is re-evaluated exactly.
+const NEAR_SKIN_MARGIN_MM: f64 = 1e-3;
+
+/// Contact samples of an exploration, in arrival order (walk by walk, step by step).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Contacts {
+    /// S, values per sensation.
+    pub fields: usize,
+    /// Motor configuration of each contact, rad, in [-π, π).
+    pub motor: Vec<[f32; JOINTS]>,
+    /// Sensations, `fields` values per contact.
+    pub sensation: Vec<f32>,
+    /// Global sample index (walk · V + step) of each contact.
+    pub sample_index: Vec<u64>,
+}
+
+impl Contacts {
+    pub fn new(fields: usize) -> Contacts {
+        Contacts { fields, ..Default::default() }
+    }
+
+    pub fn len(&self) -> usize {
+        self.motor.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.motor.is_empty()
+    }
+
+    pub fn sensation_of(&self, i: usize) -> &[f32] {
+        &self.sensation[i * self.fields..(i + 1) * self.fields]
+    }
+
+    pub fn push(&mut self, motor: [f32; JOINTS], sensation: &[f32], sample_index: u64) {
+        self.motor.push(motor);
+        self.sensation.extend_from_slice(&sensation[..self.fields]);
+        self.sample_index.push(sample_index);
+    }
+
+    fn append(&mut self, other: &mut Contacts) {
+        self.motor.append(&mut other.motor);
+        self.sensation.append(&mut other.sensation);
+        self.sample_index.append(&mut other.sample_index);
+    }
+
+    /// The first `n` contacts (a prefix in arrival order).
+    pub fn prefix(&self, n: usize) -> Contacts {
+        let n = n.min(self.len());
+        Contacts {
+            fields: self.fields,
+            motor: self.motor[..n].to_vec(),
+            sensation: self.sensation[..n * self.fields].to_vec(),
+            sample_index: self.sample_index[..n].to_vec(),
+        }
+    }
+}
+
+/// `mod(x + π, 2π) - π` for x no more than 2π outside [-π, π).
+#[inline(always)]
+pub fn wrap_angle(x: f64) -> f64 {
+    let mut y = x;
+    if y >= PI {
+        y -= 2.0 * PI;
+    } else if y < -PI {
+        y += 2.0 * PI;
+    }
+    if (-PI..PI).contains(&y) {
+        y
+    } else {
+        (x + PI).rem_euclid(2.0 * PI) - PI
+    }
+}
+
+/// The seed of walk `walk` of a run seeded `seed` (SplitMix64 of both).
+pub fn walk_seed(seed: u64, walk: u64) -> u64 {
+    let mut z = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(walk.wrapping_add(1).wrapping_mul(0xBF58_476D_1CE4_E5B9));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// One random walk of Eq. 9 as a stream of motor configurations (for a babbling process that
+/// sends commands instead of executing them). Yields V configurations, the first uniform.
+pub struct Walk {
+    rng: Xoshiro256PlusPlus,
+    q: Motor,
+    sigma_rad: f64,
+    remaining: u64,
+    started: bool,
+}
+
+impl Walk {
+    pub fn new(seed: u64, walk: u64, spec: &ExploreSpec) -> Walk {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(walk_seed(seed, walk));
+        let q = std::array::from_fn(|_| rng.random_range(-PI..PI));
+        Walk { rng, q, sigma_rad: spec.sigma_rad, remaining: spec.steps, started: false }
+    }
+}
+
+impl Iterator for Walk {
+    type Item = Motor;
+    fn next(&mut self) -> Option<Motor> {
+        if self.remaining == 0 {
+            return None;
+        }
+        self.remaining -= 1;
+        if self.started {
+            for p in 0..JOINTS {
+                let mu: f64 = self.sigma_rad * self.rng.sample::<f64, _>(StandardNormal);
+                self.q[p] = wrap_angle(self.q[p] + mu);
+            }
+        }
+        self.started = true;
+        Some(self.q)
+    }
+}
+
+/// sin μ and cos μ by their series (|μ| ≲ 1: errors below 1e-7; typical steps 1e-15).
+#[inline(always)]
+fn small_sin_cos(mu: f64) -> (f64, f64) {
+    // Horner form in μ² with the reciprocal factorials precomputed (a division per term would
+    // dominate the hot loop).
+    const S3: f64 = -1.0 / 6.0;
+    const S5: f64 = 1.0 / 120.0;
+    const S7: f64 = -1.0 / 5040.0;
+    const S9: f64 = 1.0 / 362_880.0;
+    const C2: f64 = -1.0 / 2.0;
+    const C4: f64 = 1.0 / 24.0;
+    const C6: f64 = -1.0 / 720.0;
+    const C8: f64 = 1.0 / 40_320.0;
+    const C10: f64 = -1.0 / 3_628_800.0;
+    let m2 = mu * mu;
+    let sin = mu * (1.0 + m2 * (S3 + m2 * (S5 + m2 * (S7 + m2 * S9))));
+    let cos = 1.0 + m2 * (C2 + m2 * (C4 + m2 * (C6 + m2 * (C8 + m2 * C10))));
+    (sin, cos)
+}
+
+/// Runs walk `walk` through the body, appending its contacts.
+fn run_walk(body: &Body, seed: u64, walk: u64, spec: &ExploreSpec, out: &mut Contacts, progress: &AtomicU64) {
+    let mut walker = Walk::new(seed, walk, spec);
+    let mut q = walker.q;
+    let mut trig = Trig::of(&q);
+    let mut sensation = vec![0f32; body.fields()];
+    let base_index = walk * spec.steps;
+    let tips_n = body.fingertip_count();
+    let axis_tip = body.single_axis_tip_mm();
+    let mut since_report = 0u64;
+    for step in 0..spec.steps {
+        if step > 0 {
+            for p in 0..JOINTS {
+                let mu: f64 = walker.sigma_rad * walker.rng.sample::<f64, _>(StandardNormal);
+                q[p] = wrap_angle(q[p] + mu);
+                let (s, c) = small_sin_cos(mu);
+                let (c0, s0) = (trig.cos[p], trig.sin[p]);
+                trig.cos[p] = c0 * c - s0 * s;
+                trig.sin[p] = s0 * c + c0 * s;
+            }
+            if step % RESYNC_STEPS == 0 {
+                trig = Trig::of(&q);
+            }
+        }
+        // Cheap test on the approximate pose; exact evaluation only near the skin.
+        let maybe = match axis_tip {
+            Some(z_mm) => body.near_skin(&body.axis_point_in_base(&trig, z_mm), NEAR_SKIN_MARGIN_MM),
+            None => {
+                let tips = body.tips_trig(&trig);
+                tips.tip_in_base[..tips_n].iter().all(|tip| body.near_skin(tip, NEAR_SKIN_MARGIN_MM))
+            }
+        };
+        if maybe && body.sense(&q, &mut sensation) {
+            out.push(q.map(|v| v as f32), &sensation, base_index + step);
+        }
+        since_report += 1;
+        if since_report == 1 << 16 {
+            progress.fetch_add(since_report, Ordering::Relaxed);
+            since_report = 0;
+        }
+    }
+    progress.fetch_add(since_report, Ordering::Relaxed);
+}
+
+/// Explores with `threads` threads; `progress` counts motor samples done.
+pub fn explore(body: &Body, seed: u64, spec: &ExploreSpec, threads: usize, progress: &AtomicU64) -> Contacts {
+    let threads = threads.clamp(1, spec.walks.max(1) as usize);
+    let mut per_walk: Vec<Contacts> = (0..spec.walks).map(|_| Contacts::new(body.fields())).collect();
+    let next = AtomicU64::new(0);
+    let slots: Vec<std::sync::Mutex<Option<Contacts>>> = (0..spec.walks).map(|_| std::sync::Mutex::new(None)).collect();
+    std::thread::scope(|scope| {
+        let slots = &slots;
+        let next = &next;
+        let handles: Vec<_> = (0..threads)
+            .map(|t| {
+                std::thread::Builder::new()
+                    .name(format!("explore-{t}"))
+                    .spawn_scoped(scope, move || loop {
+                        let walk = next.fetch_add(1, Ordering::Relaxed);
+                        if walk >= spec.walks {
+                            break;
+                        }
+                        let mut out = Contacts::new(body.fields());
+                        run_walk(body, seed, walk, spec, &mut out, progress);
+                        if let Ok(mut slot) = slots[walk as usize].lock() {
+                            *slot = Some(out);
+                        }
+                    })
+                    .expect("spawning an exploration thread")
+            })
+            .collect();
+        for h in handles {
+            if let Err(panic) = h.join() {
+                std::panic::resume_unwind(panic);
+            }
+        }
+        for (w, slot) in slots.iter().enumerate() {
+            if let Some(c) = slot.lock().ok().and_then(|mut s| s.take()) {
+                per_walk[w] = c;
+            }
+        }
+    });
+    let total: usize = per_walk.iter().map(|c| c.len()).sum();
+    let mut all = Contacts::new(body.fields());
+    all.motor.reserve(total);
+    all.sensation.reserve(total * body.fields());
+    all.sample_index.reserve(total);
+    for mut c in per_walk {
+        all.append(&mut c);
+    }
+    all
+}
+
+/// The exploration's thread count: `SM_THREADS` if set, else every core.
+pub fn default_threads() -> usize {
+    std::env::var("SM_THREADS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|n: &usize| *n > 0)
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+
+    #[test]
+    fn wrapping_follows_eq9() {
+        for x in [-3.5, -PI, -1.0, 0.0, 3.0, PI, 3.3, 9.0, -9.0] {
+            let expected = (x + PI).rem_euclid(2.0 * PI) - PI;
+            assert!((wrap_angle(x) - expected).abs() < 1e-12, "{x}");
+            assert!((-PI..PI).contains(&wrap_angle(x)));
+        }
+    }
+
+    #[test]
+    fn series_match_sin_cos() {
+        for i in -100..=100 {
+            let mu = i as f64 * 0.006;
+            let (s, c) = small_sin_cos(mu);
+            assert!((s - mu.sin()).abs() < 1e-9 && (c - mu.cos()).abs() < 1e-9, "{mu}");
+        }
+    }
+
+    #[test]
+    fn fused_walk_equals_plain_walk() {
+        // The fast path must find exactly the contacts that the plain walk through body.sense finds.
+        let mut config = Config::default();
+        config.explore.walks = 3;
+        config.explore.steps = 200_000;
+        let body = Body::new(&config);
+        let fast = explore(&body, 7, &config.explore, 2, &AtomicU64::new(0));
+        let mut slow = Contacts::new(body.fields());
+        let mut s = vec![0f32; body.fields()];
+        for w in 0..3 {
+            for (step, q) in Walk::new(7, w, &config.explore).enumerate() {
+                if body.sense(&q, &mut s) {
+                    slow.push(q.map(|v| v as f32), &s, w * config.explore.steps + step as u64);
+                }
+            }
+        }
+        assert!(fast.len() > 1000, "{} contacts", fast.len());
+        assert_eq!(fast, slow);
+    }
+
+    #[test]
+    fn deterministic_whatever_the_threads() {
+        let mut config = Config::default();
+        config.explore.walks = 5;
+        config.explore.steps = 50_000;
+        let body = Body::new(&config);
+        let a = explore(&body, 3, &config.explore, 1, &AtomicU64::new(0));
+        let b = explore(&body, 3, &config.explore, 2, &AtomicU64::new(0));
+        let c = explore(&body, 4, &config.explore, 2, &AtomicU64::new(0));
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+    }
+}

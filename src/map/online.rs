@@ -1,0 +1,1 @@
+//! The online, incremental mapper (in progress).
