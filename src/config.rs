@@ -109,6 +109,9 @@ pub struct RawMap {
     pub member_cap: i64,
     /// Online mapper: what to do with a member past the cap: "reservoir" | "keep-first".
     pub cap_policy: String,
+    /// Members per kernel set that enter rho, spread by farthest-point selection (0 = all: Eq. 14
+    /// exactly).
+    pub rho_members: i64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -179,6 +182,7 @@ impl Default for RawMap {
             calibration_contacts: 20_000,
             member_cap: 0,
             cap_policy: "reservoir".into(),
+            rho_members: 0,
         }
     }
 }
@@ -283,6 +287,8 @@ pub struct MapSpec {
     /// None = unbounded.
     pub member_cap: Option<usize>,
     pub cap_policy: CapPolicy,
+    /// None = every member enters rho.
+    pub rho_members: Option<usize>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -551,6 +557,10 @@ fn validate(raw: RawConfig, file: &Path) -> Result<Config, ConfigError> {
             n => Some(n as usize),
         },
         cap_policy,
+        rho_members: match c.count("map.rho_members", raw.map.rho_members, 0, 1 << 40)? {
+            0 => None,
+            n => Some(n as usize),
+        },
     };
     let default_dim = if fingertips.count() == 1 { 3 } else { 6 };
     let dim = match raw.embed.dim {

@@ -1,1 +1,445 @@
-//! pipeline (in progress).
+//! The whole method in one process (`sm-batch`): exploration, kernel sets, rho and rho~,
+//! embedding and evaluation, one planned move, and the run folder.
+//!
+//! The agent-side stages (explore → map → metric → plan) never see a fingertip position; the
+//! evaluation stage asks the body for the truth of the targets and of the executed commands, for
+//! measures and pictures only.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use std::sync::atomic::AtomicU64;
+use std::sync::Mutex;
+use std::time::Instant;
+
+use crate::body::{Body, Motor, Tips};
+use crate::config::{Config, Delta, Shape};
+use crate::embed;
+use crate::explore::{self, Contacts};
+use crate::map::{self, online::OnlineMapper, KernelMap};
+use crate::metric::{self, Metric};
+use crate::plan::{self, Execution, Plan, World};
+use crate::report::{self, figures, Csv, EmbeddingMetrics, EmbeddingQuality, Metrics, PlanMetrics, SizeSummary};
+
+/// Which mapper builds the kernel sets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mapper {
+    /// Algorithm 1 on the whole exploration.
+    Batch,
+    /// The online mapper, fed the contacts in arrival order.
+    Online,
+}
+
+impl Mapper {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Mapper::Batch => "batch",
+            Mapper::Online => "online",
+        }
+    }
+}
+
+/// Where a run stands, for a progress display on another thread.
+#[derive(Debug, Default)]
+pub struct Progress {
+    pub samples_done: AtomicU64,
+    pub stage: Mutex<String>,
+}
+
+impl Progress {
+    fn stage(&self, name: &str) {
+        if let Ok(mut s) = self.stage.lock() {
+            *s = name.to_string();
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error(transparent)]
+    Report(#[from] report::ReportError),
+    #[error("the exploration found {0} contacts: too few to build a map (explore longer, or check that the arm reaches the body)")]
+    TooFewContacts(usize),
+    #[error(transparent)]
+    Map(#[from] map::online::MapError),
+    #[error(transparent)]
+    Figure(#[from] figures::FigureError),
+}
+
+/// Options of a run beyond the scenario.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    pub out: PathBuf,
+    pub mapper: Mapper,
+    pub threads: usize,
+}
+
+/// Timings of the stages, in order.
+#[derive(Debug, Default)]
+struct Timer {
+    timings: BTreeMap<String, f64>,
+}
+
+impl Timer {
+    fn time<T>(&mut self, stage: &str, f: impl FnOnce() -> T) -> T {
+        let t = Instant::now();
+        let out = f();
+        self.timings.insert(stage.to_string(), t.elapsed().as_secs_f64());
+        out
+    }
+}
+
+/// The body as the planner's world, in process.
+pub struct BodyWorld<'a> {
+    pub body: &'a Body,
+}
+
+impl World for BodyWorld<'_> {
+    fn execute(&mut self, q: &Motor) -> Vec<f32> {
+        let mut s = vec![0f32; self.body.fields()];
+        self.body.sense(q, &mut s);
+        s
+    }
+}
+
+/// The embeddings of rho~ and their evaluation against the truth.
+#[derive(Debug, Clone)]
+pub struct Evaluation {
+    pub metrics: EmbeddingMetrics,
+    /// The reported embedding, aligned over the truth (n × truth dim; NaN if not alignable).
+    pub aligned: Vec<f64>,
+    /// True fingertip positions of the targets (n × 3 per tip, tips in the order matched).
+    pub truth: Vec<f64>,
+    pub intrinsic_dimension: f64,
+    pub intrinsic_dimension_truth: f64,
+}
+
+/// The targets' truth: their fingertips, n × (3 · tips).
+pub fn target_truth(body: &Body, map: &KernelMap) -> Vec<f64> {
+    map.target_motor
+        .iter()
+        .flat_map(|q| {
+            let tips = body.tips(&q.map(|v| v as f64));
+            tips.tips().iter().flatten().copied().collect::<Vec<f64>>()
+        })
+        .collect()
+}
+
+/// MDS and CCA of rho~, aligned over the truth and measured (trustworthiness, continuity at
+/// k = 10, Horn/Umeyama residual); the better of the two by T + C is reported.
+pub fn evaluate(config: &Config, body: &Body, map: &KernelMap, metric: &Metric, timer_out: &mut BTreeMap<String, f64>) -> Evaluation {
+    let n = map.len();
+    let dim = config.embed.dim;
+    let tips = body.fingertip_count();
+    let truth_dim = 3 * tips;
+    let rho_tilde = metric.rho_tilde.to_f64();
+    let truth = target_truth(body, map);
+    let truth_distances = if tips == 1 {
+        embed::distance_matrix(&truth, n, 3)
+    } else {
+        embed::unordered_pair_distance_matrix(&truth, n)
+    };
+    let t = Instant::now();
+    let mds = embed::classical_mds(&rho_tilde, n, dim);
+    timer_out.insert("mds".into(), t.elapsed().as_secs_f64());
+    let t = Instant::now();
+    let cca = embed::cca(&rho_tilde, n, dim, &mds, config.embed.cca_epochs, config.seed);
+    timer_out.insert("cca".into(), t.elapsed().as_secs_f64());
+    let t = Instant::now();
+    let k = 10;
+    let measure = |points: &[f64]| -> (EmbeddingQuality, Vec<f64>, Vec<f64>) {
+        let d = embed::distance_matrix(points, n, dim);
+        let trust = embed::trustworthiness(&truth_distances, &d, n, k);
+        let cont = embed::continuity(&truth_distances, &d, n, k);
+        // Align in the truth's dimension (pad with zeros if the embedding has fewer).
+        if dim > truth_dim {
+            return (EmbeddingQuality { trustworthiness: trust, continuity: cont, residual_rms_over_size: f64::NAN, mirrored: false }, vec![f64::NAN; n * truth_dim], truth.clone());
+        }
+        let padded: Vec<f64> = (0..n).flat_map(|i| (0..truth_dim).map(move |c| if c < dim { points[i * dim + c] } else { 0.0 })).collect();
+        let (alignment, matched_truth) = if tips == 1 {
+            (embed::align_similarity(&padded, &truth, n, truth_dim, true), truth.clone())
+        } else {
+            let (a, swapped) = embed::align_unordered_pairs(&padded, &truth, n, true);
+            let matched: Vec<f64> = (0..n)
+                .flat_map(|i| {
+                    let row = &truth[i * 6..i * 6 + 6];
+                    if swapped[i] {
+                        [row[3], row[4], row[5], row[0], row[1], row[2]]
+                    } else {
+                        [row[0], row[1], row[2], row[3], row[4], row[5]]
+                    }
+                })
+                .collect();
+            (a, matched)
+        };
+        (
+            EmbeddingQuality {
+                trustworthiness: trust,
+                continuity: cont,
+                residual_rms_over_size: alignment.residual_rms / config.body.size_mm,
+                mirrored: alignment.mirrored,
+            },
+            alignment.aligned,
+            matched_truth,
+        )
+    };
+    let (q_mds, aligned_mds, truth_mds) = measure(&mds);
+    let (q_cca, aligned_cca, truth_cca) = measure(&cca);
+    let use_cca = q_cca.trustworthiness + q_cca.continuity >= q_mds.trustworthiness + q_mds.continuity;
+    let (best, aligned, matched_truth) = if use_cca { (&q_cca, aligned_cca, truth_cca) } else { (&q_mds, aligned_mds, truth_mds) };
+    let metrics = EmbeddingMetrics {
+        dim,
+        method: if use_cca { "cca" } else { "mds" }.into(),
+        trustworthiness: best.trustworthiness,
+        continuity: best.continuity,
+        residual_rms_over_size: best.residual_rms_over_size,
+        mds: q_mds.clone(),
+        cca: q_cca.clone(),
+    };
+    let intrinsic_dimension = embed::twonn_dimension(&rho_tilde, n);
+    let intrinsic_dimension_truth = embed::twonn_dimension(&truth_distances, n);
+    timer_out.insert("evaluate".into(), t.elapsed().as_secs_f64());
+    Evaluation { metrics, aligned, truth: matched_truth, intrinsic_dimension, intrinsic_dimension_truth }
+}
+
+/// The evaluation's choice of task: the two targets whose fingertips lie farthest apart (two
+/// tips: by the unordered-pair distance).
+pub fn farthest_targets(body: &Body, map: &KernelMap) -> (usize, usize) {
+    let n = map.len();
+    let truth = target_truth(body, map);
+    let d = if body.fingertip_count() == 1 {
+        embed::distance_matrix(&truth, n, 3)
+    } else {
+        embed::unordered_pair_distance_matrix(&truth, n)
+    };
+    let mut best = (0, 0, -1.0);
+    for i in 0..n {
+        for j in i + 1..n {
+            if d[i * n + j] > best.2 && map.set_size(i) > 0 && map.set_size(j) > 0 {
+                best = (i, j, d[i * n + j]);
+            }
+        }
+    }
+    (best.0, best.1)
+}
+
+/// A plan executed through the body, with the truth of every command (for evaluation).
+#[derive(Debug, Clone)]
+pub struct PlanRun {
+    pub plan: Plan,
+    pub execution: Execution,
+    pub tips: Vec<Tips>,
+    pub metrics: PlanMetrics,
+}
+
+pub fn plan_and_execute(config: &Config, body: &Body, map: &KernelMap, metric: &Metric, start: usize, goal: usize) -> Result<PlanRun, plan::PlanError> {
+    let plan = plan::plan(map, &metric.rho, start, goal, &config.plan, 16)?;
+    let execution = plan::execute(&plan, map, goal, &mut BodyWorld { body });
+    let tips: Vec<Tips> = plan.commands.iter().map(|c| body.tips(&c.q)).collect();
+    let max_step_mm = tips
+        .windows(2)
+        .map(|w| {
+            w[0].tips()
+                .iter()
+                .zip(w[1].tips())
+                .map(|(a, b)| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt())
+                .fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max);
+    let metrics = PlanMetrics {
+        variant: match config.plan.variant {
+            crate::config::PlanVariant::Published => "published",
+            crate::config::PlanVariant::MemberPath => "member-path",
+        }
+        .into(),
+        start_kernel: start,
+        goal_kernel: goal,
+        neighbors: plan.neighbors,
+        steps: plan.commands.len(),
+        kernel_path_length: plan.route.len(),
+        kernel_path_rho: plan.route_rho,
+        contact_fraction: execution.contact_fraction,
+        max_step_mm,
+        max_motor_jump: plan.max_jump,
+        final_sensation_distance: execution.final_sensation_distance,
+        reached: execution.reached,
+    };
+    Ok(PlanRun { plan, execution, tips, metrics })
+}
+
+/// Builds the map from the contacts with the chosen mapper.
+pub fn build_map(config: &Config, contacts: &Contacts, mapper: Mapper, extra: &mut BTreeMap<String, serde_json::Value>) -> Result<(KernelMap, String), PipelineError> {
+    match mapper {
+        Mapper::Batch => {
+            let map = map::build_kernel_sets(contacts, config.map.targets, config.map.delta);
+            let rule = match config.map.delta {
+                Delta::Fixed(_) => "config".to_string(),
+                Delta::Auto => format!("auto: the smallest distance between the {} farthest-point targets of all {} contacts", map.len(), contacts.len()),
+            };
+            Ok((map, rule))
+        }
+        Mapper::Online => {
+            let mut online = OnlineMapper::new(config)?;
+            online.ingest_contacts(contacts, 4096)?;
+            let stats = online.stats();
+            extra.insert("online".into(), serde_json::to_value(&stats).unwrap_or_default());
+            let rule = online.delta_rule();
+            Ok((online.to_kernel_map(), rule))
+        }
+    }
+}
+
+/// Runs the whole method and writes the run folder; returns the metrics written.
+pub fn run(config: &Config, options: &RunOptions, progress: &Progress) -> Result<Metrics, PipelineError> {
+    report::create_dir(&options.out)?;
+    report::write_atomic(&options.out.join("config.toml"), config.to_toml().as_bytes())?;
+    let body = Body::new(config);
+    let mut timer = Timer::default();
+    let started = Instant::now();
+
+    progress.stage("explore");
+    let contacts = timer.time("explore", || explore::explore(&body, config.seed, &config.explore, options.threads, &progress.samples_done));
+    if contacts.len() < 2 {
+        return Err(PipelineError::TooFewContacts(contacts.len()));
+    }
+    progress.stage("kernel sets");
+    let mut extra = BTreeMap::new();
+    let (map, delta_rule) = {
+        let t = Instant::now();
+        let r = build_map(config, &contacts, options.mapper, &mut extra)?;
+        timer.timings.insert("kernel_sets".into(), t.elapsed().as_secs_f64());
+        r
+    };
+    progress.stage("rho");
+    let metric = timer.time("rho_and_rho_tilde", || metric::compute(&map, config.map.rho_members, options.threads));
+    progress.stage("embedding");
+    let evaluation = evaluate(config, &body, &map, &metric, &mut timer.timings);
+    progress.stage("plan");
+    let (start, goal) = farthest_targets(&body, &map);
+    let plan_run = timer.time("plan", || plan_and_execute(config, &body, &map, &metric, start, goal)).ok();
+    let agent_seconds = started.elapsed().as_secs_f64();
+
+    progress.stage("report");
+    let sizes: Vec<usize> = (0..map.len()).map(|i| map.set_size(i)).collect();
+    let mut metrics = Metrics {
+        name: config.name.clone(),
+        mapper: options.mapper.name().into(),
+        samples: config.explore.samples(),
+        contacts: contacts.len(),
+        kernel_sets: map.len(),
+        delta: map.delta,
+        delta_rule,
+        members: map.members.len(),
+        rho_members: metric.members_used,
+        kernel_size: SizeSummary::of(&sizes),
+        embedding: evaluation.metrics.clone(),
+        intrinsic_dimension: evaluation.intrinsic_dimension,
+        intrinsic_dimension_truth: evaluation.intrinsic_dimension_truth,
+        timings_s: BTreeMap::new(),
+        samples_per_second: config.explore.samples() as f64 / timer.timings.get("explore").copied().unwrap_or(f64::NAN),
+        threads: options.threads,
+        peak_memory_mib: 0.0,
+        plan: plan_run.as_ref().map(|p| p.metrics.clone()),
+        extra,
+    };
+    write_tables(config, &options.out, &map, &evaluation, plan_run.as_ref())?;
+    write_figures(config, &body, &options.out, &map, &evaluation, plan_run.as_ref(), &metrics)?;
+    timer.timings.insert("total_agent".into(), agent_seconds);
+    timer.timings.insert("total".into(), started.elapsed().as_secs_f64());
+    metrics.timings_s = timer.timings;
+    metrics.peak_memory_mib = report::peak_memory_mib();
+    report::write_json(&options.out.join("metrics.json"), &metrics)?;
+    Ok(metrics)
+}
+
+/// kernel_sets.csv and plan.csv.
+pub fn write_tables(config: &Config, out: &Path, map: &KernelMap, evaluation: &Evaluation, plan_run: Option<&PlanRun>) -> Result<(), PipelineError> {
+    let tips = config.fingertips.count();
+    let truth_dim = 3 * tips;
+    let mut header = vec!["id".to_string(), "size".to_string()];
+    header.extend(report::numbered("s", map.fields));
+    if tips == 1 {
+        header.extend(["x", "y", "z"].map(String::from));
+    } else {
+        header.extend(["x1", "y1", "z1", "x2", "y2", "z2"].map(String::from));
+    }
+    let aligned_dim = if evaluation.aligned.len() == map.len() * truth_dim { truth_dim } else { 0 };
+    header.extend(report::numbered("e", aligned_dim));
+    let mut csv = Csv::new(&header);
+    for i in 0..map.len() {
+        let mut row = vec![i.to_string(), map.set_size(i).to_string()];
+        row.extend(map.target(i).iter().map(|&v| report::num(v as f64)));
+        row.extend(evaluation.truth[i * truth_dim..(i + 1) * truth_dim].iter().map(|&v| report::num(v)));
+        row.extend(evaluation.aligned[i * aligned_dim..(i + 1) * aligned_dim].iter().map(|&v| report::num(v)));
+        csv.row(&row);
+    }
+    csv.write(&out.join("kernel_sets.csv"))?;
+
+    if let Some(p) = plan_run {
+        let mut header = vec!["step".to_string(), "kernel".to_string()];
+        header.extend(report::numbered("q", 6));
+        header.push("contact".into());
+        if tips == 1 {
+            header.extend(["x", "y", "z"].map(String::from));
+        } else {
+            header.extend(["x1", "y1", "z1", "x2", "y2", "z2"].map(String::from));
+        }
+        let mut csv = Csv::new(&header);
+        for (step, c) in p.plan.commands.iter().enumerate() {
+            let mut row = vec![step.to_string(), c.kernel.to_string()];
+            row.extend(c.q.iter().map(|&v| report::num(v)));
+            row.push(u8::from(p.execution.contact[step]).to_string());
+            row.extend(p.tips[step].tips().iter().flatten().map(|&v| report::num(v)));
+            csv.row(&row);
+        }
+        csv.write(&out.join("plan.csv"))?;
+    }
+    Ok(())
+}
+
+fn outline(config: &Config) -> figures::BodyOutline {
+    match config.body.shape {
+        Shape::Sphere => figures::BodyOutline::Sphere { center: config.body.center_mm, radius: config.body.size_mm / 2.0 },
+        Shape::Cube => figures::BodyOutline::Cube { center: config.body.center_mm, half_edge: config.body.size_mm / 2.0 },
+    }
+}
+
+/// representation.png (Fig. 5 / 6) and plan.png (Fig. 8).
+pub fn write_figures(config: &Config, body: &Body, out: &Path, map: &KernelMap, evaluation: &Evaluation, plan_run: Option<&PlanRun>, metrics: &Metrics) -> Result<(), PipelineError> {
+    let n = map.len();
+    let outline = outline(config);
+    let e = &metrics.embedding;
+    let title = format!(
+        "{}: {} kernel sets, {} embedding, trustworthiness {:.3}, continuity {:.3}, residual {:.3} d_body",
+        config.name, n, e.method.to_uppercase(), e.trustworthiness, e.continuity, e.residual_rms_over_size
+    );
+    let t = &evaluation.truth;
+    let a = &evaluation.aligned;
+    if body.fingertip_count() == 1 {
+        let truth: Vec<[f64; 3]> = (0..n).map(|i| [t[3 * i], t[3 * i + 1], t[3 * i + 2]]).collect();
+        let embedded: Vec<[f64; 3]> = (0..n).map(|i| [a[3 * i], a[3 * i + 1], a[3 * i + 2]]).collect();
+        figures::representation_one_tip(&out.join("representation.png"), &title, &truth, &embedded, &outline)?;
+    } else {
+        let pair = |v: &[f64], i: usize| [[v[6 * i], v[6 * i + 1], v[6 * i + 2]], [v[6 * i + 3], v[6 * i + 4], v[6 * i + 5]]];
+        let truth: Vec<[[f64; 3]; 2]> = (0..n).map(|i| pair(t, i)).collect();
+        let embedded: Vec<[[f64; 3]; 2]> = (0..n).map(|i| pair(a, i)).collect();
+        figures::representation_two_tips(&out.join("representation.png"), &title, &truth, &embedded, &outline)?;
+    }
+    if let Some(p) = plan_run {
+        let m = &p.metrics;
+        let title = format!(
+            "{}: planned move ({}), {} steps over {} kernel sets, {:.0}% in contact, largest step {:.1} mm, {}",
+            config.name,
+            m.variant,
+            m.steps,
+            m.kernel_path_length,
+            100.0 * m.contact_fraction,
+            m.max_step_mm,
+            if m.reached { "goal reached" } else { "goal NOT reached" }
+        );
+        let tips: Vec<Vec<[f64; 3]>> = p.tips.iter().map(|t| t.tips().to_vec()).collect();
+        let targets: Vec<[f64; 3]> = (0..n).map(|i| [t[3 * body.fingertip_count() * i], t[3 * body.fingertip_count() * i + 1], t[3 * body.fingertip_count() * i + 2]]).collect();
+        figures::planned_trajectory(&out.join("plan.png"), &title, &tips, &p.execution.contact, &targets, &p.execution.goal_distance, &outline)?;
+    }
+    Ok(())
+}

@@ -27,7 +27,7 @@ use crate::body::{Motor, JOINTS};
 use crate::config::{PlanSpec, PlanVariant};
 use crate::explore::wrap_angle;
 use crate::map::{sensation_distance2, KernelMap};
-use crate::metric::{chordal, dijkstra, motor_distance, SquareMatrix, CHORDAL};
+use crate::metric::{chordal, motor_distance, SquareMatrix, CHORDAL};
 
 /// What executes motor commands: the body, in-process or over IPC.
 pub trait World {
@@ -178,33 +178,25 @@ fn published_commands(map: &KernelMap, route: &[usize], start_q: Motor, interpol
     (commands, max_set_jump)
 }
 
-/// Our variant: member to member through the route's sets.
-fn member_path_commands(map: &KernelMap, route: &[usize], start_q: Motor, interpolation: usize) -> (Vec<Command>, f64) {
-    // The corridor: every member of the route's sets, tagged with its set.
-    let mut points: Vec<[f32; CHORDAL]> = Vec::new();
-    let mut motors: Vec<Motor> = Vec::new();
-    let mut kernel: Vec<usize> = Vec::new();
-    let start_f = start_q.map(|v| v as f32);
-    let mut start_index = 0usize;
-    for &s in route {
-        for m in map.set(s) {
-            if s == route[0] && *m == start_f {
-                start_index = points.len();
-            }
-            points.push(chordal(m));
-            motors.push(to_f64(m));
-            kernel.push(s);
-        }
-    }
-    let goal = *route.last().unwrap_or(&route[0]);
-    let n = points.len();
+/// Members' neighbours in the member graph of [`PlanVariant::MemberPath`].
+pub const MEMBER_NEIGHBOURS: usize = 10;
+
+/// Our variant: Dijkstra over the k-NN graph of every member of the map in motor space, weights
+/// = squared motor distance, from all members of the start set at once to the nearest member of
+/// the goal set; the route is the sequence of kernel sets the chain passes through.
+fn member_path(map: &KernelMap, start: usize, goal: usize, interpolation: usize) -> Option<Plan> {
+    let n = map.members.len();
     if n < 2 {
-        return published_commands(map, route, start_q, interpolation);
+        return None;
     }
-    // k-NN graph of the corridor's members, weights = squared motor distance.
-    let k = 10.min(n - 1);
+    let points: Vec<[f32; CHORDAL]> = map.members.iter().map(chordal).collect();
+    let mut kernel = vec![0usize; n];
+    for s in 0..map.len() {
+        kernel[map.set_offsets[s]..map.set_offsets[s + 1]].fill(s);
+    }
+    let k = MEMBER_NEIGHBOURS.min(n - 1);
     let tree: ImmutableKdTree<f32, u64, CHORDAL, 32> = ImmutableKdTree::new_from_slice(&points);
-    let mut adjacency: Vec<Vec<(u32, f32)>> = vec![Vec::new(); n];
+    let mut adjacency: Vec<Vec<(u32, f32)>> = vec![Vec::with_capacity(2 * k); n];
     for (i, p) in points.iter().enumerate() {
         for nb in tree.nearest_n::<SquaredEuclidean>(p, NonZero::new(k + 1).unwrap_or(NonZero::<usize>::MIN)) {
             let j = nb.item as usize;
@@ -214,59 +206,52 @@ fn member_path_commands(map: &KernelMap, route: &[usize], start_q: Motor, interp
             }
         }
     }
-    // Join the corridor: each set is linked to the next by its closest member pair (rho's pair),
-    // so that a route always exists.
-    let mut offsets = vec![0usize];
-    for &s in route {
-        offsets.push(offsets.last().copied().unwrap_or(0) + map.set_size(s));
+    // Multi-source Dijkstra with parents.
+    let mut dist = vec![f32::INFINITY; n];
+    let mut parent = vec![u32::MAX; n];
+    let mut heap = std::collections::BinaryHeap::new();
+    for i in map.set_offsets[start]..map.set_offsets[start + 1] {
+        dist[i] = 0.0;
+        heap.push(std::cmp::Reverse((crate::metric::OrdF32(0.0), i as u32)));
     }
-    for w in 0..route.len().saturating_sub(1) {
-        let (a0, a1, b1) = (offsets[w], offsets[w + 1], offsets[w + 2]);
-        let mut best = (f32::INFINITY, 0, 0);
-        for i in a0..a1 {
-            for j in a1..b1 {
-                let d = crate::metric::chordal_distance2(&points[i], &points[j]);
-                if d < best.0 {
-                    best = (d, i, j);
-                }
+    let mut end = None;
+    while let Some(std::cmp::Reverse((crate::metric::OrdF32(d), u))) = heap.pop() {
+        let u = u as usize;
+        if d > dist[u] {
+            continue;
+        }
+        if kernel[u] == goal {
+            end = Some(u);
+            break;
+        }
+        for &(v, w) in &adjacency[u] {
+            let nd = d + w;
+            if nd < dist[v as usize] {
+                dist[v as usize] = nd;
+                parent[v as usize] = u as u32;
+                heap.push(std::cmp::Reverse((crate::metric::OrdF32(nd), v)));
             }
         }
-        if best.0.is_finite() {
-            adjacency[best.1].push((best.2 as u32, best.0));
-            adjacency[best.2].push((best.1 as u32, best.0));
-        }
     }
-    let mut dist = vec![0f32; n];
-    dijkstra(&adjacency, start_index, &mut dist);
-    let end = (0..n).filter(|&i| kernel[i] == goal).min_by(|&a, &b| dist[a].total_cmp(&dist[b]));
-    let Some(end) = end.filter(|&e| dist[e].is_finite()) else {
-        return published_commands(map, route, start_q, interpolation);
-    };
-    // Walk back along the shortest-path tree: predecessor u of v has dist[u] + w = dist[v].
+    let end = end?;
     let mut chain = vec![end];
-    let mut at = end;
-    while at != start_index {
-        let prev = adjacency[at]
-            .iter()
-            .filter(|(u, w)| (dist[*u as usize] + w - dist[at]).abs() <= 1e-6 * dist[at].max(1e-6) && dist[*u as usize] < dist[at])
-            .min_by(|a, b| dist[a.0 as usize].total_cmp(&dist[b.0 as usize]))
-            .map(|(u, _)| *u as usize);
-        match prev {
-            Some(p) => {
-                chain.push(p);
-                at = p;
-            }
-            None => return published_commands(map, route, start_q, interpolation),
-        }
+    while parent[*chain.last()?] != u32::MAX {
+        chain.push(parent[*chain.last()?] as usize);
     }
     chain.reverse();
-    let mut commands = vec![Command { q: motors[start_index], kernel: kernel[start_index] }];
+    let motor = |i: usize| to_f64(&map.members[i]);
+    let mut commands = vec![Command { q: motor(chain[0]), kernel: kernel[chain[0]] }];
     let mut max_set_jump = 0f64;
+    let mut route = vec![kernel[chain[0]]];
     for w in chain.windows(2) {
-        max_set_jump = max_set_jump.max(distance(&motors[w[0]], &motors[w[1]]));
-        interpolate(&motors[w[0]], &motors[w[1]], interpolation, kernel[w[1]], &mut commands);
+        max_set_jump = max_set_jump.max(distance(&motor(w[0]), &motor(w[1])));
+        interpolate(&motor(w[0]), &motor(w[1]), interpolation, kernel[w[1]], &mut commands);
+        if route.last() != Some(&kernel[w[1]]) {
+            route.push(kernel[w[1]]);
+        }
     }
-    (commands, max_set_jump)
+    let max_jump = commands.windows(2).map(|w| distance(&w[0].q, &w[1].q)).fold(0.0, f64::max);
+    Some(Plan { route, route_rho: 0.0, neighbors: k, commands, max_jump, max_set_jump })
 }
 
 /// The k values tried when choosing k: a few up to `max_k`.
@@ -292,16 +277,18 @@ pub fn plan(map: &KernelMap, rho: &SquareMatrix, start: usize, goal: usize, spec
         let stride = set.len().div_ceil(starts.max(1)).max(1);
         set.iter().step_by(stride).map(to_f64).collect()
     };
+    if spec.variant == PlanVariant::MemberPath {
+        let mut p = member_path(map, start, goal, spec.interpolation).ok_or(PlanError::NoRoute { start, goal, k: MEMBER_NEIGHBOURS })?;
+        p.route_rho = p.route.windows(2).map(|w| rho.get(w[0], w[1]) as f64).sum();
+        return Ok(p);
+    }
     let mut best: Option<Plan> = None;
     for k in k_candidates(spec.neighbors) {
         let adjacency = knn_graph(rho, k, &sizes);
         let Some(route) = route(&adjacency, start, goal) else { continue };
         let route_rho: f64 = route.windows(2).map(|w| rho.get(w[0], w[1]) as f64).sum();
         for &q0 in &start_members {
-            let (commands, max_set_jump) = match spec.variant {
-                PlanVariant::Published => published_commands(map, &route, q0, spec.interpolation),
-                PlanVariant::MemberPath => member_path_commands(map, &route, q0, spec.interpolation),
-            };
+            let (commands, max_set_jump) = published_commands(map, &route, q0, spec.interpolation);
             let max_jump = commands.windows(2).map(|w| distance(&w[0].q, &w[1].q)).fold(0.0, f64::max);
             let candidate = Plan { route: route.clone(), route_rho, neighbors: k, commands, max_jump, max_set_jump };
             let better = match &best {

@@ -1,1 +1,211 @@
-//! report (in progress).
+//! The run folder of DESIGN §5: `config.toml`, `metrics.json`, `kernel_sets.csv`, `plan.csv`,
+//! `growth.csv` and the PNG figures. Files are written to a temporary name and renamed, so a
+//! reader never sees half a file.
+
+pub mod figures;
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error(transparent)]
+    Figure(#[from] figures::FigureError),
+    #[error("{path}: cannot encode: {message}")]
+    Encode { path: PathBuf, message: String },
+}
+
+/// `kernel_size` of metrics.json.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct SizeSummary {
+    pub min: usize,
+    pub median: usize,
+    pub max: usize,
+}
+
+impl SizeSummary {
+    pub fn of(sizes: &[usize]) -> SizeSummary {
+        if sizes.is_empty() {
+            return SizeSummary::default();
+        }
+        let mut s = sizes.to_vec();
+        s.sort_unstable();
+        SizeSummary { min: s[0], median: s[s.len() / 2], max: s[s.len() - 1] }
+    }
+}
+
+/// The quality of one embedding against the truth.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct EmbeddingQuality {
+    pub trustworthiness: f64,
+    pub continuity: f64,
+    /// Horn/Umeyama residual RMS divided by d_body (NaN when the dimensions differ).
+    pub residual_rms_over_size: f64,
+    pub mirrored: bool,
+}
+
+/// `embedding` of metrics.json: the better of MDS and CCA, and both.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct EmbeddingMetrics {
+    pub dim: usize,
+    /// "cca" or "mds": which one is reported at the top level.
+    pub method: String,
+    pub trustworthiness: f64,
+    pub continuity: f64,
+    pub residual_rms_over_size: f64,
+    pub mds: EmbeddingQuality,
+    pub cca: EmbeddingQuality,
+}
+
+/// `plan` of metrics.json.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct PlanMetrics {
+    pub variant: String,
+    pub start_kernel: usize,
+    pub goal_kernel: usize,
+    pub neighbors: usize,
+    /// Executed commands.
+    pub steps: usize,
+    /// Kernel sets on the route, start and goal included.
+    pub kernel_path_length: usize,
+    /// Sum of rho along the route.
+    pub kernel_path_rho: f64,
+    pub contact_fraction: f64,
+    pub max_step_mm: f64,
+    pub max_motor_jump: f64,
+    pub final_sensation_distance: f64,
+    pub reached: bool,
+}
+
+/// metrics.json.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct Metrics {
+    pub name: String,
+    pub mapper: String,
+    pub samples: u64,
+    pub contacts: usize,
+    pub kernel_sets: usize,
+    pub delta: f64,
+    /// How δ was fixed: "config" or "auto: ...".
+    pub delta_rule: String,
+    pub members: usize,
+    /// Members that entered rho (see map.rho_members).
+    pub rho_members: usize,
+    pub kernel_size: SizeSummary,
+    pub embedding: EmbeddingMetrics,
+    /// TwoNN on rho~ (the agent's own metric).
+    pub intrinsic_dimension: f64,
+    /// TwoNN on the true contact positions of the targets, for comparison.
+    pub intrinsic_dimension_truth: f64,
+    pub timings_s: BTreeMap<String, f64>,
+    pub samples_per_second: f64,
+    pub threads: usize,
+    pub peak_memory_mib: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plan: Option<PlanMetrics>,
+    /// Extra sections (online mapper statistics, per-process counters, ...).
+    #[serde(flatten)]
+    pub extra: BTreeMap<String, serde_json::Value>,
+}
+
+/// Writes `bytes` to `path` atomically (temporary file in the same folder, then rename).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
+    let io = |source| ReportError::Io { path: path.to_path_buf(), source };
+    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
+    {
+        let mut f = std::fs::File::create(&tmp).map_err(io)?;
+        f.write_all(bytes).map_err(io)?;
+        f.sync_all().map_err(io)?;
+    }
+    std::fs::rename(&tmp, path).map_err(io)
+}
+
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), ReportError> {
+    let text = serde_json::to_string_pretty(value)
+        .map_err(|e| ReportError::Encode { path: path.to_path_buf(), message: e.to_string() })?;
+    write_atomic(path, (text + "\n").as_bytes())
+}
+
+/// A CSV table built row by row (numbers only, so no quoting is needed).
+#[derive(Debug, Clone, Default)]
+pub struct Csv {
+    text: String,
+}
+
+impl Csv {
+    pub fn new(header: &[String]) -> Csv {
+        Csv { text: header.join(",") + "\n" }
+    }
+
+    pub fn row(&mut self, cells: &[String]) {
+        self.text.push_str(&cells.join(","));
+        self.text.push('\n');
+    }
+
+    pub fn write(&self, path: &Path) -> Result<(), ReportError> {
+        write_atomic(path, self.text.as_bytes())
+    }
+}
+
+/// Formats a number for CSV: integers plainly, others with enough digits to round-trip to f32.
+pub fn num(v: f64) -> String {
+    if v.is_finite() && v.fract() == 0.0 && v.abs() < 1e15 {
+        format!("{}", v as i64)
+    } else if v.is_finite() {
+        format!("{v:.6}")
+    } else {
+        "nan".into()
+    }
+}
+
+/// Header names `prefix1..prefixN`.
+pub fn numbered(prefix: &str, n: usize) -> Vec<String> {
+    (1..=n).map(|i| format!("{prefix}{i}")).collect()
+}
+
+/// Creates the run folder.
+pub fn create_dir(dir: &Path) -> Result<(), ReportError> {
+    std::fs::create_dir_all(dir).map_err(|source| ReportError::Io { path: dir.to_path_buf(), source })
+}
+
+/// The peak resident memory of this process so far, MiB (Linux; 0 elsewhere).
+pub fn peak_memory_mib() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1).and_then(|v| v.parse::<f64>().ok()))
+        })
+        .map_or(0.0, |kib| kib / 1024.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_and_numbers() {
+        assert_eq!(SizeSummary::of(&[5, 1, 9, 3]), SizeSummary { min: 1, median: 5, max: 9 });
+        assert_eq!(SizeSummary::of(&[]), SizeSummary::default());
+        assert_eq!(num(3.0), "3");
+        assert_eq!(num(0.25), "0.250000");
+        assert_eq!(num(f64::NAN), "nan");
+    }
+
+    #[test]
+    fn atomic_write_leaves_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.json");
+        write_json(&path, &Metrics::default()).unwrap();
+        let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names.len(), 1);
+        let back: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        assert!(back.get("kernel_size").is_some() && back.get("timings_s").is_some());
+    }
+}
