@@ -43,6 +43,9 @@ fn thread_count(work: usize) -> usize {
         .clamp(1, MAX_THREADS)
 }
 
+/// A block of rows waiting for a worker: its first row index and its rows.
+type Slot<'a, T> = Mutex<Option<(usize, &'a mut [T])>>;
+
 /// Runs `f(first_row, rows)` over contiguous blocks of whole rows of `out` (rows of `row_len`
 /// elements), on up to [`MAX_THREADS`] named threads. Each block is written by exactly one call
 /// and `f` must only depend on the row indices, so the result does not depend on the threading.
@@ -64,7 +67,7 @@ where
     // A few blocks per thread, for load balance when rows cost unequal amounts.
     let blocks = (threads * 4).min(rows);
     let per = rows.div_ceil(blocks);
-    let mut slots: Vec<Mutex<Option<(usize, &mut [T])>>> = Vec::with_capacity(blocks);
+    let mut slots: Vec<Slot<'_, T>> = Vec::with_capacity(blocks);
     let mut rest = out;
     let mut first = 0;
     while first < rows {
@@ -232,7 +235,7 @@ pub fn classical_mds(dist: &[f64], n: usize, dim: usize) -> Vec<f64> {
         top_eigenpairs(&CentredOp::new(dist, n), k)
     };
     for (c, &lambda) in vals.iter().enumerate().take(k) {
-        if !(lambda > 0.0) || !lambda.is_finite() {
+        if lambda.is_nan() || lambda <= 0.0 || lambda.is_infinite() {
             continue;
         }
         let col = vecs.column(c);
@@ -585,7 +588,7 @@ fn cca_radii(dist: &[f64], n: usize) -> Option<(f64, f64)> {
         .copied()
         .filter(|d| d.is_finite())
         .fold(0.0f64, f64::max);
-    if !(max > 0.0) {
+    if max <= 0.0 {
         return None;
     }
     // A deterministic strided sample of the upper triangle is plenty for a quantile.
@@ -593,16 +596,16 @@ fn cca_radii(dist: &[f64], n: usize) -> Option<(f64, f64)> {
     let pairs = n * (n - 1) / 2;
     let stride = pairs.div_ceil(SAMPLE).max(1);
     let mut sample = Vec::with_capacity(pairs.min(SAMPLE) + 1);
-    let mut idx = 0usize;
+    let mut skip = 0usize;
     for i in 0..n {
-        for j in i + 1..n {
-            if idx % stride == 0 {
-                let d = dist[i * n + j];
+        for &d in &dist[i * n + i + 1..(i + 1) * n] {
+            if skip == 0 {
+                skip = stride;
                 if d.is_finite() && d >= 0.0 {
                     sample.push(d);
                 }
             }
-            idx += 1;
+            skip -= 1;
         }
     }
     let mut end = 0.0;
@@ -611,7 +614,7 @@ fn cca_radii(dist: &[f64], n: usize) -> Option<(f64, f64)> {
         let (_, v, _) = sample.select_nth_unstable_by(q, f64::total_cmp);
         end = *v;
     }
-    if !(end > 0.0) || end > max {
+    if end <= 0.0 || end > max {
         end = max * 1e-2;
     }
     Some((max, end))
@@ -883,7 +886,7 @@ pub fn align_similarity(
     };
 
     let identity = DMatrix::<f64>::identity(dim, dim);
-    if !(var_x > 0.0) || !var_x.is_finite() {
+    if var_x.is_nan() || var_x <= 0.0 || var_x.is_infinite() {
         return build(&identity, 1.0);
     }
     let Some(svd) = SVD::try_new(cov, true, true, f64::EPSILON, 10_000) else {
@@ -1241,7 +1244,7 @@ pub fn twonn_dimension(dist: &[f64], n: usize) -> f64 {
     for (i, row) in dist.chunks_exact(n).enumerate() {
         let (mut r1, mut r2) = (f64::INFINITY, f64::INFINITY);
         for (j, &d) in row.iter().enumerate() {
-            if j == i || !(d >= 0.0) {
+            if j == i || d.is_nan() || d < 0.0 {
                 continue;
             }
             if d < r1 {
@@ -1746,9 +1749,8 @@ mod tests {
             let n = 80;
             let src = uniform(n * dim, seed);
             let mut rot = random_rotation(dim, seed + 100);
-            for c in 0..dim {
-                rot[c] = -rot[c]; // flip the first row: det -1
-            }
+            // Flip the first row: det -1.
+            rot[..dim].iter_mut().for_each(|v| *v = -*v);
             let t = vec![0.3; dim];
             let tgt = transform(&src, dim, 0.7, &rot, &t);
             let a = align_similarity(&src, &tgt, n, dim, true);

@@ -267,24 +267,105 @@ pub fn plan_and_execute(config: &Config, body: &Body, map: &KernelMap, metric: &
     Ok(PlanRun { plan, execution, tips, metrics })
 }
 
-/// Builds the map from the contacts with the chosen mapper.
-pub fn build_map(config: &Config, contacts: &Contacts, mapper: Mapper, extra: &mut BTreeMap<String, serde_json::Value>) -> Result<(KernelMap, String), PipelineError> {
+/// One row of growth.csv: the map after `samples` motor samples.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GrowthPoint {
+    pub samples: u64,
+    pub contacts: usize,
+    pub kernel_sets: usize,
+    pub members: usize,
+    /// Pairs of sets with a finite rho.
+    pub rho_edges: usize,
+    /// Of the MDS embedding of rho~ against the truth (k = 10).
+    pub trustworthiness: f64,
+    pub continuity: f64,
+}
+
+/// The sample counts at which growth is recorded: 10^5, 10^5.5, ... and the total.
+pub fn growth_milestones(total: u64) -> Vec<u64> {
+    let mut out = Vec::new();
+    let mut m = 1e5f64;
+    while (m as u64) < total {
+        out.push(m as u64);
+        m *= 10f64.sqrt();
+    }
+    out.push(total);
+    out
+}
+
+/// Measures a map for growth.csv (MDS only: it is the cheap one).
+pub fn growth_point(config: &Config, body: &Body, map: &KernelMap, rho: &metric::SquareMatrix, samples: u64, contacts: usize, threads: usize) -> GrowthPoint {
+    let n = map.len();
+    let rho_edges = (0..n).map(|i| (i + 1..n).filter(|&j| rho.get(i, j).is_finite()).count()).sum();
+    let (trust, cont) = if n > 25 {
+        let rho_tilde = metric::shortest_paths(rho, threads).to_f64();
+        let mds = embed::classical_mds(&rho_tilde, n, config.embed.dim);
+        let truth = target_truth(body, map);
+        let truth_d = if body.fingertip_count() == 1 { embed::distance_matrix(&truth, n, 3) } else { embed::unordered_pair_distance_matrix(&truth, n) };
+        let d = embed::distance_matrix(&mds, n, config.embed.dim);
+        (embed::trustworthiness(&truth_d, &d, n, 10), embed::continuity(&truth_d, &d, n, 10))
+    } else {
+        (f64::NAN, f64::NAN)
+    };
+    GrowthPoint { samples, contacts, kernel_sets: n, members: map.members.len(), rho_edges, trustworthiness: trust, continuity: cont }
+}
+
+/// The map built by the chosen mapper, how δ was fixed, and the growth record.
+pub struct BuiltMap {
+    pub map: KernelMap,
+    pub delta_rule: String,
+    pub growth: Vec<GrowthPoint>,
+    /// rho as the mapper kept it (online), or None (computed afterwards).
+    pub rho: Option<metric::SquareMatrix>,
+}
+
+/// Builds the map from the contacts with the chosen mapper, recording its growth.
+pub fn build_map(config: &Config, body: &Body, contacts: &Contacts, mapper: Mapper, threads: usize, extra: &mut BTreeMap<String, serde_json::Value>) -> Result<BuiltMap, PipelineError> {
+    let milestones = growth_milestones(config.explore.samples());
+    // Contacts that arrived before each milestone (contacts are in arrival order).
+    let counts: Vec<usize> = milestones.iter().map(|&m| contacts.sample_index.partition_point(|&i| i < m)).collect();
+    let mut growth = Vec::new();
     match mapper {
         Mapper::Batch => {
+            for (&m, &c) in milestones.iter().zip(&counts) {
+                if c < 2 || m == config.explore.samples() {
+                    continue;
+                }
+                let prefix = contacts.prefix(c);
+                let map = map::build_kernel_sets(&prefix, config.map.targets, config.map.delta);
+                let rho = metric::compute(&map, config.map.rho_members, threads).rho;
+                growth.push(growth_point(config, body, &map, &rho, m, c, threads));
+            }
             let map = map::build_kernel_sets(contacts, config.map.targets, config.map.delta);
             let rule = match config.map.delta {
                 Delta::Fixed(_) => "config".to_string(),
                 Delta::Auto => format!("auto: the smallest distance between the {} farthest-point targets of all {} contacts", map.len(), contacts.len()),
             };
-            Ok((map, rule))
+            Ok(BuiltMap { map, delta_rule: rule, growth, rho: None })
         }
         Mapper::Online => {
             let mut online = OnlineMapper::new(config)?;
-            online.ingest_contacts(contacts, 4096)?;
-            let stats = online.stats();
-            extra.insert("online".into(), serde_json::to_value(&stats).unwrap_or_default());
-            let rule = online.delta_rule();
-            Ok((online.to_kernel_map(), rule))
+            online.set_record_events(false);
+            let mut fed = 0usize;
+            for (&m, &c) in milestones.iter().zip(&counts) {
+                let part = Contacts {
+                    fields: contacts.fields,
+                    motor: contacts.motor[fed..c].to_vec(),
+                    sensation: contacts.sensation[fed * contacts.fields..c * contacts.fields].to_vec(),
+                    sample_index: contacts.sample_index[fed..c].to_vec(),
+                };
+                online.ingest_contacts(&part, 4096)?;
+                fed = c;
+                if m == config.explore.samples() {
+                    online.finish_calibration();
+                }
+                if online.len() >= 2 && m != config.explore.samples() {
+                    growth.push(growth_point(config, body, &online.to_kernel_map(), &online.rho(), m, c, threads));
+                }
+            }
+            online.finish_calibration();
+            extra.insert("online".into(), serde_json::to_value(online.stats()).unwrap_or_default());
+            Ok(BuiltMap { map: online.to_kernel_map(), delta_rule: online.delta_rule(), growth, rho: Some(online.rho()) })
         }
     }
 }
@@ -304,14 +385,15 @@ pub fn run(config: &Config, options: &RunOptions, progress: &Progress) -> Result
     }
     progress.stage("kernel sets");
     let mut extra = BTreeMap::new();
-    let (map, delta_rule) = {
-        let t = Instant::now();
-        let r = build_map(config, &contacts, options.mapper, &mut extra)?;
-        timer.timings.insert("kernel_sets".into(), t.elapsed().as_secs_f64());
-        r
-    };
+    let built = timer.time("kernel_sets", || build_map(config, &body, &contacts, options.mapper, options.threads, &mut extra))?;
+    let (map, delta_rule, mut growth, built_rho) = (built.map, built.delta_rule, built.growth, built.rho);
     progress.stage("rho");
-    let metric = timer.time("rho_and_rho_tilde", || metric::compute(&map, config.map.rho_members, options.threads));
+    let metric = timer.time("rho_and_rho_tilde", || match built_rho {
+        // The online mapper keeps rho itself; only rho~ is computed here.
+        Some(rho) => Metric { rho_tilde: metric::shortest_paths(&rho, options.threads), rho, members_used: map.members.len() },
+        None => metric::compute(&map, config.map.rho_members, options.threads),
+    });
+    growth.push(growth_point(config, &body, &map, &metric.rho, config.explore.samples(), contacts.len(), options.threads));
     progress.stage("embedding");
     let evaluation = evaluate(config, &body, &map, &metric, &mut timer.timings);
     progress.stage("plan");
@@ -343,6 +425,7 @@ pub fn run(config: &Config, options: &RunOptions, progress: &Progress) -> Result
         extra,
     };
     write_tables(config, &options.out, &map, &evaluation, plan_run.as_ref())?;
+    write_growth(config, &options.out, &growth)?;
     write_figures(config, &body, &options.out, &map, &evaluation, plan_run.as_ref(), &metrics)?;
     timer.timings.insert("total_agent".into(), agent_seconds);
     timer.timings.insert("total".into(), started.elapsed().as_secs_f64());
@@ -394,6 +477,26 @@ pub fn write_tables(config: &Config, out: &Path, map: &KernelMap, evaluation: &E
         }
         csv.write(&out.join("plan.csv"))?;
     }
+    Ok(())
+}
+
+/// growth.csv and growth.png.
+pub fn write_growth(config: &Config, out: &Path, growth: &[GrowthPoint]) -> Result<(), PipelineError> {
+    let header: Vec<String> = ["samples", "contacts", "kernel_sets", "members", "rho_edges", "trustworthiness", "continuity"].map(String::from).to_vec();
+    let mut csv = Csv::new(&header);
+    for g in growth {
+        csv.row(&[g.samples.to_string(), g.contacts.to_string(), g.kernel_sets.to_string(), g.members.to_string(), g.rho_edges.to_string(), report::num(g.trustworthiness), report::num(g.continuity)]);
+    }
+    csv.write(&out.join("growth.csv"))?;
+    let samples: Vec<f64> = growth.iter().map(|g| g.samples as f64).collect();
+    let series: Vec<(&str, Vec<f64>)> = vec![
+        ("kernel sets", growth.iter().map(|g| g.kernel_sets as f64).collect()),
+        ("members", growth.iter().map(|g| g.members as f64).collect()),
+        ("rho edges", growth.iter().map(|g| g.rho_edges as f64).collect()),
+        ("trustworthiness (MDS)", growth.iter().map(|g| g.trustworthiness).collect()),
+        ("continuity (MDS)", growth.iter().map(|g| g.continuity).collect()),
+    ];
+    figures::growth(&out.join("growth.png"), &format!("{}: growth of the map", config.name), &samples, &series)?;
     Ok(())
 }
 

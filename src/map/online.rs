@@ -1,22 +1,872 @@
-//! The online, incremental mapper (being written).
-use crate::config::Config;
+//! The online, incremental mapper: kernel sets that grow as sensations arrive (DESIGN §3
+//! "Online").
+//!
+//! - Contacts arrive in batches with sequence numbers; gaps and duplicates are counted.
+//! - δ = "auto": the first `map.calibration_contacts` contacts are gathered, the batch rule
+//!   (farthest-point selection of N targets, δ = their smallest distance) fixes the targets and δ
+//!   once, and the gathered contacts are then replayed as members. A numeric δ starts online at
+//!   once: a contact farther than δ from every target becomes a target (up to N).
+//! - Membership: within δ/2 of the nearest target (a kiddo k-d tree over the targets, grown
+//!   in place).
+//! - rho is kept exact for the members kept: a new member of set i is compared with every other
+//!   set's members (the vectorised kernel of `metric`), and only the entries it lowers change.
+//!   Past `map.member_cap`, "keep-first" drops new members and "reservoir" keeps a uniform sample
+//!   (a replaced member that was the closest pair of some entries has those entries recomputed,
+//!   so rho stays exact).
+//! - A change feed ([`MapEvent`]) and a versioned snapshot ([`OnlineMapper::save`] /
+//!   [`OnlineMapper::load`]) let other processes follow the map and a restarted mapper resume.
+
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+
+use kiddo::float::kdtree::KdTree;
+use kiddo::SquaredEuclidean;
+use serde::Serialize;
+
+use crate::body::JOINTS;
+use crate::config::{CapPolicy, Config, Delta, MAX_FIELDS};
 use crate::explore::Contacts;
-use crate::map::KernelMap;
+use crate::map::{farthest_point_selection, sensation_distance2, smallest_pairwise_distance, KernelMap};
+use crate::metric::{chordal, chordal_distance2, SquareMatrix, CHORDAL};
+
+/// Snapshot file format version; bump on any layout change.
+pub const SNAPSHOT_VERSION: u32 = 1;
+const SNAPSHOT_MAGIC: &[u8; 8] = b"SMMAPSNP";
 
 #[derive(Debug, thiserror::Error)]
 pub enum MapError {
-    #[error("the online mapper is not available yet")]
-    NotReady,
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: not a sensorimotor map snapshot")]
+    NotASnapshot { path: PathBuf },
+    #[error("{path}: snapshot version {found}, this build reads version {expected}")]
+    SnapshotVersion { path: PathBuf, found: u32, expected: u32 },
+    #[error("{path}: snapshot of another scenario (fingerprint {found:016x}, this scenario {expected:016x})")]
+    ScenarioMismatch { path: PathBuf, found: u64, expected: u64 },
+    #[error("{path}: truncated or corrupt snapshot")]
+    Corrupt { path: PathBuf },
+    #[error("a sensation has {got} values, the body has {expected} fields")]
+    WrongWidth { got: usize, expected: usize },
 }
 
-#[derive(Debug, Clone, Default, serde::Serialize)]
-pub struct OnlineStats {}
+/// One change of the map, for whoever keeps a copy of it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum MapEvent {
+    /// A new kernel set, its target sensation, and δ (fixed by then).
+    NewTarget { set: u32, sensation: Vec<f32>, delta: f64 },
+    /// A member joined `set` (and, with a cap, replaced member `replaced`).
+    NewMember { set: u32, motor: [f32; JOINTS], replaced: Option<u32> },
+    /// rho(i, j) changed.
+    Rho { i: u32, j: u32, value: f32 },
+}
 
-pub struct OnlineMapper;
+/// Counters of the mapper.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct OnlineStats {
+    pub batches: u64,
+    pub contacts: u64,
+    /// Sequence numbers skipped (batches that never arrived).
+    pub missing_batches: u64,
+    pub duplicate_batches: u64,
+    pub members: u64,
+    /// Contacts farther than δ/2 from every target.
+    pub outside_sets: u64,
+    /// Contacts past the member cap that were not kept.
+    pub dropped_by_cap: u64,
+    pub replaced_by_cap: u64,
+    pub rho_updates: u64,
+    /// Contacts used to fix δ = "auto" (0 with a numeric δ).
+    pub calibration_contacts: u64,
+}
+
+/// The target index: a k-d tree over target sensations padded to a supported width.
+enum TargetIndex {
+    K4(KdTree<f32, u64, 4, 32, u32>),
+    K8(KdTree<f32, u64, 8, 32, u32>),
+    K12(KdTree<f32, u64, 12, 32, u32>),
+    K16(KdTree<f32, u64, 16, 32, u32>),
+    K20(KdTree<f32, u64, 20, 32, u32>),
+    K24(KdTree<f32, u64, 24, 32, u32>),
+    K32(KdTree<f32, u64, 32, 32, u32>),
+    K48(KdTree<f32, u64, 48, 32, u32>),
+    K64(KdTree<f32, u64, 64, 32, u32>),
+}
+
+macro_rules! with_index {
+    ($index:expr, $tree:ident, $k:ident, $body:expr) => {
+        match $index {
+            TargetIndex::K4($tree) => { const $k: usize = 4; $body }
+            TargetIndex::K8($tree) => { const $k: usize = 8; $body }
+            TargetIndex::K12($tree) => { const $k: usize = 12; $body }
+            TargetIndex::K16($tree) => { const $k: usize = 16; $body }
+            TargetIndex::K20($tree) => { const $k: usize = 20; $body }
+            TargetIndex::K24($tree) => { const $k: usize = 24; $body }
+            TargetIndex::K32($tree) => { const $k: usize = 32; $body }
+            TargetIndex::K48($tree) => { const $k: usize = 48; $body }
+            TargetIndex::K64($tree) => { const $k: usize = 64; $body }
+        }
+    };
+}
+
+fn padded<const K: usize>(s: &[f32]) -> [f32; K] {
+    let mut out = [0f32; K];
+    out[..s.len()].copy_from_slice(s);
+    out
+}
+
+impl TargetIndex {
+    fn new(fields: usize) -> TargetIndex {
+        match fields {
+            0..=4 => TargetIndex::K4(KdTree::new()),
+            5..=8 => TargetIndex::K8(KdTree::new()),
+            9..=12 => TargetIndex::K12(KdTree::new()),
+            13..=16 => TargetIndex::K16(KdTree::new()),
+            17..=20 => TargetIndex::K20(KdTree::new()),
+            21..=24 => TargetIndex::K24(KdTree::new()),
+            25..=32 => TargetIndex::K32(KdTree::new()),
+            33..=48 => TargetIndex::K48(KdTree::new()),
+            _ => TargetIndex::K64(KdTree::new()),
+        }
+    }
+
+    fn add(&mut self, s: &[f32], id: u64) {
+        with_index!(self, tree, K, tree.add(&padded::<K>(s), id))
+    }
+
+    /// (id, squared distance) of the nearest target.
+    fn nearest(&self, s: &[f32]) -> Option<(usize, f32)> {
+        with_index!(self, tree, K, {
+            if tree.size() == 0 {
+                None
+            } else {
+                let nn = tree.nearest_one::<SquaredEuclidean>(&padded::<K>(s));
+                Some((nn.item as usize, nn.distance))
+            }
+        })
+    }
+}
+
+/// A kernel set as the online mapper keeps it.
+#[derive(Debug, Clone, Default)]
+struct OnlineSet {
+    members: Vec<[f32; JOINTS]>,
+    chordal: Vec<[f32; CHORDAL]>,
+    /// Contacts that fell into this set (kept or not), for the reservoir.
+    seen: u64,
+}
+
+/// The online mapper.
+pub struct OnlineMapper {
+    fields: usize,
+    cap_targets: usize,
+    delta_config: Delta,
+    calibration_size: usize,
+    member_cap: Option<usize>,
+    cap_policy: CapPolicy,
+    seed: u64,
+    fingerprint: u64,
+    delta: Option<f64>,
+    calibration: Contacts,
+    targets: Vec<f32>,
+    target_motor: Vec<[f32; JOINTS]>,
+    index: TargetIndex,
+    sets: Vec<OnlineSet>,
+    /// rho between sets, N_max × N_max (rows beyond the current targets unused).
+    rho: SquareMatrix,
+    /// For each ordered pair (i, j): the index in set i of its member in rho(i, j)'s closest pair.
+    closest: Vec<u32>,
+    next_sequence: u64,
+    /// Counter-based random draws of the reservoir (SplitMix64 of seed and this counter).
+    draws: u64,
+    stats: OnlineStats,
+    events: Vec<MapEvent>,
+    record_events: bool,
+}
+
+fn splitmix(seed: u64, counter: u64) -> u64 {
+    let mut z = seed ^ counter.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
 impl OnlineMapper {
-    pub fn new(_c: &Config) -> Result<OnlineMapper, MapError> { Err(MapError::NotReady) }
-    pub fn ingest_contacts(&mut self, _c: &Contacts, _batch: usize) -> Result<(), MapError> { Err(MapError::NotReady) }
-    pub fn stats(&self) -> OnlineStats { OnlineStats {} }
-    pub fn delta_rule(&self) -> String { String::new() }
-    pub fn to_kernel_map(&self) -> KernelMap { KernelMap::default() }
+    pub fn new(config: &Config) -> Result<OnlineMapper, MapError> {
+        let fields = config.fields().min(MAX_FIELDS);
+        let n = config.map.targets;
+        Ok(OnlineMapper {
+            fields,
+            cap_targets: n,
+            delta_config: config.map.delta,
+            calibration_size: config.map.calibration_contacts,
+            member_cap: config.map.member_cap,
+            cap_policy: config.map.cap_policy,
+            seed: config.seed,
+            fingerprint: config.fingerprint(),
+            delta: match config.map.delta {
+                Delta::Fixed(d) => Some(d),
+                Delta::Auto => None,
+            },
+            calibration: Contacts::new(fields),
+            targets: Vec::new(),
+            target_motor: Vec::new(),
+            index: TargetIndex::new(fields),
+            sets: Vec::new(),
+            rho: SquareMatrix { n: 0, values: Vec::new() },
+            closest: Vec::new(),
+            next_sequence: 0,
+            draws: 0,
+            stats: OnlineStats::default(),
+            events: Vec::new(),
+            record_events: true,
+        })
+    }
+
+    /// Whether to keep a change feed (off for in-process runs that do not read it).
+    pub fn set_record_events(&mut self, on: bool) {
+        self.record_events = on;
+        if !on {
+            self.events.clear();
+        }
+    }
+
+    pub fn stats(&self) -> OnlineStats {
+        self.stats.clone()
+    }
+
+    pub fn delta(&self) -> Option<f64> {
+        self.delta
+    }
+
+    pub fn len(&self) -> usize {
+        self.target_motor.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.target_motor.is_empty()
+    }
+
+    pub fn members(&self) -> usize {
+        self.sets.iter().map(|s| s.members.len()).sum()
+    }
+
+    /// The sequence number expected next.
+    pub fn next_sequence(&self) -> u64 {
+        self.next_sequence
+    }
+
+    /// How δ was fixed, for metrics.json.
+    pub fn delta_rule(&self) -> String {
+        match self.delta_config {
+            Delta::Fixed(_) => "config".into(),
+            Delta::Auto => format!(
+                "auto: the smallest distance between the farthest-point targets of the first {} contacts (map.calibration_contacts)",
+                self.stats.calibration_contacts
+            ),
+        }
+    }
+
+    /// Takes the changes since the last call.
+    pub fn drain_events(&mut self) -> Vec<MapEvent> {
+        std::mem::take(&mut self.events)
+    }
+
+    /// Ingests one batch of contacts with its sequence number. A batch older than expected is a
+    /// duplicate (counted, ignored); a newer one means batches were lost (counted, accepted).
+    /// Returns whether the batch was accepted.
+    pub fn ingest_batch(&mut self, sequence: u64, motor: &[[f32; JOINTS]], sensation: &[f32]) -> Result<bool, MapError> {
+        if sequence < self.next_sequence {
+            self.stats.duplicate_batches += 1;
+            return Ok(false);
+        }
+        if motor.len() * self.fields != sensation.len() {
+            return Err(MapError::WrongWidth { got: sensation.len() / motor.len().max(1), expected: self.fields });
+        }
+        self.stats.missing_batches += sequence - self.next_sequence;
+        self.next_sequence = sequence + 1;
+        self.stats.batches += 1;
+        for (i, q) in motor.iter().enumerate() {
+            self.ingest_one(*q, &sensation[i * self.fields..(i + 1) * self.fields]);
+        }
+        Ok(true)
+    }
+
+    /// Feeds a whole exploration in arrival order, `batch` contacts at a time.
+    pub fn ingest_contacts(&mut self, contacts: &Contacts, batch: usize) -> Result<(), MapError> {
+        let batch = batch.max(1);
+        let mut start = 0;
+        while start < contacts.len() {
+            let end = (start + batch).min(contacts.len());
+            let seq = self.next_sequence;
+            self.ingest_batch(seq, &contacts.motor[start..end], &contacts.sensation[start * contacts.fields..end * contacts.fields])?;
+            if !self.record_events {
+                self.events.clear();
+            }
+            start = end;
+        }
+        Ok(())
+    }
+
+    /// Fixes δ = "auto" with what has been gathered so far (the end of a short run).
+    pub fn finish_calibration(&mut self) {
+        if self.delta.is_none() && self.calibration.len() >= 2 {
+            self.calibrate();
+        }
+    }
+
+    fn ingest_one(&mut self, q: [f32; JOINTS], s: &[f32]) {
+        self.stats.contacts += 1;
+        let Some(delta) = self.delta else {
+            self.calibration.push(q, s, self.stats.contacts);
+            if self.calibration.len() >= self.calibration_size {
+                self.calibrate();
+            }
+            return;
+        };
+        let nearest = self.index.nearest(s);
+        match nearest {
+            Some((_, d2)) if (d2 as f64).sqrt() <= delta / 2.0 => {
+                let (set, _) = nearest.unwrap_or((0, 0.0));
+                self.add_member(set, q);
+            }
+            Some((_, d2)) if (d2 as f64).sqrt() <= delta || self.len() >= self.cap_targets => {
+                self.stats.outside_sets += 1;
+            }
+            _ => {
+                let set = self.add_target(q, s);
+                self.add_member(set, q);
+            }
+        }
+    }
+
+    fn calibrate(&mut self) {
+        let contacts = std::mem::take(&mut self.calibration);
+        let sel = farthest_point_selection(&contacts, self.cap_targets, Delta::Auto);
+        let delta = smallest_pairwise_distance(&contacts, &sel.chosen);
+        self.delta = Some(delta);
+        self.stats.calibration_contacts = contacts.len() as u64;
+        for &c in &sel.chosen {
+            self.add_target(contacts.motor[c], contacts.sensation_of(c));
+        }
+        // Replay the calibration contacts as members, in arrival order.
+        let half = (delta / 2.0) as f32;
+        for i in 0..contacts.len() {
+            if sel.nearest_distance[i] <= half {
+                self.add_member(sel.nearest[i] as usize, contacts.motor[i]);
+            } else {
+                self.stats.outside_sets += 1;
+            }
+        }
+    }
+
+    fn add_target(&mut self, q: [f32; JOINTS], s: &[f32]) -> usize {
+        let id = self.target_motor.len();
+        self.targets.extend_from_slice(s);
+        self.target_motor.push(q);
+        self.index.add(s, id as u64);
+        self.sets.push(OnlineSet::default());
+        // Grow rho's storage to the cap at once (N_max², about 4 MB for N = 1000).
+        if self.rho.n == 0 {
+            let n = self.cap_targets;
+            self.rho = SquareMatrix::filled(n, f32::INFINITY);
+            self.closest = vec![u32::MAX; n * n];
+        }
+        if self.record_events {
+            self.events.push(MapEvent::NewTarget { set: id as u32, sensation: s.to_vec(), delta: self.delta.unwrap_or(f64::NAN) });
+        }
+        id
+    }
+
+    fn add_member(&mut self, set: usize, q: [f32; JOINTS]) {
+        self.sets[set].seen += 1;
+        let len = self.sets[set].members.len();
+        let slot = match self.member_cap {
+            Some(cap) if len >= cap => match self.cap_policy {
+                CapPolicy::KeepFirst => None,
+                CapPolicy::Reservoir => {
+                    self.draws += 1;
+                    let r = splitmix(self.seed, self.draws) % self.sets[set].seen;
+                    (r < cap as u64).then_some(r as usize)
+                }
+            },
+            _ => Some(len),
+        };
+        let Some(slot) = slot else {
+            self.stats.dropped_by_cap += 1;
+            return;
+        };
+        let c = chordal(&q);
+        let replaced = slot < len;
+        if replaced {
+            self.sets[set].members[slot] = q;
+            self.sets[set].chordal[slot] = c;
+            self.stats.replaced_by_cap += 1;
+            self.recompute_pairs_of(set, slot);
+        } else {
+            self.sets[set].members.push(q);
+            self.sets[set].chordal.push(c);
+        }
+        self.stats.members += 1;
+        if self.record_events {
+            self.events.push(MapEvent::NewMember { set: set as u32, motor: q, replaced: replaced.then_some(slot as u32) });
+        }
+        // The new member can only lower rho(set, j).
+        let n = self.rho.n;
+        for j in 0..self.sets.len() {
+            if j == set || self.sets[j].chordal.is_empty() {
+                continue;
+            }
+            let (best, at) = nearest_in(&c, &self.sets[j].chordal);
+            let d = best.sqrt();
+            if d < self.rho.get(set, j) {
+                self.rho.set_sym(set, j, d);
+                self.closest[set * n + j] = slot as u32;
+                self.closest[j * n + set] = at as u32;
+                self.stats.rho_updates += 1;
+                if self.record_events {
+                    self.events.push(MapEvent::Rho { i: set as u32, j: j as u32, value: d });
+                }
+            }
+        }
+    }
+
+    /// Member `slot` of `set` was replaced: recompute exactly the entries whose closest pair used it.
+    fn recompute_pairs_of(&mut self, set: usize, slot: usize) {
+        let n = self.rho.n;
+        for j in 0..self.sets.len() {
+            if j == set || self.closest[set * n + j] != slot as u32 {
+                continue;
+            }
+            let mut best = (f32::INFINITY, u32::MAX, u32::MAX);
+            for (a, ca) in self.sets[set].chordal.iter().enumerate() {
+                let (d2, b) = nearest_in(ca, &self.sets[j].chordal);
+                if d2 < best.0 {
+                    best = (d2, a as u32, b as u32);
+                }
+            }
+            let value = best.0.sqrt();
+            self.rho.set_sym(set, j, value);
+            self.closest[set * n + j] = best.1;
+            self.closest[j * n + set] = best.2;
+            if self.record_events {
+                self.events.push(MapEvent::Rho { i: set as u32, j: j as u32, value });
+            }
+        }
+    }
+
+    /// rho over the current sets (N × N).
+    pub fn rho(&self) -> SquareMatrix {
+        let n = self.len();
+        let mut out = SquareMatrix::filled(n, f32::INFINITY);
+        for i in 0..n {
+            out.values[i * n..(i + 1) * n].copy_from_slice(&self.rho.values[i * self.rho.n..i * self.rho.n + n]);
+        }
+        out
+    }
+
+    /// The current map in the batch layout.
+    pub fn to_kernel_map(&self) -> KernelMap {
+        let sets: Vec<Vec<[f32; JOINTS]>> = self.sets.iter().map(|s| s.members.clone()).collect();
+        KernelMap::from_sets(self.fields, self.delta.unwrap_or(f64::NAN), self.targets.clone(), self.target_motor.clone(), &sets)
+    }
+
+    // -----------------------------------------------------------------------------------------
+    // Snapshots.
+    // -----------------------------------------------------------------------------------------
+
+    /// Writes the whole state to `path` atomically (temporary file, fsync, rename).
+    pub fn save(&self, path: &Path) -> Result<(), MapError> {
+        let io = |source| MapError::Io { path: path.to_path_buf(), source };
+        let mut w = Vec::with_capacity(1 << 20);
+        w.extend_from_slice(SNAPSHOT_MAGIC);
+        put_u32(&mut w, SNAPSHOT_VERSION);
+        put_u64(&mut w, self.fingerprint);
+        put_u64(&mut w, self.fields as u64);
+        put_f64(&mut w, self.delta.unwrap_or(f64::NAN));
+        put_u64(&mut w, self.next_sequence);
+        put_u64(&mut w, self.draws);
+        let s = &self.stats;
+        for v in [s.batches, s.contacts, s.missing_batches, s.duplicate_batches, s.members, s.outside_sets, s.dropped_by_cap, s.replaced_by_cap, s.rho_updates, s.calibration_contacts] {
+            put_u64(&mut w, v);
+        }
+        // Calibration buffer (δ = "auto" not yet fixed).
+        put_u64(&mut w, self.calibration.len() as u64);
+        for i in 0..self.calibration.len() {
+            put_f32s(&mut w, &self.calibration.motor[i]);
+            put_f32s(&mut w, self.calibration.sensation_of(i));
+            put_u64(&mut w, self.calibration.sample_index[i]);
+        }
+        put_u64(&mut w, self.len() as u64);
+        for i in 0..self.len() {
+            put_f32s(&mut w, &self.targets[i * self.fields..(i + 1) * self.fields]);
+            put_f32s(&mut w, &self.target_motor[i]);
+            let set = &self.sets[i];
+            put_u64(&mut w, set.seen);
+            put_u64(&mut w, set.members.len() as u64);
+            for m in &set.members {
+                put_f32s(&mut w, m);
+            }
+        }
+        // rho and the closest pairs over the current sets.
+        let n = self.len();
+        for i in 0..n {
+            put_f32s(&mut w, &self.rho.values[i * self.rho.n..i * self.rho.n + n]);
+            for j in 0..n {
+                put_u32(&mut w, self.closest[i * self.rho.n + j]);
+            }
+        }
+        let tmp = path.with_extension("snapshot.tmp");
+        {
+            let mut f = std::fs::File::create(&tmp).map_err(io)?;
+            f.write_all(&w).map_err(io)?;
+            f.sync_all().map_err(io)?;
+        }
+        std::fs::rename(&tmp, path).map_err(io)?;
+        if let Some(dir) = path.parent() {
+            if let Ok(d) = std::fs::File::open(dir) {
+                let _ = d.sync_all();
+            }
+        }
+        Ok(())
+    }
+
+    /// Restores a mapper saved by [`OnlineMapper::save`] for the same scenario.
+    pub fn load(path: &Path, config: &Config) -> Result<OnlineMapper, MapError> {
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)
+            .and_then(|mut f| f.read_to_end(&mut bytes))
+            .map_err(|source| MapError::Io { path: path.to_path_buf(), source })?;
+        let corrupt = || MapError::Corrupt { path: path.to_path_buf() };
+        let mut r = Reader { bytes: &bytes, at: 0 };
+        if r.take(8) != Some(SNAPSHOT_MAGIC.as_slice()) {
+            return Err(MapError::NotASnapshot { path: path.to_path_buf() });
+        }
+        let version = r.u32().ok_or_else(corrupt)?;
+        if version != SNAPSHOT_VERSION {
+            return Err(MapError::SnapshotVersion { path: path.to_path_buf(), found: version, expected: SNAPSHOT_VERSION });
+        }
+        let fingerprint = r.u64().ok_or_else(corrupt)?;
+        if fingerprint != config.fingerprint() {
+            return Err(MapError::ScenarioMismatch { path: path.to_path_buf(), found: fingerprint, expected: config.fingerprint() });
+        }
+        let mut m = OnlineMapper::new(config)?;
+        let fields = r.u64().ok_or_else(corrupt)? as usize;
+        if fields != m.fields {
+            return Err(corrupt());
+        }
+        let delta = r.f64().ok_or_else(corrupt)?;
+        m.delta = (!delta.is_nan()).then_some(delta);
+        m.next_sequence = r.u64().ok_or_else(corrupt)?;
+        m.draws = r.u64().ok_or_else(corrupt)?;
+        let mut counters = [0u64; 10];
+        for c in counters.iter_mut() {
+            *c = r.u64().ok_or_else(corrupt)?;
+        }
+        let [batches, contacts, missing_batches, duplicate_batches, members, outside_sets, dropped_by_cap, replaced_by_cap, rho_updates, calibration_contacts] = counters;
+        m.stats = OnlineStats { batches, contacts, missing_batches, duplicate_batches, members, outside_sets, dropped_by_cap, replaced_by_cap, rho_updates, calibration_contacts };
+        let calibration = r.u64().ok_or_else(corrupt)? as usize;
+        for _ in 0..calibration {
+            let q = r.motor().ok_or_else(corrupt)?;
+            let s = r.f32s(fields).ok_or_else(corrupt)?;
+            let index = r.u64().ok_or_else(corrupt)?;
+            m.calibration.push(q, &s, index);
+        }
+        let n = r.u64().ok_or_else(corrupt)? as usize;
+        if n > m.cap_targets {
+            return Err(corrupt());
+        }
+        let record = m.record_events;
+        m.record_events = false;
+        for _ in 0..n {
+            let s = r.f32s(fields).ok_or_else(corrupt)?;
+            let q = r.motor().ok_or_else(corrupt)?;
+            let id = m.add_target(q, &s);
+            let seen = r.u64().ok_or_else(corrupt)?;
+            let len = r.u64().ok_or_else(corrupt)? as usize;
+            let set = &mut m.sets[id];
+            set.seen = seen;
+            for _ in 0..len {
+                let q = r.motor().ok_or_else(corrupt)?;
+                set.members.push(q);
+                set.chordal.push(chordal(&q));
+            }
+        }
+        m.record_events = record;
+        let stride = m.rho.n;
+        for i in 0..n {
+            let row = r.f32s(n).ok_or_else(corrupt)?;
+            m.rho.values[i * stride..i * stride + n].copy_from_slice(&row);
+            for j in 0..n {
+                m.closest[i * stride + j] = r.u32().ok_or_else(corrupt)?;
+            }
+        }
+        if r.at != bytes.len() {
+            return Err(corrupt());
+        }
+        Ok(m)
+    }
+}
+
+/// (squared distance, index) of the member of `set` nearest to `p`.
+#[inline]
+fn nearest_in(p: &[f32; CHORDAL], set: &[[f32; CHORDAL]]) -> (f32, usize) {
+    let mut best = (f32::INFINITY, 0usize);
+    for (i, q) in set.iter().enumerate() {
+        let d = chordal_distance2(p, q);
+        if d < best.0 {
+            best = (d, i);
+        }
+    }
+    best
+}
+
+fn put_u32(w: &mut Vec<u8>, v: u32) {
+    w.extend_from_slice(&v.to_le_bytes());
+}
+fn put_u64(w: &mut Vec<u8>, v: u64) {
+    w.extend_from_slice(&v.to_le_bytes());
+}
+fn put_f64(w: &mut Vec<u8>, v: f64) {
+    w.extend_from_slice(&v.to_le_bytes());
+}
+fn put_f32s(w: &mut Vec<u8>, v: &[f32]) {
+    for x in v {
+        w.extend_from_slice(&x.to_le_bytes());
+    }
+}
+
+struct Reader<'a> {
+    bytes: &'a [u8],
+    at: usize,
+}
+
+impl Reader<'_> {
+    fn take(&mut self, n: usize) -> Option<&[u8]> {
+        let end = self.at.checked_add(n)?;
+        let out = self.bytes.get(self.at..end)?;
+        self.at = end;
+        Some(out)
+    }
+    fn u32(&mut self) -> Option<u32> {
+        self.take(4).and_then(|b| b.try_into().ok()).map(u32::from_le_bytes)
+    }
+    fn u64(&mut self) -> Option<u64> {
+        self.take(8).and_then(|b| b.try_into().ok()).map(u64::from_le_bytes)
+    }
+    fn f64(&mut self) -> Option<f64> {
+        self.take(8).and_then(|b| b.try_into().ok()).map(f64::from_le_bytes)
+    }
+    fn f32s(&mut self, n: usize) -> Option<Vec<f32>> {
+        let b = self.take(n.checked_mul(4)?)?;
+        Some(b.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+    }
+    fn motor(&mut self) -> Option<[f32; JOINTS]> {
+        let v = self.f32s(JOINTS)?;
+        Some(std::array::from_fn(|p| v[p]))
+    }
+}
+
+/// Sets and their targets are the same, and every set holds the same members (in any order).
+pub fn same_map(a: &KernelMap, b: &KernelMap) -> bool {
+    if a.len() != b.len() || a.targets != b.targets {
+        return false;
+    }
+    (0..a.len()).all(|i| {
+        let mut x = a.set(i).to_vec();
+        let mut y = b.set(i).to_vec();
+        let key = |m: &[f32; JOINTS]| m.map(f32::to_bits);
+        x.sort_by_key(key);
+        y.sort_by_key(key);
+        x == y
+    })
+}
+
+/// Checks every invariant of an online map, for tests: targets pairwise ≥ δ, members within δ/2
+/// of their target (by the contacts that produced them), rho equal to brute force.
+pub fn nearest_target_distance(map: &KernelMap, s: &[f32]) -> Option<(usize, f32)> {
+    (0..map.len()).map(|i| (i, sensation_distance2(map.target(i), s).sqrt())).min_by(|a, b| a.1.total_cmp(&b.1))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::body::Body;
+    use std::sync::atomic::AtomicU64;
+
+    fn scenario(sets: &[&str]) -> Config {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        Config::from_toml_str("", Path::new("test.toml"), &sets).unwrap()
+    }
+
+    fn contacts(config: &Config) -> Contacts {
+        crate::explore::explore(&Body::new(config), config.seed, &config.explore, 2, &AtomicU64::new(0))
+    }
+
+    #[test]
+    fn online_rho_equals_batch_rho_of_the_same_members() {
+        for sets in [
+            vec!["explore.walks=4", "explore.steps=50000", "map.targets=120", "map.calibration_contacts=400"],
+            vec!["explore.walks=4", "explore.steps=50000", "map.targets=150", "map.delta=0.15"],
+            vec!["explore.walks=4", "explore.steps=50000", "map.targets=100", "map.calibration_contacts=300", "map.member_cap=5"],
+            vec!["explore.walks=4", "explore.steps=50000", "map.targets=100", "map.calibration_contacts=300", "map.member_cap=5", "map.cap_policy=\"keep-first\""],
+        ] {
+            let config = scenario(&sets);
+            let c = contacts(&config);
+            let mut m = OnlineMapper::new(&config).unwrap();
+            m.ingest_contacts(&c, 97).unwrap();
+            let map = m.to_kernel_map();
+            assert!(map.len() > 20, "{sets:?}: {} sets", map.len());
+            let brute = crate::metric::rho_brute_force(&map);
+            let online = m.rho();
+            for i in 0..map.len() {
+                for j in 0..map.len() {
+                    assert!((online.get(i, j) - brute.get(i, j)).abs() < 1e-5 || online.get(i, j) == brute.get(i, j), "{sets:?} rho({i},{j})");
+                }
+            }
+            // Targets ≥ δ apart; with a cap, no set is larger than it.
+            for i in 0..map.len() {
+                for j in i + 1..map.len() {
+                    assert!(sensation_distance2(map.target(i), map.target(j)).sqrt() as f64 >= map.delta - 1e-6);
+                }
+                if let Some(cap) = config.map.member_cap {
+                    assert!(map.set_size(i) <= cap);
+                }
+            }
+            // Every kept member came from a contact within δ/2 of its set's target.
+            for i in 0..map.len() {
+                for q in map.set(i) {
+                    let k = c.motor.iter().position(|x| x == q).unwrap();
+                    let d = sensation_distance2(map.target(i), c.sensation_of(k)).sqrt() as f64;
+                    assert!(d <= map.delta / 2.0 + 1e-6);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn auto_delta_matches_the_batch_rule_on_the_calibration_contacts() {
+        let config = scenario(&["explore.walks=4", "explore.steps=50000", "map.targets=100", "map.calibration_contacts=500"]);
+        let c = contacts(&config);
+        let mut m = OnlineMapper::new(&config).unwrap();
+        m.ingest_contacts(&c, 64).unwrap();
+        let batch = crate::map::build_kernel_sets(&c.prefix(500), 100, Delta::Auto);
+        assert_eq!(m.delta(), Some(batch.delta));
+        assert_eq!(m.to_kernel_map().targets, batch.targets);
+        assert_eq!(m.stats().calibration_contacts, 500);
+    }
+
+    #[test]
+    fn sequence_gaps_and_duplicates_are_counted() {
+        let config = scenario(&["map.delta=0.2", "map.targets=10"]);
+        let mut m = OnlineMapper::new(&config).unwrap();
+        let q = [[0.1f32; JOINTS]];
+        let s = vec![0.5f32; 20];
+        assert!(m.ingest_batch(0, &q, &s).unwrap());
+        assert!(m.ingest_batch(3, &q, &s).unwrap());
+        assert!(!m.ingest_batch(2, &q, &s).unwrap());
+        assert!(!m.ingest_batch(3, &q, &s).unwrap());
+        let st = m.stats();
+        assert_eq!((st.batches, st.missing_batches, st.duplicate_batches), (2, 2, 2));
+        assert!(matches!(m.ingest_batch(4, &q, &s[..5]), Err(MapError::WrongWidth { .. })));
+    }
+
+    #[test]
+    fn snapshot_restart_gives_the_uninterrupted_map() {
+        for sets in [
+            vec!["explore.walks=4", "explore.steps=40000", "map.targets=80", "map.calibration_contacts=300", "map.member_cap=6"],
+            vec!["explore.walks=4", "explore.steps=40000", "map.targets=80", "map.calibration_contacts=100000"],
+        ] {
+            let config = scenario(&sets);
+            let c = contacts(&config);
+            let half = c.len() / 2;
+            let mut whole = OnlineMapper::new(&config).unwrap();
+            whole.ingest_contacts(&c, 50).unwrap();
+
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("map.snapshot");
+            let mut first = OnlineMapper::new(&config).unwrap();
+            first.ingest_contacts(&c.prefix(half), 50).unwrap();
+            first.save(&path).unwrap();
+            drop(first);
+            let mut resumed = OnlineMapper::load(&path, &config).unwrap();
+            let rest = Contacts {
+                fields: c.fields,
+                motor: c.motor[half..].to_vec(),
+                sensation: c.sensation[half * c.fields..].to_vec(),
+                sample_index: c.sample_index[half..].to_vec(),
+            };
+            resumed.ingest_contacts(&rest, 50).unwrap();
+            resumed.finish_calibration();
+            whole.finish_calibration();
+            assert!(resumed.len() > 10);
+            // Batch boundaries differ, so compare the maps and rho, not the batch counters.
+            assert_eq!(resumed.to_kernel_map(), whole.to_kernel_map(), "{sets:?}");
+            assert_eq!(resumed.rho(), whole.rho());
+            let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+            resumed.save(&a).unwrap();
+            whole.save(&b).unwrap();
+            assert_eq!(resumed.stats().members, whole.stats().members);
+        }
+    }
+
+    #[test]
+    fn snapshots_of_another_scenario_or_version_are_refused() {
+        let config = scenario(&["map.delta=0.2", "map.targets=10"]);
+        let m = OnlineMapper::new(&config).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("map.snapshot");
+        m.save(&path).unwrap();
+        let other = scenario(&["map.delta=0.2", "map.targets=10", "seed=9"]);
+        let err = OnlineMapper::load(&path, &other).err().unwrap();
+        assert!(matches!(err, MapError::ScenarioMismatch { .. }), "{err}");
+        assert!(err.to_string().contains(&format!("{:016x}", other.fingerprint())));
+        let mut bytes = std::fs::read(&path).unwrap();
+        bytes[8] = 99;
+        std::fs::write(&path, &bytes).unwrap();
+        assert!(matches!(OnlineMapper::load(&path, &config), Err(MapError::SnapshotVersion { found: 99, .. })));
+        std::fs::write(&path, b"hello").unwrap();
+        assert!(matches!(OnlineMapper::load(&path, &config), Err(MapError::NotASnapshot { .. })));
+        m.save(&path).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() - 3]).unwrap();
+        assert!(OnlineMapper::load(&path, &config).is_err());
+    }
+
+    #[test]
+    fn change_feed_rebuilds_the_map() {
+        let config = scenario(&["explore.walks=2", "explore.steps=40000", "map.targets=60", "map.calibration_contacts=200"]);
+        let c = contacts(&config);
+        let mut m = OnlineMapper::new(&config).unwrap();
+        let mut targets: Vec<Vec<f32>> = Vec::new();
+        let mut members: Vec<Vec<[f32; JOINTS]>> = Vec::new();
+        let mut rho = std::collections::HashMap::new();
+        for (seq, chunk) in (0..c.len()).collect::<Vec<_>>().chunks(40).enumerate() {
+            let (a, b) = (chunk[0], chunk[chunk.len() - 1] + 1);
+            m.ingest_batch(seq as u64, &c.motor[a..b], &c.sensation[a * c.fields..b * c.fields]).unwrap();
+            for e in m.drain_events() {
+                match e {
+                    MapEvent::NewTarget { sensation, .. } => {
+                        targets.push(sensation);
+                        members.push(Vec::new());
+                    }
+                    MapEvent::NewMember { set, motor, replaced } => match replaced {
+                        Some(slot) => members[set as usize][slot as usize] = motor,
+                        None => members[set as usize].push(motor),
+                    },
+                    MapEvent::Rho { i, j, value } => {
+                        rho.insert((i.min(j), i.max(j)), value);
+                    }
+                }
+            }
+        }
+        let map = m.to_kernel_map();
+        assert_eq!(targets.concat(), map.targets);
+        for i in 0..map.len() {
+            assert_eq!(members[i], map.set(i));
+        }
+        let r = m.rho();
+        for ((i, j), v) in rho {
+            assert_eq!(r.get(i as usize, j as usize), v);
+        }
+    }
 }
