@@ -182,7 +182,7 @@ impl Default for RawMap {
             calibration_contacts: 20_000,
             member_cap: 0,
             cap_policy: "reservoir".into(),
-            rho_members: 0,
+            rho_members: 64,
         }
     }
 }

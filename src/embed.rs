@@ -1236,6 +1236,39 @@ const TWONN_DISCARD: f64 = 0.1;
 /// empirical F(μ_(i)) = i / N over all N usable points (unlike the plain MLE N'/Σ ln μ this is not
 /// biased by the discarding). Returns 0 when it is undefined: n < 3, fewer than 2 usable points,
 /// or every kept μ equal to 1.
+/// Correlation dimension (Grassberger & Procaccia) from a distance matrix: the slope of
+/// log C(r) against log r, C(r) the fraction of pairs closer than r, between the radii at which
+/// C = `low` and C = `high` (e.g. 1% and 10%). Unlike TwoNN it does not assume locally
+/// Poisson-distributed points, so it suits farthest-point targets, which are evenly spaced (TwoNN
+/// sees r2/r1 ≈ 1 there and overestimates the dimension). 0 when undefined.
+pub fn correlation_dimension(dist: &[f64], n: usize, low: f64, high: f64) -> f64 {
+    if n < 3 || dist.len() != n * n || !(0.0 < low && low < high && high < 1.0) {
+        return 0.0;
+    }
+    let mut pairs: Vec<f64> = Vec::with_capacity(n * (n - 1) / 2);
+    for i in 0..n {
+        for j in i + 1..n {
+            let d = dist[i * n + j];
+            if d.is_finite() && d >= 0.0 {
+                pairs.push(d);
+            }
+        }
+    }
+    if pairs.len() < 10 {
+        return 0.0;
+    }
+    let at = |q: f64, pairs: &mut Vec<f64>| {
+        let k = ((pairs.len() as f64 * q) as usize).min(pairs.len() - 1);
+        *pairs.select_nth_unstable_by(k, |a, b| a.total_cmp(b)).1
+    };
+    let r_low = at(low, &mut pairs);
+    let r_high = at(high, &mut pairs);
+    if !(r_low > 0.0 && r_high > r_low) {
+        return 0.0;
+    }
+    (high / low).ln() / (r_high / r_low).ln()
+}
+
 pub fn twonn_dimension(dist: &[f64], n: usize) -> f64 {
     if n < 3 || dist.len() != n * n {
         return 0.0;
@@ -2099,5 +2132,19 @@ mod tests {
         let (tw, co) = (trustworthiness(&d, &e, n, 10), continuity(&d, &e, n, 10));
         let t_tc = t.elapsed();
         println!("n = {n}: MDS 3-D {t_mds:?}, CCA 40 epochs 3-D {t_cca:?}, T+C k=10 {t_tc:?} (T {tw:.4} C {co:.4})");
+    }
+
+    #[test]
+    fn correlation_dimension_of_planes_and_cubes_even_when_evenly_spaced() {
+        // A regular grid (where TwoNN fails) and random points, in 2-D and 3-D.
+        let grid2: Vec<f64> = (0..900).flat_map(|i| [(i % 30) as f64, (i / 30) as f64, 0.0]).collect();
+        let d = distance_matrix(&grid2, 900, 3);
+        let c2 = correlation_dimension(&d, 900, 0.01, 0.1);
+        assert!((c2 - 2.0).abs() < 0.3, "{c2}");
+        let grid3: Vec<f64> = (0..1000).flat_map(|i| [(i % 10) as f64, ((i / 10) % 10) as f64, (i / 100) as f64]).collect();
+        let d = distance_matrix(&grid3, 1000, 3);
+        let c3 = correlation_dimension(&d, 1000, 0.01, 0.1);
+        assert!((c3 - 3.0).abs() < 0.5, "{c3}");
+        assert_eq!(correlation_dimension(&[0.0; 4], 2, 0.01, 0.1), 0.0);
     }
 }

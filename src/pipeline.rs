@@ -196,8 +196,8 @@ pub fn evaluate(config: &Config, body: &Body, map: &KernelMap, metric: &Metric, 
         mds: q_mds.clone(),
         cca: q_cca.clone(),
     };
-    let intrinsic_dimension = embed::twonn_dimension(&rho_tilde, n);
-    let intrinsic_dimension_truth = embed::twonn_dimension(&truth_distances, n);
+    let intrinsic_dimension = embed::correlation_dimension(&rho_tilde, n, 0.01, 0.1);
+    let intrinsic_dimension_truth = embed::correlation_dimension(&truth_distances, n, 0.01, 0.1);
     timer_out.insert("evaluate".into(), t.elapsed().as_secs_f64());
     Evaluation { metrics, aligned, truth: matched_truth, intrinsic_dimension, intrinsic_dimension_truth }
 }
@@ -281,13 +281,13 @@ pub struct GrowthPoint {
     pub continuity: f64,
 }
 
-/// The sample counts at which growth is recorded: 10^5, 10^5.5, ... and the total.
+/// The sample counts at which growth is recorded: 10^5, 10^6, ... and the total.
 pub fn growth_milestones(total: u64) -> Vec<u64> {
     let mut out = Vec::new();
-    let mut m = 1e5f64;
-    while (m as u64) < total {
-        out.push(m as u64);
-        m *= 10f64.sqrt();
+    let mut m = 100_000u64;
+    while m < total {
+        out.push(m);
+        m = m.saturating_mul(10);
     }
     out.push(total);
     out
@@ -309,6 +309,9 @@ pub fn growth_point(config: &Config, body: &Body, map: &KernelMap, rho: &metric:
     };
     GrowthPoint { samples, contacts, kernel_sets: n, members: map.members.len(), rho_edges, trustworthiness: trust, continuity: cont }
 }
+
+/// Members per set entering rho at the intermediate growth points of a batch run.
+pub const GROWTH_RHO_MEMBERS: usize = 16;
 
 /// The map built by the chosen mapper, how δ was fixed, and the growth record.
 pub struct BuiltMap {
@@ -333,7 +336,8 @@ pub fn build_map(config: &Config, body: &Body, contacts: &Contacts, mapper: Mapp
                 }
                 let prefix = contacts.prefix(c);
                 let map = map::build_kernel_sets(&prefix, config.map.targets, config.map.delta);
-                let rho = metric::compute(&map, config.map.rho_members, threads).rho;
+                // A growth point is a picture of the trend: rho over at most 16 members per set.
+                let rho = metric::compute(&map, Some(GROWTH_RHO_MEMBERS), threads).rho;
                 growth.push(growth_point(config, body, &map, &rho, m, c, threads));
             }
             let map = map::build_kernel_sets(contacts, config.map.targets, config.map.delta);

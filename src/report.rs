@@ -98,9 +98,10 @@ pub struct Metrics {
     pub rho_members: usize,
     pub kernel_size: SizeSummary,
     pub embedding: EmbeddingMetrics,
-    /// TwoNN on rho~ (the agent's own metric).
+    /// Correlation dimension of rho~ (the agent's own metric) between the 1% and 10% quantiles
+    /// of its pair distances.
     pub intrinsic_dimension: f64,
-    /// TwoNN on the true contact positions of the targets, for comparison.
+    /// The same on the true contact positions of the targets, for comparison.
     pub intrinsic_dimension_truth: f64,
     pub timings_s: BTreeMap<String, f64>,
     pub samples_per_second: f64,

@@ -1,0 +1,159 @@
+//! Integration tests of `sm-batch` as a process: the run folder it writes, and its answer to bad
+//! configuration and bad usage.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn sm_batch(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sm-batch")).args(args).output().expect("sm-batch runs")
+}
+
+fn repo(path: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(path).to_string_lossy().into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A scenario small enough for a test: ~1400 contacts, 150 kernel sets.
+const SMALL: &[&str] = &["--set", "explore.walks=4", "--set", "explore.steps=50000", "--set", "map.targets=150", "--quiet"];
+
+fn run_small(extra: &[&str]) -> (tempfile::TempDir, PathBuf, serde_json::Value) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let config = repo("config/sphere-one-finger.toml");
+    let mut args = vec!["--config", &config, "--out", out.to_str().unwrap()];
+    args.extend_from_slice(SMALL);
+    args.extend_from_slice(extra);
+    let o = sm_batch(&args);
+    assert!(o.status.success(), "sm-batch failed: {}", stderr(&o));
+    let metrics: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    (dir, out, metrics)
+}
+
+fn csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap().split(',').map(String::from).collect();
+    (header, lines.map(|l| l.split(',').map(String::from).collect()).collect())
+}
+
+fn assert_png(path: &Path) {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert!(bytes.len() > 10_000 && bytes.starts_with(b"\x89PNG"), "{} is not a real PNG", path.display());
+}
+
+#[test]
+fn batch_run_writes_the_whole_folder() {
+    let (_dir, out, m) = run_small(&[]);
+    for key in ["samples", "contacts", "kernel_sets", "delta", "kernel_size", "embedding", "intrinsic_dimension", "timings_s", "plan"] {
+        assert!(m.get(key).is_some(), "metrics.json lacks {key}");
+    }
+    assert_eq!(m["samples"], 200_000);
+    let sets = m["kernel_sets"].as_u64().unwrap() as usize;
+    assert_eq!(sets, 150);
+    assert!(m["delta"].as_f64().unwrap() > 0.0);
+    for key in ["dim", "trustworthiness", "continuity", "residual_rms_over_size"] {
+        assert!(m["embedding"].get(key).is_some(), "embedding lacks {key}");
+    }
+    // A coarse map of a sphere is still a sphere.
+    assert!(m["embedding"]["trustworthiness"].as_f64().unwrap() > 0.85, "{}", m["embedding"]);
+    for key in ["steps", "kernel_path_length", "contact_fraction", "max_step_mm", "final_sensation_distance", "reached"] {
+        assert!(m["plan"].get(key).is_some(), "plan lacks {key}");
+    }
+    let (header, rows) = csv(&out.join("kernel_sets.csv"));
+    let expected: Vec<String> = ["id", "size"]
+        .into_iter()
+        .map(String::from)
+        .chain((1..=20).map(|i| format!("s{i}")))
+        .chain(["x", "y", "z", "e1", "e2", "e3"].map(String::from))
+        .collect();
+    assert_eq!(header, expected);
+    assert_eq!(rows.len(), sets);
+    // The true positions lie on the skin of the sphere (centre (30, 50, 100), radius 50, skin 3).
+    for r in &rows {
+        let p: Vec<f64> = r[22..25].iter().map(|v| v.parse().unwrap()).collect();
+        let d = ((p[0] - 30.0).powi(2) + (p[1] - 50.0).powi(2) + (p[2] - 100.0).powi(2)).sqrt();
+        assert!((47.0..=50.0).contains(&d), "target at {d} mm from the centre");
+    }
+    let (header, rows) = csv(&out.join("plan.csv"));
+    assert_eq!(&header[..9], &["step", "kernel", "q1", "q2", "q3", "q4", "q5", "q6", "contact"]);
+    assert_eq!(rows.len() as u64, m["plan"]["steps"].as_u64().unwrap());
+    let (header, rows) = csv(&out.join("growth.csv"));
+    assert_eq!(header[0], "samples");
+    assert_eq!(rows.last().unwrap()[0], "200000");
+    for png in ["representation.png", "plan.png", "growth.png"] {
+        assert_png(&out.join(png));
+    }
+    let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    assert!(config.contains("steps = 50000") && config.contains("targets = 150") && config.contains("rho_members"));
+}
+
+#[test]
+fn online_mapper_runs_and_reports_its_counters() {
+    let (_dir, _out, m) = run_small(&["--mapper", "online", "--set", "map.calibration_contacts=500"]);
+    assert_eq!(m["mapper"], "online");
+    assert_eq!(m["online"]["calibration_contacts"], 500);
+    assert_eq!(m["online"]["missing_batches"], 0);
+    // 1400 contacts make a coarse map; it is still far from random (0.5).
+    assert!(m["embedding"]["trustworthiness"].as_f64().unwrap() > 0.7, "{}", m["embedding"]);
+}
+
+#[test]
+fn same_seed_same_map_whatever_the_threads() {
+    let (_a, out_a, _) = run_small(&["--threads", "1"]);
+    let (_b, out_b, _) = run_small(&["--threads", "2"]);
+    let read = |p: &Path| std::fs::read_to_string(p.join("kernel_sets.csv")).unwrap();
+    assert_eq!(read(&out_a), read(&out_b));
+}
+
+/// (file contents, --set arguments, what the message must name)
+fn check_refused(toml: &str, sets: &[&str], expected: &[&str]) {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("broken.toml");
+    std::fs::write(&file, toml).unwrap();
+    let out = dir.path().join("run");
+    let mut args = vec!["--config", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"];
+    for s in sets {
+        args.push("--set");
+        args.push(s);
+    }
+    let o = sm_batch(&args);
+    assert_eq!(o.status.code(), Some(2), "{toml:?} {sets:?}: {}", stderr(&o));
+    let message = stderr(&o);
+    for e in expected {
+        assert!(message.contains(e), "message {message:?} should name {e:?}");
+    }
+    assert!(!message.contains("panicked"), "{message}");
+    assert!(!out.exists(), "nothing is written for a bad configuration");
+}
+
+#[test]
+fn bad_configurations_are_refused_with_the_key_and_the_file() {
+    check_refused("[body]\nradius = 3.0\n", &[], &["broken.toml", "radius"]);
+    check_refused("[bodyy]\n", &[], &["broken.toml", "bodyy"]);
+    check_refused("[body]\ngain = \"strong\"\n", &[], &["broken.toml", "body.gain"]);
+    check_refused("[body]\nskin = -1.0\n", &[], &["broken.toml", "body.skin"]);
+    check_refused("[end_effector]\nfingertips = 3\n", &[], &["broken.toml", "end_effector.fingertips"]);
+    check_refused("[map]\ndelta = \"whatever\"\n", &[], &["broken.toml", "map.delta"]);
+    check_refused("[map]\ntargets = -5\n", &[], &["broken.toml", "map.targets"]);
+    check_refused("[body]\nfields = [[1.0, 2.0]]\n", &[], &["broken.toml", "body.fields[0]"]);
+    check_refused("[explore]\nsteps = 10\nsteps = 20\n", &[], &["broken.toml", "line 3"]);
+    check_refused("[explore\n", &[], &["broken.toml", "line 1"]);
+    check_refused("", &["explore.stepz=5"], &["broken.toml", "stepz"]);
+    check_refused("", &["plan.variant=\"magic\""], &["broken.toml", "plan.variant"]);
+    check_refused("", &["explore.steps"], &["explore.steps", "KEY=VALUE"]);
+}
+
+#[test]
+fn bad_usage_exits_2() {
+    let o = sm_batch(&["--config", "x.toml"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--out"));
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nope.toml");
+    let o = sm_batch(&["--config", missing.to_str().unwrap(), "--out", dir.path().join("r").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("nope.toml"));
+}
