@@ -1,45 +1,153 @@
-//! Bench binary (in progress).
+//! Throughput and memory of the pipeline's stages, printed as a table (a bench binary:
+//! `cargo bench --bench pipeline`, add `-- full` for the paper's 10^8 samples and N = 10 000).
+//!
+//! Numbers go to stdout as Markdown; nothing here asserts a time.
+
 use std::sync::atomic::AtomicU64;
-use sensorimotor::{body::Body, config::Config, explore, map, metric};
-fn main() {
-    let mut c = Config::default();
-    let steps: u64 = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(100_000);
-    c.explore.walks = 100; c.explore.steps = steps;
-    let body = Body::new(&c);
-    let t = std::time::Instant::now();
-    let contacts = explore::explore(&body, 1, &c.explore, 2, &AtomicU64::new(0));
-    println!("explore {:.2}s contacts {}", t.elapsed().as_secs_f64(), contacts.len());
-    let t = std::time::Instant::now();
-    let m = map::build_kernel_sets(&contacts, 1000, c.map.delta);
-    let sizes: Vec<usize> = (0..m.len()).map(|i| m.set_size(i)).collect();
-    let mut s2 = sizes.clone(); s2.sort();
-    println!("map {:.2}s N {} delta {:.4} members {} size min {} med {} max {}", t.elapsed().as_secs_f64(), m.len(), m.delta, m.members.len(), s2[0], s2[s2.len()/2], s2[s2.len()-1]);
-    if steps > 200_000 {
-        let t = std::time::Instant::now();
-        let met = metric::compute(&m, None, 2);
-        println!("compute {:.3}s used {}", t.elapsed().as_secs_f64(), met.members_used);
-        return;
-    }
-    let t = std::time::Instant::now();
-    let rho = metric::rho_brute_force(&m);
-    println!("rho brute {:.2}s", t.elapsed().as_secs_f64());
-    let t = std::time::Instant::now();
-    let d = metric::floyd_warshall(&rho);
-    println!("fw {:.2}s", t.elapsed().as_secs_f64());
-    // how often is the direct edge the shortest path?
-    let n = rho.n; let mut direct = 0; let mut total = 0; let mut maxd = 0f32; let mut maxr = 0f32;
-    let mut hist = [0usize; 10];
-    for i in 0..n { for j in i+1..n { total += 1; if rho.get(i,j) <= d.get(i,j) * 1.000001 { direct += 1; hist[((d.get(i,j)/0.1) as usize).min(9)] += 1; } maxd = maxd.max(d.get(i,j)); maxr = maxr.max(rho.get(i,j)); } }
-    println!("direct-is-shortest {direct}/{total}; max rho~ {maxd:.3} max rho {maxr:.3}; hist of rho~ for direct pairs by 0.1: {hist:?}");
-    let t = std::time::Instant::now();
-    let met = metric::compute(&m, None, 2);
-    let ex = met.members_used;
-    let mut maxerr = 0f32; for i in 0..n { for j in 0..n { maxerr = maxerr.max((met.rho_tilde.get(i,j) - d.get(i,j)).abs()); assert!((met.rho.get(i,j)-rho.get(i,j)).abs() < 1e-5); } }
-    println!("compute {:.3}s used {} of {}, max |rho~ - fw| {maxerr:e}", t.elapsed().as_secs_f64(), ex, n*n);
-    let t = std::time::Instant::now();
-    let sp = metric::shortest_paths(&rho, 2);
-    println!("shortest_paths {:.3}s", t.elapsed().as_secs_f64()); let _ = sp;
-    let mut rs: Vec<f32> = (0..n).flat_map(|i| (i+1..n).map(move |j| (i,j))).map(|(i,j)| rho.get(i,j)).collect(); rs.sort_by(|a,b| a.total_cmp(b));
-    println!("rho quantiles 1% {:.3} 10% {:.3} 50% {:.3} 90% {:.3}", rs[rs.len()/100], rs[rs.len()/10], rs[rs.len()/2], rs[rs.len()*9/10]);
+use std::time::Instant;
+
+use sensorimotor::body::Body;
+use sensorimotor::config::Config;
+use sensorimotor::map::online::OnlineMapper;
+use sensorimotor::metric::{self, SquareMatrix};
+use sensorimotor::pipeline::{self, Mapper, Progress, RunOptions};
+use sensorimotor::{embed, explore, map, report};
+
+fn config(sets: &[&str]) -> Config {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sphere-one-finger.toml");
+    Config::load(&path, &sets).expect("the reference scenario loads")
 }
-fn _x() {}
+
+fn row(what: &str, value: String, note: String) {
+    println!("| {what} | {value} | {note} |");
+}
+
+fn time<T>(f: impl FnOnce() -> T) -> (T, f64) {
+    let t = Instant::now();
+    let out = f();
+    (out, t.elapsed().as_secs_f64())
+}
+
+/// Distances of n random points on a unit sphere (a stand-in rho for size scaling).
+fn synthetic_rho(n: usize) -> SquareMatrix {
+    let pts: Vec<[f32; 3]> = (0..n)
+        .map(|i| {
+            let z = 1.0 - 2.0 * (i as f32 + 0.5) / n as f32;
+            let r = (1.0 - z * z).sqrt();
+            let a = i as f32 * 2.399_963;
+            [r * a.cos(), r * a.sin(), z]
+        })
+        .collect();
+    let mut m = SquareMatrix::filled(n, 0.0);
+    for i in 0..n {
+        for j in 0..n {
+            let d: f32 = (0..3).map(|k| (pts[i][k] - pts[j][k]).powi(2)).sum::<f32>().sqrt();
+            m.values[i * n + j] = d * (1.0 + 0.3 * ((i * 7 + j * 13) % 5) as f32 / 5.0);
+        }
+    }
+    for i in 0..n {
+        for j in i + 1..n {
+            let v = m.values[i * n + j].min(m.values[j * n + i]);
+            m.set_sym(i, j, v);
+        }
+    }
+    m
+}
+
+fn main() {
+    let full = std::env::args().any(|a| a == "full");
+    let threads = explore::default_threads();
+    println!("machine: {} threads; `full` = {full}\n", threads);
+    println!("| measure | value | note |");
+    println!("|---|---|---|");
+
+    // Exploration throughput.
+    let c = config(&["explore.walks=20", "explore.steps=1000000"]);
+    let body = Body::new(&c);
+    for t in [1, threads] {
+        let (contacts, s) = time(|| explore::explore(&body, 1, &c.explore, t, &AtomicU64::new(0)));
+        row(&format!("exploration, {t} thread(s)"), format!("{:.1} M samples/s", c.explore.samples() as f64 / s / 1e6), format!("{} samples, {} contacts", c.explore.samples(), contacts.len()));
+    }
+    let c2 = config(&["explore.walks=20", "explore.steps=1000000", "end_effector.fingertips=2"]);
+    let body2 = Body::new(&c2);
+    let (_, s) = time(|| explore::explore(&body2, 1, &c2.explore, threads, &AtomicU64::new(0)));
+    row("exploration, two fingertips", format!("{:.1} M samples/s", c2.explore.samples() as f64 / s / 1e6), String::new());
+
+    // Whole pipeline, 10^7 (and 10^8 with `full`).
+    let scales: &[u64] = if full { &[100_000, 1_000_000] } else { &[100_000] };
+    for &steps in scales {
+        let c = config(&[&format!("explore.steps={steps}")]);
+        let dir = std::env::temp_dir().join(format!("sm-bench-{steps}"));
+        let options = RunOptions { out: dir.clone(), mapper: Mapper::Batch, threads };
+        let (m, s) = time(|| pipeline::run(&c, &options, &Progress::default()));
+        match m {
+            Ok(m) => {
+                let stages: Vec<String> = m.timings_s.iter().map(|(k, v)| format!("{k} {v:.2}")).collect();
+                row(
+                    &format!("sm-batch pipeline, {:.0e} samples", c.explore.samples() as f64),
+                    format!("{s:.2} s, peak {:.0} MiB", m.peak_memory_mib),
+                    format!("T {:.4} C {:.4}; {}", m.embedding.trustworthiness, m.embedding.continuity, stages.join(", ")),
+                );
+            }
+            Err(e) => row("sm-batch pipeline", "failed".into(), e.to_string()),
+        }
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    // rho~ and CCA at N = 1000 (real map) and N = 10 000 (synthetic, with `full`).
+    let c = config(&["explore.steps=100000"]);
+    let body = Body::new(&c);
+    let contacts = explore::explore(&body, 1, &c.explore, threads, &AtomicU64::new(0));
+    let (kmap, s_fps) = time(|| map::build_kernel_sets(&contacts, 1000, c.map.delta));
+    row("kernel sets (farthest points + S^(i)), N = 1000", format!("{s_fps:.3} s"), format!("{} contacts", contacts.len()));
+    let (m, s) = time(|| metric::compute(&kmap, c.map.rho_members, threads));
+    row("rho + rho~, N = 1000", format!("{s:.3} s"), format!("{} members", m.members_used));
+    let (_, s) = time(|| metric::shortest_paths(&m.rho, threads));
+    row("rho~ alone (Floyd-Warshall), N = 1000", format!("{s:.3} s"), String::new());
+    let d = m.rho_tilde.to_f64();
+    let (mds, s) = time(|| embed::classical_mds(&d, 1000, 3));
+    row("MDS, N = 1000, 3-D", format!("{s:.3} s"), String::new());
+    let (_, s) = time(|| embed::cca(&d, 1000, 3, &mds, 40, 1));
+    row("CCA, N = 1000, 3-D, 40 epochs", format!("{s:.3} s"), String::new());
+    if full {
+        let rho = synthetic_rho(10_000);
+        let (rt, s) = time(|| metric::shortest_paths(&rho, threads));
+        row("rho~ (Floyd-Warshall), N = 10 000", format!("{s:.1} s"), "synthetic rho".into());
+        let d = rt.to_f64();
+        let (mds, s) = time(|| embed::classical_mds(&d, 10_000, 3));
+        row("MDS, N = 10 000", format!("{s:.1} s"), String::new());
+        let (_, s) = time(|| embed::cca(&d, 10_000, 3, &mds, 10, 1));
+        row("CCA, N = 10 000, 10 epochs", format!("{s:.1} s"), String::new());
+    }
+
+    // Online mapper ingest: contacts per second and the cost of a batch as the map grows.
+    let c = config(&["explore.steps=100000", "map.calibration_contacts=20000"]);
+    let mut online = OnlineMapper::new(&c).expect("mapper");
+    online.set_record_events(false);
+    let batch = 4096;
+    let mut curve = Vec::new();
+    let t0 = Instant::now();
+    let mut start = 0;
+    let mut seq = 0;
+    while start < contacts.len() {
+        let end = (start + batch).min(contacts.len());
+        let t = Instant::now();
+        let _ = online.ingest_batch(seq, &contacts.motor[start..end], &contacts.sensation[start * contacts.fields..end * contacts.fields]);
+        curve.push((online.members(), t.elapsed().as_secs_f64() * 1e3));
+        seq += 1;
+        start = end;
+    }
+    let s = t0.elapsed().as_secs_f64();
+    row("online mapper ingest, 10^7-sample run", format!("{:.0} k contacts/s", contacts.len() as f64 / s / 1e3), format!("{} contacts, {} members, one core", contacts.len(), online.members()));
+    let picks: Vec<String> = curve.iter().step_by((curve.len() / 6).max(1)).map(|(m, ms)| format!("{m} members: {ms:.1} ms")).collect();
+    row("online batch cost (4096 contacts) as the map grows", String::new(), picks.join("; "));
+    for cap in [64usize] {
+        let c = config(&["explore.steps=100000", "map.calibration_contacts=20000", &format!("map.member_cap={cap}"), "map.cap_policy=\"keep-first\""]);
+        let mut online = OnlineMapper::new(&c).expect("mapper");
+        online.set_record_events(false);
+        let (_, s) = time(|| online.ingest_contacts(&contacts, batch));
+        row(&format!("online ingest, member cap {cap} (keep-first)"), format!("{:.0} k contacts/s", contacts.len() as f64 / s / 1e3), format!("{} members", online.members()));
+    }
+    row("peak memory of this bench", format!("{:.0} MiB", report::peak_memory_mib()), String::new());
+}

@@ -129,25 +129,168 @@ const LANES: usize = 8;
 
 /// One kernel set's members in chordal coordinates, in chunks of [`LANES`] members stored
 /// coordinate-major, the last chunk padded with far-away points: the pair kernel then vectorises
-/// without bounds checks or a remainder loop.
-#[derive(Debug, Clone)]
-struct SetColumns {
-    len: usize,
+/// without bounds checks or a remainder loop. Grows in place (the online mapper appends and
+/// replaces members).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SetColumns {
     chunks: Vec<[[f32; LANES]; CHORDAL]>,
     rows: Vec<[f32; CHORDAL]>,
 }
 
+/// The padding coordinate: farther than any chordal point (coordinates lie in [-1, 1]).
+const FAR: f32 = 1e6;
+
 impl SetColumns {
-    fn new(rows: Vec<[f32; CHORDAL]>) -> SetColumns {
-        let len = rows.len();
-        let mut chunks = vec![[[1e6f32; LANES]; CHORDAL]; len.div_ceil(LANES)];
-        for (m, r) in rows.iter().enumerate() {
+    pub fn new(rows: Vec<[f32; CHORDAL]>) -> SetColumns {
+        let mut s = SetColumns { chunks: Vec::with_capacity(rows.len().div_ceil(LANES)), rows: Vec::with_capacity(rows.len()) };
+        for r in rows {
+            s.push(r);
+        }
+        s
+    }
+
+    pub fn len(&self) -> usize {
+        self.rows.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.rows.is_empty()
+    }
+
+    pub fn rows(&self) -> &[[f32; CHORDAL]] {
+        &self.rows
+    }
+
+    pub fn push(&mut self, row: [f32; CHORDAL]) {
+        let m = self.rows.len();
+        if m % LANES == 0 {
+            self.chunks.push([[FAR; LANES]; CHORDAL]);
+        }
+        self.rows.push(row);
+        self.write(m, &row);
+    }
+
+    pub fn replace(&mut self, slot: usize, row: [f32; CHORDAL]) {
+        self.rows[slot] = row;
+        self.write(slot, &row);
+    }
+
+    fn write(&mut self, m: usize, row: &[f32; CHORDAL]) {
+        for k in 0..CHORDAL {
+            self.chunks[m / LANES][k][m % LANES] = row[k];
+        }
+    }
+}
+
+/// The closest pair between the members `a_slots` of `a` (all of `a` if None) and the members of
+/// `b`: (squared distance, index in a, index in b). Ties go to the first pair found.
+#[inline(always)]
+fn closest_pair_body(a: &SetColumns, a_slots: Option<&[u32]>, b: &SetColumns) -> (f32, u32, u32) {
+    let mut best = [f32::INFINITY; LANES];
+    let mut best_a = [0u32; LANES];
+    let mut best_b = [0u32; LANES];
+    let mut visit = |ia: u32, p: &[f32; CHORDAL]| {
+        for (c, chunk) in b.chunks.iter().enumerate() {
+            let mut acc = [0f32; LANES];
             for k in 0..CHORDAL {
-                chunks[m / LANES][k][m % LANES] = r[k];
+                for l in 0..LANES {
+                    let d = p[k] - chunk[k][l];
+                    acc[l] += d * d;
+                }
+            }
+            for l in 0..LANES {
+                let better = acc[l] < best[l];
+                best[l] = if better { acc[l] } else { best[l] };
+                best_a[l] = if better { ia } else { best_a[l] };
+                best_b[l] = if better { (c * LANES + l) as u32 } else { best_b[l] };
             }
         }
-        SetColumns { len, chunks, rows }
+    };
+    match a_slots {
+        Some(slots) => {
+            for &ia in slots {
+                visit(ia, &a.rows[ia as usize]);
+            }
+        }
+        None => {
+            for (ia, p) in a.rows.iter().enumerate() {
+                visit(ia as u32, p);
+            }
+        }
     }
+    let mut out = (f32::INFINITY, 0, 0);
+    for l in 0..LANES {
+        if best[l] < out.0 || (best[l] == out.0 && (best_a[l], best_b[l]) < (out.1, out.2)) {
+            out = (best[l], best_a[l], best_b[l]);
+        }
+    }
+    out
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn closest_pair_avx2(a: &SetColumns, a_slots: Option<&[u32]>, b: &SetColumns) -> (f32, u32, u32) {
+    closest_pair_body(a, a_slots, b)
+}
+
+/// The closest pair between members of `a` (only `a_slots`, if given) and of `b`:
+/// (squared chordal distance, index in a, index in b); +∞ if either side is empty.
+pub fn closest_pair(a: &SetColumns, a_slots: Option<&[u32]>, b: &SetColumns) -> (f32, u32, u32) {
+    if a.is_empty() || b.is_empty() || a_slots.is_some_and(|s| s.is_empty()) {
+        return (f32::INFINITY, u32::MAX, u32::MAX);
+    }
+    #[cfg(target_arch = "x86_64")]
+    if cpu_avx2_cached() {
+        // SAFETY: only taken when the CPU reports AVX2 and FMA.
+        return unsafe { closest_pair_avx2(a, a_slots, b) };
+    }
+    closest_pair_body(a, a_slots, b)
+}
+
+/// For each query row r: the member of `b` nearest to it, as (squared distance, index in b),
+/// written into `out[r]`. One pass over `b` serves every query (the online mapper's flush).
+#[inline(always)]
+fn nearest_members_body(queries: &[[f32; CHORDAL]], b: &SetColumns, out: &mut [(f32, u32)]) {
+    for o in out.iter_mut() {
+        *o = (f32::INFINITY, u32::MAX);
+    }
+    for (c, chunk) in b.chunks.iter().enumerate() {
+        for (q, o) in queries.iter().zip(out.iter_mut()) {
+            let mut acc = [0f32; LANES];
+            for k in 0..CHORDAL {
+                for l in 0..LANES {
+                    let d = q[k] - chunk[k][l];
+                    acc[l] += d * d;
+                }
+            }
+            let mut lane_best = (acc[0], 0usize);
+            for l in 1..LANES {
+                if acc[l] < lane_best.0 {
+                    lane_best = (acc[l], l);
+                }
+            }
+            if lane_best.0 < o.0 {
+                *o = (lane_best.0, (c * LANES + lane_best.1) as u32);
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn nearest_members_avx2(queries: &[[f32; CHORDAL]], b: &SetColumns, out: &mut [(f32, u32)]) {
+    nearest_members_body(queries, b, out)
+}
+
+/// For each query row r, `out[r]` = (squared chordal distance, index) of its nearest member of
+/// `b`, or (+∞, u32::MAX) if `b` is empty. `out` must be as long as `queries`.
+pub fn nearest_members(queries: &[[f32; CHORDAL]], b: &SetColumns, out: &mut [(f32, u32)]) {
+    #[cfg(target_arch = "x86_64")]
+    if cpu_avx2_cached() {
+        // SAFETY: only taken when the CPU reports AVX2 and FMA.
+        return unsafe { nearest_members_avx2(queries, b, out) };
+    }
+    nearest_members_body(queries, b, out)
 }
 
 /// The smallest squared distance between a member of `a` and one of `b`.
@@ -178,7 +321,7 @@ unsafe fn set_min_distance2_avx2(a: &SetColumns, b: &SetColumns) -> f32 {
 }
 
 fn set_min_distance2(a: &SetColumns, b: &SetColumns, avx2: bool) -> f32 {
-    if a.len == 0 || b.len == 0 {
+    if a.is_empty() || b.is_empty() {
         return f32::INFINITY;
     }
     #[cfg(target_arch = "x86_64")]
@@ -188,6 +331,11 @@ fn set_min_distance2(a: &SetColumns, b: &SetColumns, avx2: bool) -> f32 {
     }
     let _ = avx2;
     set_min_distance2_body(a, b)
+}
+
+fn cpu_avx2_cached() -> bool {
+    static AVX2: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *AVX2.get_or_init(cpu_has_avx2)
 }
 
 fn cpu_has_avx2() -> bool {
@@ -234,7 +382,7 @@ pub fn compute(map: &KernelMap, rho_members: Option<usize>, threads: usize) -> M
             })
         })
         .collect();
-    let members_used = sets.iter().map(|s| s.len).sum();
+    let members_used = sets.iter().map(SetColumns::len).sum();
     let avx2 = cpu_has_avx2();
     let mut rho = SquareMatrix::filled(n, f32::INFINITY);
     // Upper triangle, row by row (rows are claimed dynamically: their lengths differ).

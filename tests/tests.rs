@@ -157,3 +157,39 @@ fn bad_usage_exits_2() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("nope.toml"));
 }
+
+/// The reference scenarios at 10^7 samples (a few seconds each in release).
+fn reference(config: &str, extra: &[&str]) -> serde_json::Value {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let config = repo(config);
+    let mut args = vec!["--config", &config, "--out", out.to_str().unwrap(), "--set", "explore.steps=100000", "--quiet"];
+    args.extend_from_slice(extra);
+    let o = sm_batch(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn reference_sphere_map_is_a_faithful_image_of_the_body() {
+    let batch = reference("config/sphere-one-finger.toml", &[]);
+    let e = &batch["embedding"];
+    assert!(e["trustworthiness"].as_f64().unwrap() >= 0.99, "{e}");
+    assert!(e["continuity"].as_f64().unwrap() >= 0.99, "{e}");
+    assert!(e["residual_rms_over_size"].as_f64().unwrap() <= 0.10, "{e}");
+    assert_eq!(batch["plan"]["reached"], true, "{}", batch["plan"]);
+    // The online mapper, fed the same exploration in arrival order, is as good.
+    let online = reference("config/sphere-one-finger.toml", &["--mapper", "online"]);
+    for key in ["trustworthiness", "continuity"] {
+        let (a, b) = (batch["embedding"][key].as_f64().unwrap(), online["embedding"][key].as_f64().unwrap());
+        assert!((a - b).abs() <= 0.01, "{key}: batch {a} online {b}");
+    }
+}
+
+#[test]
+fn reference_cube_map_is_a_faithful_image_of_the_body() {
+    let m = reference("config/cube-one-finger.toml", &[]);
+    let e = &m["embedding"];
+    assert!(e["trustworthiness"].as_f64().unwrap() >= 0.99, "{e}");
+    assert!(e["continuity"].as_f64().unwrap() >= 0.99, "{e}");
+}

@@ -27,7 +27,7 @@ use crate::body::JOINTS;
 use crate::config::{CapPolicy, Config, Delta, MAX_FIELDS};
 use crate::explore::Contacts;
 use crate::map::{farthest_point_selection, sensation_distance2, smallest_pairwise_distance, KernelMap};
-use crate::metric::{chordal, chordal_distance2, SquareMatrix, CHORDAL};
+use crate::metric::{chordal, closest_pair, nearest_members, SetColumns, SquareMatrix, CHORDAL};
 
 /// Snapshot file format version; bump on any layout change.
 pub const SNAPSHOT_VERSION: u32 = 1;
@@ -150,9 +150,14 @@ impl TargetIndex {
 #[derive(Debug, Clone, Default)]
 struct OnlineSet {
     members: Vec<[f32; JOINTS]>,
-    chordal: Vec<[f32; CHORDAL]>,
+    /// The members in chordal coordinates, laid out for the pair kernel.
+    columns: SetColumns,
     /// Contacts that fell into this set (kept or not), for the reservoir.
     seen: u64,
+    /// Slots written (new or replaced) since the last flush.
+    pending: Vec<u32>,
+    /// Slots replaced since the last flush (their old member may have been a closest pair).
+    replaced: Vec<u32>,
 }
 
 /// The online mapper.
@@ -181,6 +186,8 @@ pub struct OnlineMapper {
     stats: OnlineStats,
     events: Vec<MapEvent>,
     record_events: bool,
+    /// Sets with pending slots since the last flush.
+    touched: Vec<u32>,
 }
 
 fn splitmix(seed: u64, counter: u64) -> u64 {
@@ -219,6 +226,7 @@ impl OnlineMapper {
             stats: OnlineStats::default(),
             events: Vec::new(),
             record_events: true,
+            touched: Vec::new(),
         })
     }
 
@@ -288,6 +296,7 @@ impl OnlineMapper {
         for (i, q) in motor.iter().enumerate() {
             self.ingest_one(*q, &sensation[i * self.fields..(i + 1) * self.fields]);
         }
+        self.flush();
         Ok(true)
     }
 
@@ -311,6 +320,7 @@ impl OnlineMapper {
     pub fn finish_calibration(&mut self) {
         if self.delta.is_none() && self.calibration.len() >= 2 {
             self.calibrate();
+            self.flush();
         }
     }
 
@@ -377,6 +387,7 @@ impl OnlineMapper {
         id
     }
 
+    /// Admits a member (subject to the cap); rho is brought up to date by the next flush.
     fn add_member(&mut self, set: usize, q: [f32; JOINTS]) {
         self.sets[set].seen += 1;
         let len = self.sets[set].members.len();
@@ -397,59 +408,94 @@ impl OnlineMapper {
         };
         let c = chordal(&q);
         let replaced = slot < len;
+        let s = &mut self.sets[set];
         if replaced {
-            self.sets[set].members[slot] = q;
-            self.sets[set].chordal[slot] = c;
+            s.members[slot] = q;
+            s.columns.replace(slot, c);
+            s.replaced.push(slot as u32);
             self.stats.replaced_by_cap += 1;
-            self.recompute_pairs_of(set, slot);
         } else {
-            self.sets[set].members.push(q);
-            self.sets[set].chordal.push(c);
+            s.members.push(q);
+            s.columns.push(c);
         }
+        if s.pending.is_empty() {
+            self.touched.push(set as u32);
+        }
+        s.pending.push(slot as u32);
         self.stats.members += 1;
         if self.record_events {
             self.events.push(MapEvent::NewMember { set: set as u32, motor: q, replaced: replaced.then_some(slot as u32) });
         }
-        // The new member can only lower rho(set, j).
+    }
+
+    fn set_rho(&mut self, i: usize, j: usize, d2: f32, a: u32, b: u32) {
         let n = self.rho.n;
-        for j in 0..self.sets.len() {
-            if j == set || self.sets[j].chordal.is_empty() {
-                continue;
-            }
-            let (best, at) = nearest_in(&c, &self.sets[j].chordal);
-            let d = best.sqrt();
-            if d < self.rho.get(set, j) {
-                self.rho.set_sym(set, j, d);
-                self.closest[set * n + j] = slot as u32;
-                self.closest[j * n + set] = at as u32;
-                self.stats.rho_updates += 1;
-                if self.record_events {
-                    self.events.push(MapEvent::Rho { i: set as u32, j: j as u32, value: d });
-                }
-            }
+        let value = d2.sqrt();
+        self.rho.set_sym(i, j, value);
+        self.closest[i * n + j] = a;
+        self.closest[j * n + i] = b;
+        self.stats.rho_updates += 1;
+        if self.record_events {
+            self.events.push(MapEvent::Rho { i: i as u32, j: j as u32, value });
         }
     }
 
-    /// Member `slot` of `set` was replaced: recompute exactly the entries whose closest pair used it.
-    fn recompute_pairs_of(&mut self, set: usize, slot: usize) {
+    /// Brings rho up to date with the members written since the last flush: entries whose
+    /// closest pair used a replaced member are recomputed, then every written member is compared
+    /// with every other set (only entries it lowers change). rho is then exactly the minimum
+    /// over the current members, whatever the batch boundaries.
+    fn flush(&mut self) {
         let n = self.rho.n;
-        for j in 0..self.sets.len() {
-            if j == set || self.closest[set * n + j] != slot as u32 {
-                continue;
-            }
-            let mut best = (f32::INFINITY, u32::MAX, u32::MAX);
-            for (a, ca) in self.sets[set].chordal.iter().enumerate() {
-                let (d2, b) = nearest_in(ca, &self.sets[j].chordal);
-                if d2 < best.0 {
-                    best = (d2, a as u32, b as u32);
+        let sets = self.sets.len();
+        let touched = std::mem::take(&mut self.touched);
+        for &i in &touched {
+            let i = i as usize;
+            let mut replaced = std::mem::take(&mut self.sets[i].replaced);
+            replaced.sort_unstable();
+            replaced.dedup();
+            for j in 0..sets {
+                if j != i && replaced.binary_search(&self.closest[i * n + j]).is_ok() {
+                    let (d2, a, b) = closest_pair(&self.sets[i].columns, None, &self.sets[j].columns);
+                    self.set_rho(i, j, d2, a, b);
                 }
             }
-            let value = best.0.sqrt();
-            self.rho.set_sym(set, j, value);
-            self.closest[set * n + j] = best.1;
-            self.closest[j * n + set] = best.2;
-            if self.record_events {
-                self.events.push(MapEvent::Rho { i: set as u32, j: j as u32, value });
+        }
+        // Every written member against every set, in one pass over each set's members.
+        let mut queries: Vec<[f32; CHORDAL]> = Vec::new();
+        let mut owner: Vec<(u32, u32)> = Vec::new(); // (set, slot), grouped by set
+        for &i in &touched {
+            let mut pending = std::mem::take(&mut self.sets[i as usize].pending);
+            pending.sort_unstable();
+            pending.dedup();
+            for slot in pending {
+                queries.push(self.sets[i as usize].columns.rows()[slot as usize]);
+                owner.push((i, slot));
+            }
+        }
+        if queries.is_empty() {
+            return;
+        }
+        let mut nearest = vec![(f32::INFINITY, u32::MAX); queries.len()];
+        for j in 0..sets {
+            if self.sets[j].members.is_empty() {
+                continue;
+            }
+            nearest_members(&queries, &self.sets[j].columns, &mut nearest);
+            // The best query of each set i (queries are grouped by set).
+            let mut r = 0;
+            while r < queries.len() {
+                let i = owner[r].0;
+                let mut best = (f32::INFINITY, u32::MAX, u32::MAX);
+                while r < queries.len() && owner[r].0 == i {
+                    if nearest[r].0 < best.0 {
+                        best = (nearest[r].0, owner[r].1, nearest[r].1);
+                    }
+                    r += 1;
+                }
+                let i = i as usize;
+                if i != j && best.0.sqrt() < self.rho.get(i, j) {
+                    self.set_rho(i, j, best.0, best.1, best.2);
+                }
             }
         }
     }
@@ -588,7 +634,7 @@ impl OnlineMapper {
             for _ in 0..len {
                 let q = r.motor().ok_or_else(corrupt)?;
                 set.members.push(q);
-                set.chordal.push(chordal(&q));
+                set.columns.push(chordal(&q));
             }
         }
         m.record_events = record;
@@ -605,19 +651,6 @@ impl OnlineMapper {
         }
         Ok(m)
     }
-}
-
-/// (squared distance, index) of the member of `set` nearest to `p`.
-#[inline]
-fn nearest_in(p: &[f32; CHORDAL], set: &[[f32; CHORDAL]]) -> (f32, usize) {
-    let mut best = (f32::INFINITY, 0usize);
-    for (i, q) in set.iter().enumerate() {
-        let d = chordal_distance2(p, q);
-        if d < best.0 {
-            best = (d, i);
-        }
-    }
-    best
 }
 
 fn put_u32(w: &mut Vec<u8>, v: u32) {
