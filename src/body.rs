@@ -145,6 +145,26 @@ impl Body {
         [c[0] * x - s[0] * y, s[0] * x + c[0] * y, z]
     }
 
+    /// R·(1, 0, 0): the last link's x axis in the base frame (the direction from the second
+    /// fingertip to the first).
+    #[inline(always)]
+    pub fn tool_x_axis_in_base(&self, t: &Trig) -> [f64; 3] {
+        let (c, s) = (&t.cos, &t.sin);
+        let (x, y, z) = (c[4] * c[5], s[5], -s[4] * c[5]);
+        let (x, y) = (c[3] * x - s[3] * y, s[3] * x + c[3] * y);
+        let (x, z) = (c[2] * x + s[2] * z, -s[2] * x + c[2] * z);
+        let (x, z) = (c[1] * x + s[1] * z, -s[1] * x + c[1] * z);
+        [c[0] * x - s[0] * y, s[0] * x + c[0] * y, z]
+    }
+
+    /// Two fingertips at (±spacing/2, 0, z) in the last link's frame: (z, spacing/2).
+    pub fn symmetric_pair_tips_mm(&self) -> Option<(f64, f64)> {
+        match self.tool_points.as_slice() {
+            [a, b] if a[1] == 0.0 && b[1] == 0.0 && a[2] == b[2] && a[0] == -b[0] => Some((a[2], a[0])),
+            _ => None,
+        }
+    }
+
     /// The tool point of the one fingertip, when it lies on the tool axis.
     pub fn single_axis_tip_mm(&self) -> Option<f64> {
         match self.tool_points.as_slice() {
@@ -329,6 +349,20 @@ mod tests {
         let t2 = b.tips(&[0.3, -1.1, 0.7, 2.0, -0.4, 0.1]);
         let mid = |t: &Tips| -> [f64; 3] { std::array::from_fn(|k| (t.tip_in_base[0][k] + t.tip_in_base[1][k]) / 2.0) };
         close(mid(&t), mid(&t2));
+    }
+
+    #[test]
+    fn fast_paths_agree_with_the_chain() {
+        let b = body(Fingertips::Two { spacing_mm: 50.0 });
+        let (z, half) = b.symmetric_pair_tips_mm().unwrap();
+        for q in [[0.3, -1.1, 0.7, 2.0, -0.4, 1.3], [3.0, 0.2, -2.5, -1.0, 1.5, -0.7]] {
+            let t = Trig::of(&q);
+            let tips = b.tips_trig(&t);
+            let m = b.axis_point_in_base(&t, z);
+            let e = b.tool_x_axis_in_base(&t);
+            close(tips.tip_in_base[0], std::array::from_fn(|k| m[k] + half * e[k]));
+            close(tips.tip_in_base[1], std::array::from_fn(|k| m[k] - half * e[k]));
+        }
     }
 
     #[test]

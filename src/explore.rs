@@ -167,6 +167,7 @@ fn run_walk(body: &Body, seed: u64, walk: u64, spec: &ExploreSpec, out: &mut Con
     let base_index = walk * spec.steps;
     let tips_n = body.fingertip_count();
     let axis_tip = body.single_axis_tip_mm();
+    let pair_tips = body.symmetric_pair_tips_mm();
     let mut since_report = 0u64;
     for step in 0..spec.steps {
         if step > 0 {
@@ -183,9 +184,16 @@ fn run_walk(body: &Body, seed: u64, walk: u64, spec: &ExploreSpec, out: &mut Con
             }
         }
         // Cheap test on the approximate pose; exact evaluation only near the skin.
-        let maybe = match axis_tip {
-            Some(z_mm) => body.near_skin(&body.axis_point_in_base(&trig, z_mm), NEAR_SKIN_MARGIN_MM),
-            None => {
+        let maybe = match (axis_tip, pair_tips) {
+            (Some(z_mm), _) => body.near_skin(&body.axis_point_in_base(&trig, z_mm), NEAR_SKIN_MARGIN_MM),
+            (None, Some((z_mm, half_mm))) => {
+                // Two tips m ± (spacing/2)·x: test the first before computing the second.
+                let m = body.axis_point_in_base(&trig, z_mm);
+                let e = body.tool_x_axis_in_base(&trig);
+                body.near_skin(&[m[0] + half_mm * e[0], m[1] + half_mm * e[1], m[2] + half_mm * e[2]], NEAR_SKIN_MARGIN_MM)
+                    && body.near_skin(&[m[0] - half_mm * e[0], m[1] - half_mm * e[1], m[2] - half_mm * e[2]], NEAR_SKIN_MARGIN_MM)
+            }
+            (None, None) => {
                 let tips = body.tips_trig(&trig);
                 tips.tip_in_base[..tips_n].iter().all(|tip| body.near_skin(tip, NEAR_SKIN_MARGIN_MM))
             }
@@ -301,6 +309,27 @@ mod tests {
             }
         }
         assert!(fast.len() > 1000, "{} contacts", fast.len());
+        assert_eq!(fast, slow);
+    }
+
+    #[test]
+    fn fused_walk_equals_plain_walk_with_two_tips() {
+        let mut config = Config::default();
+        config.fingertips = crate::config::Fingertips::Two { spacing_mm: 50.0 };
+        config.explore.walks = 2;
+        config.explore.steps = 1_000_000;
+        let body = Body::new(&config);
+        let fast = explore(&body, 5, &config.explore, 2, &AtomicU64::new(0));
+        let mut slow = Contacts::new(body.fields());
+        let mut s = vec![0f32; body.fields()];
+        for w in 0..2 {
+            for (step, q) in Walk::new(5, w, &config.explore).enumerate() {
+                if body.sense(&q, &mut s) {
+                    slow.push(q.map(|v| v as f32), &s, w * config.explore.steps + step as u64);
+                }
+            }
+        }
+        assert!(fast.len() > 100, "{} contacts", fast.len());
         assert_eq!(fast, slow);
     }
 
