@@ -2105,35 +2105,6 @@ mod tests {
         assert!(d.is_finite() && d > 1.5);
     }
 
-    // ----- timing (prints only; run with --ignored --nocapture) -----
-
-    #[test]
-    #[ignore]
-    fn timing_n1000() {
-        use std::time::Instant;
-        let n = 1000;
-        let p = fibonacci_sphere(n, 1.0);
-        let mut d = distance_matrix(&p, n, 3);
-        let mut r = rng(60);
-        for i in 0..n {
-            for j in i + 1..n {
-                d[i * n + j] *= 1.0 + 0.05 * (r.random::<f64>() - 0.5);
-                d[j * n + i] = d[i * n + j];
-            }
-        }
-        let t = Instant::now();
-        let m = classical_mds(&d, n, 3);
-        let t_mds = t.elapsed();
-        let t = Instant::now();
-        let y = cca(&d, n, 3, &m, 40, 1);
-        let t_cca = t.elapsed();
-        let e = distance_matrix(&y, n, 3);
-        let t = Instant::now();
-        let (tw, co) = (trustworthiness(&d, &e, n, 10), continuity(&d, &e, n, 10));
-        let t_tc = t.elapsed();
-        println!("n = {n}: MDS 3-D {t_mds:?}, CCA 40 epochs 3-D {t_cca:?}, T+C k=10 {t_tc:?} (T {tw:.4} C {co:.4})");
-    }
-
     #[test]
     fn correlation_dimension_of_planes_and_cubes_even_when_evenly_spaced() {
         // A regular grid (where TwoNN fails) and random points, in 2-D and 3-D.
