@@ -212,15 +212,24 @@ fn run_walk(body: &Body, seed: u64, walk: u64, spec: &ExploreSpec, out: &mut Con
 
 /// Explores with `threads` threads; `progress` counts motor samples done.
 pub fn explore(body: &Body, seed: u64, spec: &ExploreSpec, threads: usize, progress: &AtomicU64) -> Contacts {
+    let mut all = Contacts::new(body.fields());
+    explore_each(body, seed, spec, threads, progress, |_, mut walk| all.append(&mut walk));
+    all
+}
+
+/// Explores with `threads` threads and hands each walk's contacts to `sink` in walk order (on the
+/// calling thread), so that a consumer such as the online mapper sees arrival order while memory
+/// holds only the walks in flight. Workers block on a bounded channel when the sink lags.
+pub fn explore_each(body: &Body, seed: u64, spec: &ExploreSpec, threads: usize, progress: &AtomicU64, mut sink: impl FnMut(u64, Contacts)) {
     let threads = threads.clamp(1, spec.walks.max(1) as usize);
-    let mut per_walk: Vec<Contacts> = (0..spec.walks).map(|_| Contacts::new(body.fields())).collect();
     let next = AtomicU64::new(0);
-    let slots: Vec<std::sync::Mutex<Option<Contacts>>> = (0..spec.walks).map(|_| std::sync::Mutex::new(None)).collect();
+    let (sender, receiver) = crossbeam_channel::bounded::<(u64, Contacts)>(threads);
     std::thread::scope(|scope| {
-        let slots = &slots;
         let next = &next;
-        let handles: Vec<_> = (0..threads)
-            .map(|t| {
+        let mut handles = Vec::with_capacity(threads);
+        for t in 0..threads {
+            let sender = sender.clone();
+            handles.push(
                 std::thread::Builder::new()
                     .name(format!("explore-{t}"))
                     .spawn_scoped(scope, move || loop {
@@ -230,33 +239,30 @@ pub fn explore(body: &Body, seed: u64, spec: &ExploreSpec, threads: usize, progr
                         }
                         let mut out = Contacts::new(body.fields());
                         run_walk(body, seed, walk, spec, &mut out, progress);
-                        if let Ok(mut slot) = slots[walk as usize].lock() {
-                            *slot = Some(out);
+                        if sender.send((walk, out)).is_err() {
+                            break;
                         }
                     })
-                    .expect("spawning an exploration thread")
-            })
-            .collect();
+                    .expect("spawning an exploration thread"),
+            );
+        }
+        drop(sender);
+        // Reorder: deliver walk w only after walks 0..w.
+        let mut waiting = std::collections::BTreeMap::new();
+        let mut due = 0u64;
+        for (walk, contacts) in receiver.iter() {
+            waiting.insert(walk, contacts);
+            while let Some(c) = waiting.remove(&due) {
+                sink(due, c);
+                due += 1;
+            }
+        }
         for h in handles {
             if let Err(panic) = h.join() {
                 std::panic::resume_unwind(panic);
             }
         }
-        for (w, slot) in slots.iter().enumerate() {
-            if let Some(c) = slot.lock().ok().and_then(|mut s| s.take()) {
-                per_walk[w] = c;
-            }
-        }
     });
-    let total: usize = per_walk.iter().map(|c| c.len()).sum();
-    let mut all = Contacts::new(body.fields());
-    all.motor.reserve(total);
-    all.sensation.reserve(total * body.fields());
-    all.sample_index.reserve(total);
-    for mut c in per_walk {
-        all.append(&mut c);
-    }
-    all
 }
 
 /// The exploration's thread count: `SM_THREADS` if set, else every core.

@@ -4,10 +4,12 @@
 //!
 //! One module per concept; see ARCHITECTURE.md for the code map and the invariants.
 
+pub mod agent;
 pub mod body;
 pub mod config;
 pub mod embed;
 pub mod explore;
+pub mod ipc;
 pub mod map;
 pub mod metric;
 pub mod pipeline;

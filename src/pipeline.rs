@@ -281,13 +281,13 @@ pub struct GrowthPoint {
     pub continuity: f64,
 }
 
-/// The sample counts at which growth is recorded: 10^5, 10^6, ... and the total.
+/// The sample counts at which growth is recorded: 10^5, 10^5.5, 10^6, ... and the total.
 pub fn growth_milestones(total: u64) -> Vec<u64> {
     let mut out = Vec::new();
-    let mut m = 100_000u64;
-    while m < total {
-        out.push(m);
-        m = m.saturating_mul(10);
+    let mut m = 1e5f64;
+    while (m as u64) < total {
+        out.push(m as u64);
+        m *= 10f64.sqrt();
     }
     out.push(total);
     out
@@ -320,58 +320,67 @@ pub struct BuiltMap {
     pub growth: Vec<GrowthPoint>,
     /// rho as the mapper kept it (online), or None (computed afterwards).
     pub rho: Option<metric::SquareMatrix>,
+    /// Contact samples the map was built from.
+    pub contacts: usize,
 }
 
-/// Builds the map from the contacts with the chosen mapper, recording its growth.
-pub fn build_map(config: &Config, body: &Body, contacts: &Contacts, mapper: Mapper, threads: usize, extra: &mut BTreeMap<String, serde_json::Value>) -> Result<BuiltMap, PipelineError> {
-    let milestones = growth_milestones(config.explore.samples());
-    // Contacts that arrived before each milestone (contacts are in arrival order).
-    let counts: Vec<usize> = milestones.iter().map(|&m| contacts.sample_index.partition_point(|&i| i < m)).collect();
+/// Algorithm 1 on the whole exploration, with growth points on its prefixes.
+pub fn build_batch(config: &Config, body: &Body, contacts: &Contacts, threads: usize) -> BuiltMap {
     let mut growth = Vec::new();
-    match mapper {
-        Mapper::Batch => {
-            for (&m, &c) in milestones.iter().zip(&counts) {
-                if c < 2 || m == config.explore.samples() {
-                    continue;
-                }
-                let prefix = contacts.prefix(c);
-                let map = map::build_kernel_sets(&prefix, config.map.targets, config.map.delta);
-                // A growth point is a picture of the trend: rho over at most 16 members per set.
-                let rho = metric::compute(&map, Some(GROWTH_RHO_MEMBERS), threads).rho;
-                growth.push(growth_point(config, body, &map, &rho, m, c, threads));
-            }
-            let map = map::build_kernel_sets(contacts, config.map.targets, config.map.delta);
-            let rule = match config.map.delta {
-                Delta::Fixed(_) => "config".to_string(),
-                Delta::Auto => format!("auto: the smallest distance between the {} farthest-point targets of all {} contacts", map.len(), contacts.len()),
-            };
-            Ok(BuiltMap { map, delta_rule: rule, growth, rho: None })
+    for m in growth_milestones(config.explore.samples()) {
+        // Contacts are in arrival order: a prefix is the exploration up to m samples.
+        let c = contacts.sample_index.partition_point(|&i| i < m);
+        if c < 2 || m == config.explore.samples() {
+            continue;
         }
-        Mapper::Online => {
-            let mut online = OnlineMapper::new(config)?;
-            online.set_record_events(false);
-            let mut fed = 0usize;
-            for (&m, &c) in milestones.iter().zip(&counts) {
-                let part = Contacts {
-                    fields: contacts.fields,
-                    motor: contacts.motor[fed..c].to_vec(),
-                    sensation: contacts.sensation[fed * contacts.fields..c * contacts.fields].to_vec(),
-                    sample_index: contacts.sample_index[fed..c].to_vec(),
-                };
-                online.ingest_contacts(&part, 4096)?;
-                fed = c;
-                if m == config.explore.samples() {
-                    online.finish_calibration();
-                }
-                if online.len() >= 2 && m != config.explore.samples() {
-                    growth.push(growth_point(config, body, &online.to_kernel_map(), &online.rho(), m, c, threads));
-                }
-            }
-            online.finish_calibration();
-            extra.insert("online".into(), serde_json::to_value(online.stats()).unwrap_or_default());
-            Ok(BuiltMap { map: online.to_kernel_map(), delta_rule: online.delta_rule(), growth, rho: Some(online.rho()) })
-        }
+        let prefix = contacts.prefix(c);
+        let map = map::build_kernel_sets(&prefix, config.map.targets, config.map.delta);
+        // A growth point is a picture of the trend: rho over at most 16 members per set.
+        let rho = metric::compute(&map, Some(GROWTH_RHO_MEMBERS), threads).rho;
+        growth.push(growth_point(config, body, &map, &rho, m, c, threads));
     }
+    let map = map::build_kernel_sets(contacts, config.map.targets, config.map.delta);
+    let delta_rule = match config.map.delta {
+        Delta::Fixed(_) => "config".to_string(),
+        Delta::Auto => format!("auto: the smallest distance between the {} farthest-point targets of all {} contacts", map.len(), contacts.len()),
+    };
+    BuiltMap { map, delta_rule, growth, rho: None, contacts: contacts.len() }
+}
+
+/// Explores and maps at once: each walk's contacts go to the online mapper as soon as the walk
+/// is done, in walk order, so memory holds the map and the walks in flight, not the exploration.
+pub fn explore_online(config: &Config, body: &Body, threads: usize, progress: &Progress, extra: &mut BTreeMap<String, serde_json::Value>) -> Result<BuiltMap, PipelineError> {
+    let mut online = OnlineMapper::new(config)?;
+    online.set_record_events(false);
+    let milestones = growth_milestones(config.explore.samples());
+    let mut next_milestone = 0;
+    let mut growth = Vec::new();
+    let mut contacts = 0usize;
+    let mut failure = None;
+    explore::explore_each(body, config.seed, &config.explore, threads, &progress.samples_done, |walk, c| {
+        if failure.is_some() {
+            return;
+        }
+        contacts += c.len();
+        if let Err(e) = online.ingest_contacts(&c, 4096) {
+            failure = Some(e);
+            return;
+        }
+        let done = (walk + 1) * config.explore.steps;
+        while next_milestone < milestones.len() && milestones[next_milestone] <= done {
+            let m = milestones[next_milestone];
+            if m < config.explore.samples() && online.len() >= 2 {
+                growth.push(growth_point(config, body, &online.to_kernel_map(), &online.rho(), m, contacts, threads));
+            }
+            next_milestone += 1;
+        }
+    });
+    if let Some(e) = failure {
+        return Err(e.into());
+    }
+    online.finish_calibration();
+    extra.insert("online".into(), serde_json::to_value(online.stats()).unwrap_or_default());
+    Ok(BuiltMap { map: online.to_kernel_map(), delta_rule: online.delta_rule(), growth, rho: Some(online.rho()), contacts })
 }
 
 /// Runs the whole method and writes the run folder; returns the metrics written.
@@ -382,14 +391,27 @@ pub fn run(config: &Config, options: &RunOptions, progress: &Progress) -> Result
     let mut timer = Timer::default();
     let started = Instant::now();
 
-    progress.stage("explore");
-    let contacts = timer.time("explore", || explore::explore(&body, config.seed, &config.explore, options.threads, &progress.samples_done));
-    if contacts.len() < 2 {
-        return Err(PipelineError::TooFewContacts(contacts.len()));
-    }
-    progress.stage("kernel sets");
     let mut extra = BTreeMap::new();
-    let built = timer.time("kernel_sets", || build_map(config, &body, &contacts, options.mapper, options.threads, &mut extra))?;
+    let built = match options.mapper {
+        Mapper::Batch => {
+            progress.stage("explore");
+            let contacts = timer.time("explore", || explore::explore(&body, config.seed, &config.explore, options.threads, &progress.samples_done));
+            if contacts.len() < 2 {
+                return Err(PipelineError::TooFewContacts(contacts.len()));
+            }
+            progress.stage("kernel sets");
+            timer.time("kernel_sets", || build_batch(config, &body, &contacts, options.threads))
+        }
+        Mapper::Online => {
+            progress.stage("explore+map");
+            let built = timer.time("explore_and_online_map", || explore_online(config, &body, options.threads, progress, &mut extra))?;
+            if built.map.len() < 2 {
+                return Err(PipelineError::TooFewContacts(built.contacts));
+            }
+            built
+        }
+    };
+    let contacts = built.contacts;
     let (map, delta_rule, mut growth, built_rho) = (built.map, built.delta_rule, built.growth, built.rho);
     progress.stage("rho");
     let metric = timer.time("rho_and_rho_tilde", || match built_rho {
@@ -397,7 +419,7 @@ pub fn run(config: &Config, options: &RunOptions, progress: &Progress) -> Result
         Some(rho) => Metric { rho_tilde: metric::shortest_paths(&rho, options.threads), rho, members_used: map.members.len() },
         None => metric::compute(&map, config.map.rho_members, options.threads),
     });
-    growth.push(growth_point(config, &body, &map, &metric.rho, config.explore.samples(), contacts.len(), options.threads));
+    growth.push(growth_point(config, &body, &map, &metric.rho, config.explore.samples(), contacts, options.threads));
     progress.stage("embedding");
     let evaluation = evaluate(config, &body, &map, &metric, &mut timer.timings);
     progress.stage("plan");
@@ -411,7 +433,7 @@ pub fn run(config: &Config, options: &RunOptions, progress: &Progress) -> Result
         name: config.name.clone(),
         mapper: options.mapper.name().into(),
         samples: config.explore.samples(),
-        contacts: contacts.len(),
+        contacts,
         kernel_sets: map.len(),
         delta: map.delta,
         delta_rule,
@@ -422,7 +444,8 @@ pub fn run(config: &Config, options: &RunOptions, progress: &Progress) -> Result
         intrinsic_dimension: evaluation.intrinsic_dimension,
         intrinsic_dimension_truth: evaluation.intrinsic_dimension_truth,
         timings_s: BTreeMap::new(),
-        samples_per_second: config.explore.samples() as f64 / timer.timings.get("explore").copied().unwrap_or(f64::NAN),
+        samples_per_second: config.explore.samples() as f64
+            / timer.timings.get("explore").or(timer.timings.get("explore_and_online_map")).copied().unwrap_or(f64::NAN),
         threads: options.threads,
         peak_memory_mib: 0.0,
         plan: plan_run.as_ref().map(|p| p.metrics.clone()),

@@ -1,0 +1,465 @@
+//! `sm-planner`: the agent's motion. In explore mode it babbles (Eq. 9, [`babble`]); it keeps its
+//! own copy of the map from the mapper's change feed ([`MapFollower`]); on a goal (a kernel-set id
+//! or a target sensation, from the run script's evaluation side or from `sm-goal`) it plans with
+//! Algorithm 2 (`plan::plan`) on the current map — which may still be growing —, streams the
+//! commands to the body, watches the resulting sensations (`plan::execute` over the sensations the
+//! body sent back) and publishes the result. It never reads truth.
+//!
+//! Commands are credited: at most `flow::COMMAND_WINDOW` batches are sent and not yet answered by
+//! a sample batch, so the body's queue never overflows and, if the body (or, behind it, the mapper)
+//! stops, the planner stops sending and waits, still answering signals and goals.
+
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+use crate::agent::babble::Babbler;
+use crate::agent::replica::MapFollower;
+use crate::agent::{AgentError, CommonOptions, Runtime, Stop, DEBUG, INFO, WARN};
+use crate::agent_log;
+use crate::body::Motor;
+use crate::config::{Config, PlanVariant};
+use crate::ipc::service::{self, flow, names, qos, Role, Wakers};
+use crate::ipc::wire::{self, goal, plan_status, state, CommandHeader, Goal, Kind, MotorCommand, Origin, PlanResultHeader, PlanStep, SampleHeader, SampleRecord};
+use crate::map::KernelMap;
+use crate::metric::motor_distance;
+use crate::plan::{self, Plan, World};
+
+/// Options of `sm-planner`.
+#[derive(Debug, Clone)]
+pub struct PlannerOptions {
+    pub common: CommonOptions,
+    /// Babble the scenario's exploration (Eq. 9) at start.
+    pub explore: bool,
+    /// Commands per babbling batch.
+    pub batch_steps: usize,
+    /// Pause between babbling batches (0: as fast as the credits allow; > 0 for light load).
+    pub babble_interval: Duration,
+    /// How long a planned move may wait for the body's answer.
+    pub feedback_timeout: Duration,
+    /// How long a goal may wait for a map.
+    pub map_timeout: Duration,
+}
+
+impl Default for PlannerOptions {
+    fn default() -> Self {
+        PlannerOptions {
+            common: CommonOptions::default(),
+            explore: true,
+            batch_steps: 16_384,
+            babble_interval: Duration::ZERO,
+            feedback_timeout: Duration::from_secs(10),
+            map_timeout: Duration::from_secs(30),
+        }
+    }
+}
+
+/// The sensations the body sent back, replayed command by command to `plan::execute`.
+struct Replay {
+    sensations: VecDeque<Vec<f32>>,
+    fields: usize,
+}
+
+impl World for Replay {
+    fn execute(&mut self, _q: &Motor) -> Vec<f32> {
+        self.sensations.pop_front().unwrap_or_else(|| vec![0.0; self.fields])
+    }
+}
+
+/// A planned move waiting for the body's answer.
+struct Active {
+    goal: Goal,
+    map: KernelMap,
+    plan: Plan,
+    start: usize,
+    target: usize,
+    command_sequence: u64,
+    plan_ns: u64,
+    first_command_ns: u64,
+    sent: Instant,
+    /// The body's answer: (index, sensation) of each contact.
+    feedback: Option<Vec<(u32, Vec<f32>)>>,
+}
+
+/// Counters of the planner.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct PlannerCounters {
+    pub babble_batches: u64,
+    pub babble_samples: u64,
+    pub command_batches: u64,
+    pub answered_batches: u64,
+    pub goals: u64,
+    pub refused_goals: u64,
+    pub plans: u64,
+    pub reached: u64,
+    pub no_plan: u64,
+    pub no_feedback: u64,
+    pub refused_samples: u64,
+    pub failed_sends: u64,
+}
+
+fn variant_code(v: PlanVariant) -> u32 {
+    match v {
+        PlanVariant::Published => 1,
+        PlanVariant::MemberPath => 2,
+    }
+}
+
+/// The kernel set whose members lie nearest (motor distance) to `q`.
+fn nearest_set(map: &KernelMap, q: &Motor) -> Option<usize> {
+    let q32 = q.map(|v| v as f32);
+    (0..map.len())
+        .filter(|&i| map.set_size(i) > 0)
+        .map(|i| (i, map.set(i).iter().map(|m| motor_distance(m, &q32)).fold(f32::INFINITY, f32::min)))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(i, _)| i)
+}
+
+/// Runs `sm-planner` until SIGINT/SIGTERM or the launcher's death.
+pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters, AgentError> {
+    let mut rt = Runtime::start(Role::Planner, config, &options.common)?;
+    rt.check_single()?;
+    let mut peers = rt.peers(&[Role::Body, Role::Mapper, Role::Collect])?;
+    rt.publish_status(state::STARTING, &[], Duration::ZERO, true);
+    rt.check_peers(&mut peers, &options.common, Duration::from_millis(250))?;
+
+    let node = &rt.node;
+    let commands_factory = service::open_slices::<MotorCommand, CommandHeader>(node, names::COMMANDS, qos::COMMANDS)?;
+    let commands = service::slice_publisher(&commands_factory, names::COMMANDS, options.batch_steps.max(1024), 2)?;
+    let samples_factory = service::open_slices::<SampleRecord, SampleHeader>(node, names::SAMPLES, qos::SAMPLES)?;
+    let samples = service::subscriber(&samples_factory, names::SAMPLES, qos::SAMPLES)?;
+    let goals_factory = service::open_single::<Goal>(node, names::GOALS, qos::GOALS)?;
+    let goals = service::subscriber(&goals_factory, names::GOALS, qos::GOALS)?;
+    let results_factory = service::open_slices::<PlanStep, PlanResultHeader>(node, names::PLAN_RESULTS, qos::PLAN_RESULTS)?;
+    let results = service::slice_publisher(&results_factory, names::PLAN_RESULTS, 1024, 2)?;
+    let mut follower = MapFollower::new(node, config, "planner", rt.incarnation, true)?;
+    let wake_body = Wakers::new(node, &[Role::Body])?;
+    let wake_collect = Wakers::new(node, &[Role::Collect])?;
+    let _ = samples.has_samples();
+    let _ = goals.has_samples();
+
+    let fields = config.fields();
+    let mut babbler = options.explore.then(|| Babbler::new(config, options.batch_steps));
+    let mut c = PlannerCounters::default();
+    let mut sequence = 0u64;
+    let mut answered = 0u64;
+    let mut last_commanded: Option<Motor> = None;
+    let mut queue: VecDeque<(Goal, Instant)> = VecDeque::new();
+    let mut active: Option<Active> = None;
+    let mut last_babble = Instant::now();
+    let mut body_ready = false;
+    let mut result_sequence = 0u64;
+    let mut last_plan = (0u64, 0u64);
+    let mut warned_refusal = false;
+    agent_log!(INFO, "planner", "ready (agent {}, scenario {:016x}, {})", rt.agent.name, rt.fingerprint, if options.explore { "explore mode" } else { "goals only" });
+
+    let stop = loop {
+        if let Some(stop) = rt.should_stop() {
+            break stop;
+        }
+        let mut busy = false;
+        // The body's answers: credits, and the sensations of a planned move.
+        while let Ok(Some(sample)) = samples.receive() {
+            let h = *sample.user_header();
+            if let Err(e) = h.envelope.check(Kind::Samples, rt.fingerprint) {
+                c.refused_samples += 1;
+                if !warned_refusal {
+                    warned_refusal = true;
+                    agent_log!(WARN, "planner", "refused a sample batch: {e}");
+                }
+                continue;
+            }
+            if h.command_incarnation != rt.incarnation {
+                continue;
+            }
+            busy = true;
+            if h.command_sequence + 1 > answered {
+                c.answered_batches += h.command_sequence + 1 - answered;
+                answered = h.command_sequence + 1;
+            }
+            if let Some(a) = active.as_mut() {
+                if h.command_sequence == a.command_sequence && a.feedback.is_none() {
+                    let records = sample.payload();
+                    a.feedback = Some(records.iter().filter(|r| (r.index as u64) < h.executed).map(|r| (r.index, r.sensation[..fields].to_vec())).collect());
+                }
+            }
+        }
+        // The map.
+        if follower.poll() {
+            busy = true;
+        }
+        // Goals.
+        while let Ok(Some(sample)) = goals.receive() {
+            let g = *sample.payload();
+            match g.envelope.check(Kind::Goal, rt.fingerprint) {
+                Ok(()) if (g.kind == goal::SET || g.kind == goal::SENSATION) && (g.kind != goal::SENSATION || g.fields as usize == fields) => {
+                    c.goals += 1;
+                    queue.push_back((g, Instant::now()));
+                }
+                Ok(()) => {
+                    c.refused_goals += 1;
+                    agent_log!(WARN, "planner", "refused a malformed goal (kind {}, {} fields)", g.kind, g.fields);
+                }
+                Err(e) => {
+                    c.refused_goals += 1;
+                    agent_log!(WARN, "planner", "refused a goal: {e}");
+                }
+            }
+        }
+        // Is the body there to take commands? (Its status, history 1.)
+        peers.poll_mismatch(rt.fingerprint);
+        if !body_ready {
+            body_ready = peers.get(Role::Body, Duration::from_secs(2)).is_some_and(|s| s.state != state::STARTING && s.state != state::STOPPING);
+        }
+        let outstanding = sequence - answered.min(sequence);
+        // A planned move finished (or timed out)?
+        if let Some(a) = active.as_ref() {
+            let timed_out = a.sent.elapsed() > options.feedback_timeout;
+            if a.feedback.is_some() || timed_out {
+                let Some(a) = active.take() else { continue };
+                busy = true;
+                finish_plan(&rt, a, fields, config, &results, &mut result_sequence, &mut c, &mut last_plan);
+                wake_collect.notify();
+            }
+        }
+        // Next goal.
+        if active.is_none() && outstanding < flow::COMMAND_WINDOW && body_ready {
+            if let Some((g, received)) = queue.front().copied() {
+                let replica = follower.replica();
+                if !follower.synced() || replica.is_empty() {
+                    if received.elapsed() > options.map_timeout {
+                        queue.pop_front();
+                        agent_log!(WARN, "planner", "goal {}: no map after {:?}", g.request_id, options.map_timeout);
+                        publish_no_plan(&rt, &g, &results, &mut result_sequence, &mut c);
+                        wake_collect.notify();
+                    }
+                } else {
+                    queue.pop_front();
+                    busy = true;
+                    let map = replica.to_kernel_map();
+                    let rho = replica.rho();
+                    let start = match g.start_set {
+                        goal::FROM_CURRENT => last_commanded.and_then(|q| nearest_set(&map, &q)),
+                        s => Some(s as usize),
+                    };
+                    let target = match g.kind {
+                        goal::SENSATION => map.nearest_target(&g.sensation[..fields]).map(|(i, _)| i),
+                        _ => Some(g.goal_set as usize),
+                    };
+                    let planned = match (start, target) {
+                        (Some(s), Some(t)) => plan::plan(&map, &rho, s, t, &config.plan, 16).map(|p| (s, t, p)).map_err(|e| e.to_string()),
+                        _ => Err("no start (no command sent yet) or no goal set".to_string()),
+                    };
+                    let plan_ns = received.elapsed().as_nanos() as u64;
+                    match planned {
+                        Ok((s, t, p)) => {
+                            let header = CommandHeader {
+                                envelope: rt.envelope(Kind::Commands, sequence),
+                                origin: Origin::Plan as u32,
+                                _reserved: 0,
+                                request_id: g.request_id,
+                                walk: 0,
+                                first_step: 0,
+                                count: p.commands.len() as u64,
+                            };
+                            let cmds: Vec<MotorCommand> = p.commands.iter().map(|c| MotorCommand { q: c.q }).collect();
+                            if service::send_slice(&commands, header, &cmds) {
+                                let first_command_ns = received.elapsed().as_nanos() as u64;
+                                wake_body.notify();
+                                last_commanded = p.commands.last().map(|c| c.q);
+                                c.command_batches += 1;
+                                agent_log!(DEBUG, "planner", "goal {}: {s} -> {t}, {} commands, planned in {:.2} ms", g.request_id, p.commands.len(), plan_ns as f64 / 1e6);
+                                active = Some(Active { goal: g, map, plan: p, start: s, target: t, command_sequence: sequence, plan_ns, first_command_ns, sent: Instant::now(), feedback: None });
+                                sequence += 1;
+                            } else {
+                                c.failed_sends += 1;
+                                publish_no_plan(&rt, &g, &results, &mut result_sequence, &mut c);
+                            }
+                        }
+                        Err(e) => {
+                            agent_log!(WARN, "planner", "goal {}: {e}", g.request_id);
+                            publish_no_plan(&rt, &g, &results, &mut result_sequence, &mut c);
+                            wake_collect.notify();
+                        }
+                    }
+                }
+            }
+        }
+        // Babbling, when no planned move is using the arm.
+        let outstanding = sequence - answered.min(sequence);
+        if active.is_none() && queue.is_empty() && body_ready && outstanding < flow::COMMAND_WINDOW && last_babble.elapsed() >= options.babble_interval {
+            if let Some(b) = babbler.as_mut() {
+                if let Some(info) = b.begin() {
+                    let header = CommandHeader {
+                        envelope: rt.envelope(Kind::Commands, sequence),
+                        origin: Origin::Babble as u32,
+                        _reserved: 0,
+                        request_id: 0,
+                        walk: info.walk,
+                        first_step: info.first_step,
+                        count: info.count as u64,
+                    };
+                    match commands.loan_slice_uninit(info.count) {
+                        Ok(mut loan) => {
+                            *loan.user_header_mut() = header;
+                            let mut last = [0.0; 6];
+                            let loan = loan.write_from_fn(|_| {
+                                last = b.next_q();
+                                MotorCommand { q: last }
+                            });
+                            b.end(&info);
+                            if loan.send().is_ok() {
+                                sequence += 1;
+                                c.babble_batches += 1;
+                                c.command_batches += 1;
+                                c.babble_samples += info.count as u64;
+                                last_commanded = Some(last);
+                                wake_body.notify();
+                                busy = true;
+                                last_babble = Instant::now();
+                                if b.done() {
+                                    agent_log!(INFO, "planner", "babbling issued: {} walks, {} samples", b.walks_done(), b.issued);
+                                }
+                            } else {
+                                c.failed_sends += 1;
+                            }
+                        }
+                        Err(e) => {
+                            c.failed_sends += 1;
+                            agent_log!(WARN, "planner", "no command batch could be loaned: {e:?}");
+                            rt.sleep(Duration::from_millis(10));
+                        }
+                    }
+                }
+            }
+        }
+        let outstanding = sequence - answered.min(sequence);
+        let babbling_done = babbler.as_ref().is_none_or(|b| b.done());
+        let replica = follower.replica();
+        rt.publish_status(
+            if !body_ready {
+                state::READY
+            } else if babbling_done && outstanding == 0 && active.is_none() && queue.is_empty() {
+                state::DONE
+            } else {
+                state::RUNNING
+            },
+            &[
+                ("babble_samples", c.babble_samples),
+                ("babble_batches", c.babble_batches),
+                ("walks_issued", babbler.as_ref().map_or(0, |b| b.walks_done())),
+                ("command_batches", c.command_batches),
+                ("commands_outstanding", outstanding),
+                ("goals", c.goals),
+                ("plans", c.plans),
+                ("reached", c.reached),
+                ("no_plan", c.no_plan),
+                ("no_feedback", c.no_feedback),
+                ("refused_goals", c.refused_goals),
+                ("refused_samples", c.refused_samples),
+                ("failed_sends", c.failed_sends),
+                ("last_plan_ns", last_plan.0),
+                ("last_first_command_ns", last_plan.1),
+                ("map_synced", follower.synced() as u64),
+                ("map_kernel_sets", replica.len() as u64),
+                ("map_members", replica.members() as u64),
+                ("map_feed_batches", follower.counters.feed_batches),
+                ("map_feed_gaps", follower.counters.feed_gaps),
+                ("map_resyncs", follower.counters.resyncs),
+                ("map_snapshots", follower.counters.snapshots),
+                ("map_malformed", follower.counters.malformed),
+                ("refused_peers", peers.refused),
+            ],
+            Duration::from_millis(100),
+            false,
+        );
+        if !busy {
+            let timeout = if babbler.as_ref().is_some_and(|b| !b.done()) && !options.babble_interval.is_zero() { options.babble_interval.min(Duration::from_millis(20)) } else { Duration::from_millis(20) };
+            rt.sleep(timeout);
+        }
+    };
+    rt.publish_status(state::STOPPING, &[("babble_samples", c.babble_samples), ("plans", c.plans)], Duration::ZERO, true);
+    agent_log!(INFO, "planner", "stopping ({}): {} babbling samples, {} plans ({} reached)", if stop == Stop::Signal { "signal" } else { "launcher gone" }, c.babble_samples, c.plans, c.reached);
+    Ok(c)
+}
+
+fn publish_no_plan(rt: &Runtime, g: &Goal, results: &iceoryx2::port::publisher::Publisher<service::Srv, [PlanStep], PlanResultHeader>, result_sequence: &mut u64, c: &mut PlannerCounters) {
+    let h = PlanResultHeader { envelope: rt.envelope(Kind::PlanResult, *result_sequence), request_id: g.request_id, status: plan_status::NO_PLAN, start_set: g.start_set, goal_set: g.goal_set, ..Default::default() };
+    *result_sequence += 1;
+    c.no_plan += 1;
+    if !service::send_slice(results, h, &[]) {
+        c.failed_sends += 1;
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn finish_plan(rt: &Runtime, a: Active, fields: usize, config: &Config, results: &iceoryx2::port::publisher::Publisher<service::Srv, [PlanStep], PlanResultHeader>, result_sequence: &mut u64, c: &mut PlannerCounters, last_plan: &mut (u64, u64)) {
+    let execute_ns = a.sent.elapsed().as_nanos() as u64;
+    let n = a.plan.commands.len();
+    let mut header = PlanResultHeader {
+        envelope: rt.envelope(Kind::PlanResult, *result_sequence),
+        request_id: a.goal.request_id,
+        status: plan_status::NO_FEEDBACK,
+        start_set: a.start as u32,
+        goal_set: a.target as u32,
+        variant: variant_code(config.plan.variant),
+        neighbors: a.plan.neighbors as u32,
+        route_sets: a.plan.route.len() as u32,
+        route_rho: a.plan.route_rho,
+        max_motor_jump: a.plan.max_jump,
+        map_kernel_sets: a.map.len() as u32,
+        map_members: a.map.members.len() as u64,
+        plan_ns: a.plan_ns,
+        first_command_ns: a.first_command_ns,
+        execute_ns,
+        command_incarnation: rt.incarnation,
+        command_sequence: a.command_sequence,
+        ..Default::default()
+    };
+    *result_sequence += 1;
+    c.plans += 1;
+    *last_plan = (a.plan_ns, a.first_command_ns);
+    let mut steps: Vec<PlanStep> = a.plan.commands.iter().map(|cmd| PlanStep { kernel: cmd.kernel as u32, q: cmd.q, ..Default::default() }).collect();
+    match a.feedback {
+        Some(contacts) => {
+            let mut sensations: Vec<Vec<f32>> = vec![vec![0.0; fields]; n];
+            for (index, s) in contacts {
+                if let Some(slot) = sensations.get_mut(index as usize) {
+                    *slot = s;
+                }
+            }
+            let execution = plan::execute(&a.plan, &a.map, a.target, &mut Replay { sensations: sensations.into(), fields });
+            for (k, step) in steps.iter_mut().enumerate() {
+                step.contact = execution.contact[k] as u32;
+                step.goal_distance = execution.goal_distance[k] as f32;
+            }
+            header.contact_fraction = execution.contact_fraction;
+            header.final_sensation_distance = execution.final_sensation_distance;
+            header.status = if execution.reached { plan_status::REACHED } else { plan_status::NOT_REACHED };
+            if execution.reached {
+                c.reached += 1;
+            }
+            agent_log!(
+                INFO,
+                "planner",
+                "goal {}: {} -> {}, {} commands, {:.0}% in contact, final distance {:.4} ({}), planned in {:.1} ms, first command after {:.1} ms",
+                a.goal.request_id,
+                a.start,
+                a.target,
+                n,
+                100.0 * execution.contact_fraction,
+                execution.final_sensation_distance,
+                if execution.reached { "reached" } else { "not reached" },
+                a.plan_ns as f64 / 1e6,
+                a.first_command_ns as f64 / 1e6
+            );
+        }
+        None => {
+            c.no_feedback += 1;
+            agent_log!(WARN, "planner", "goal {}: the body did not answer the planned move in time", a.goal.request_id);
+        }
+    }
+    if !service::send_slice(results, header, &steps) {
+        c.failed_sends += 1;
+    }
+    let _ = wire::now_unix_ns();
+}
