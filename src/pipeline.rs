@@ -349,7 +349,8 @@ pub fn build_batch(config: &Config, body: &Body, contacts: &Contacts, threads: u
 
 /// Explores and maps at once: each walk's contacts go to the online mapper as soon as the walk
 /// is done, in walk order, so memory holds the map and the walks in flight, not the exploration.
-pub fn explore_online(config: &Config, body: &Body, threads: usize, progress: &Progress, extra: &mut BTreeMap<String, serde_json::Value>) -> Result<BuiltMap, PipelineError> {
+/// With `snapshot`, the final state of the mapper is saved there (a restartable map).
+pub fn explore_online(config: &Config, body: &Body, threads: usize, progress: &Progress, snapshot: Option<&Path>, extra: &mut BTreeMap<String, serde_json::Value>) -> Result<BuiltMap, PipelineError> {
     let mut online = OnlineMapper::new(config)?;
     online.set_record_events(false);
     let milestones = growth_milestones(config.explore.samples());
@@ -379,6 +380,9 @@ pub fn explore_online(config: &Config, body: &Body, threads: usize, progress: &P
         return Err(e.into());
     }
     online.finish_calibration();
+    if let Some(path) = snapshot {
+        online.save(path)?;
+    }
     extra.insert("online".into(), serde_json::to_value(online.stats()).unwrap_or_default());
     Ok(BuiltMap { map: online.to_kernel_map(), delta_rule: online.delta_rule(), growth, rho: Some(online.rho()), contacts })
 }
@@ -404,7 +408,7 @@ pub fn run(config: &Config, options: &RunOptions, progress: &Progress) -> Result
         }
         Mapper::Online => {
             progress.stage("explore+map");
-            let built = timer.time("explore_and_online_map", || explore_online(config, &body, options.threads, progress, &mut extra))?;
+            let built = timer.time("explore_and_online_map", || explore_online(config, &body, options.threads, progress, Some(&options.out.join("map.snapshot")), &mut extra))?;
             if built.map.len() < 2 {
                 return Err(PipelineError::TooFewContacts(built.contacts));
             }

@@ -106,6 +106,14 @@ fn same_seed_same_map_whatever_the_threads() {
     let (_b, out_b, _) = run_small(&["--threads", "2"]);
     let read = |p: &Path| std::fs::read_to_string(p.join("kernel_sets.csv")).unwrap();
     assert_eq!(read(&out_a), read(&out_b));
+    // The online mapper's snapshot is bit-identical too.
+    let (_c, out_c, _) = run_small(&["--threads", "1", "--mapper", "online", "--set", "map.calibration_contacts=500"]);
+    let (_d, out_d, _) = run_small(&["--threads", "3", "--mapper", "online", "--set", "map.calibration_contacts=500"]);
+    let (x, y) = (std::fs::read(out_c.join("map.snapshot")).unwrap(), std::fs::read(out_d.join("map.snapshot")).unwrap());
+    assert!(x.len() > 1000);
+    assert!(x == y, "snapshots differ");
+    let (_e, out_e, _) = run_small(&["--threads", "2", "--mapper", "online", "--set", "map.calibration_contacts=500", "--set", "seed=2"]);
+    assert!(std::fs::read(out_e.join("map.snapshot")).unwrap() != x, "another seed gives another map");
 }
 
 /// (file contents, --set arguments, what the message must name)

@@ -902,4 +902,86 @@ mod tests {
             assert_eq!(r.get(i as usize, j as usize), v);
         }
     }
+
+    mod properties {
+        use super::*;
+        use proptest::prelude::*;
+
+        /// Contacts with random motor configurations and sensations on a curve in R^3 (so that
+        /// sets have several members), fed in batches of random sizes.
+        fn run(seed: u64, n: usize, delta: f64, cap: Option<usize>, policy: &str, batch: usize) -> (OnlineMapper, Contacts) {
+            use rand::{Rng, SeedableRng};
+            let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed);
+            let mut c = Contacts::new(3);
+            for i in 0..n {
+                let t: f32 = rng.random_range(0.0..6.0);
+                let s = [t.cos() * 0.5 + 0.5, t.sin() * 0.5 + 0.5, rng.random_range(0.0..0.05)];
+                let q = std::array::from_fn(|p| (t + p as f32 * 0.3 + rng.random_range(-0.3..0.3)).sin() * 3.0);
+                c.push(q, &s, i as u64);
+            }
+            let mut sets = vec![
+                "map.targets=60".to_string(),
+                format!("map.delta={delta}"),
+                format!("map.cap_policy=\"{policy}\""),
+                format!("seed={seed}"),
+                "body.fields=[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]".to_string(),
+            ];
+            if let Some(cap) = cap {
+                sets.push(format!("map.member_cap={cap}"));
+            }
+            let config = Config::from_toml_str("", Path::new("prop.toml"), &sets).unwrap();
+            let mut m = OnlineMapper::new(&config).unwrap();
+            m.ingest_contacts(&c, batch).unwrap();
+            (m, c)
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(24))]
+            #[test]
+            fn invariants_hold(seed in 0u64..1000, n in 50usize..600, delta in 0.05f64..0.4, cap in prop::option::of(1usize..8), keep_first in any::<bool>(), batch in 1usize..200) {
+                let policy = if keep_first { "keep-first" } else { "reservoir" };
+                let (m, c) = run(seed, n, delta, cap, policy, batch);
+                let map = m.to_kernel_map();
+                // Targets pairwise at least δ apart.
+                for i in 0..map.len() {
+                    for j in i + 1..map.len() {
+                        prop_assert!(sensation_distance2(map.target(i), map.target(j)).sqrt() as f64 >= delta - 1e-6);
+                    }
+                }
+                // Every member comes from a contact within δ/2 of its set's target.
+                for i in 0..map.len() {
+                    if let Some(cap) = cap {
+                        prop_assert!(map.set_size(i) <= cap);
+                    }
+                    for q in map.set(i) {
+                        let k = c.motor.iter().position(|x| x == q).unwrap();
+                        prop_assert!(sensation_distance2(map.target(i), c.sensation_of(k)).sqrt() as f64 <= delta / 2.0 + 1e-6);
+                    }
+                }
+                // rho symmetric and equal to brute force; rho~ a metric equal to all-pairs shortest paths.
+                let rho = m.rho();
+                let brute = crate::metric::rho_brute_force(&map);
+                for i in 0..map.len() {
+                    for j in 0..map.len() {
+                        prop_assert_eq!(rho.get(i, j), rho.get(j, i));
+                        let (a, b) = (rho.get(i, j), brute.get(i, j));
+                        prop_assert!(a == b || (a - b).abs() < 1e-5, "rho({},{}) {} vs {}", i, j, a, b);
+                    }
+                }
+                let tilde = crate::metric::shortest_paths(&rho, 2);
+                let fw = crate::metric::floyd_warshall(&rho);
+                for a in 0..map.len() {
+                    for b in 0..map.len() {
+                        let x = tilde.get(a, b);
+                        prop_assert!(x == fw.get(a, b) || (x - fw.get(a, b)).abs() < 1e-4);
+                        for k in 0..map.len() {
+                            if tilde.get(a, k).is_finite() && tilde.get(k, b).is_finite() {
+                                prop_assert!(x <= tilde.get(a, k) + tilde.get(k, b) + 1e-4);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
 }
