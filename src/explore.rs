@@ -159,7 +159,10 @@ fn small_sin_cos(mu: f64) -> (f64, f64) {
 }
 
 /// Runs walk `walk` through the body, appending its contacts.
-fn run_walk(body: &Body, seed: u64, walk: u64, spec: &ExploreSpec, out: &mut Contacts, progress: &AtomicU64) {
+/// Contacts per chunk handed on while a walk is still running.
+const CHUNK_CONTACTS: usize = 8192;
+
+fn run_walk(body: &Body, seed: u64, walk: u64, spec: &ExploreSpec, out: &mut Contacts, progress: &AtomicU64, emit: &mut dyn FnMut(&mut Contacts)) {
     let mut walker = Walk::new(seed, walk, spec);
     let mut q = walker.q;
     let mut trig = Trig::of(&q);
@@ -200,6 +203,9 @@ fn run_walk(body: &Body, seed: u64, walk: u64, spec: &ExploreSpec, out: &mut Con
         };
         if maybe && body.sense(&q, &mut sensation) {
             out.push(q.map(|v| v as f32), &sensation, base_index + step);
+            if out.len() >= CHUNK_CONTACTS {
+                emit(out);
+            }
         }
         since_report += 1;
         if since_report == 1 << 16 {
@@ -208,22 +214,25 @@ fn run_walk(body: &Body, seed: u64, walk: u64, spec: &ExploreSpec, out: &mut Con
         }
     }
     progress.fetch_add(since_report, Ordering::Relaxed);
+    emit(out);
 }
 
 /// Explores with `threads` threads; `progress` counts motor samples done.
 pub fn explore(body: &Body, seed: u64, spec: &ExploreSpec, threads: usize, progress: &AtomicU64) -> Contacts {
     let mut all = Contacts::new(body.fields());
-    explore_each(body, seed, spec, threads, progress, |_, mut walk| all.append(&mut walk));
+    explore_each(body, seed, spec, threads, progress, |_, mut chunk, _| all.append(&mut chunk));
     all
 }
 
-/// Explores with `threads` threads and hands each walk's contacts to `sink` in walk order (on the
-/// calling thread), so that a consumer such as the online mapper sees arrival order while memory
-/// holds only the walks in flight. Workers block on a bounded channel when the sink lags.
-pub fn explore_each(body: &Body, seed: u64, spec: &ExploreSpec, threads: usize, progress: &AtomicU64, mut sink: impl FnMut(u64, Contacts)) {
+/// Explores with `threads` threads and hands the contacts to `sink` in arrival order (walk by
+/// walk, chunk by chunk, on the calling thread), so that a consumer such as the online mapper
+/// sees the order of the experience while memory holds only what is in flight: the walk being
+/// consumed streams through, walks that finish early wait whole. `sink(walk, chunk, last)`.
+pub fn explore_each(body: &Body, seed: u64, spec: &ExploreSpec, threads: usize, progress: &AtomicU64, mut sink: impl FnMut(u64, Contacts, bool)) {
     let threads = threads.clamp(1, spec.walks.max(1) as usize);
     let next = AtomicU64::new(0);
-    let (sender, receiver) = crossbeam_channel::bounded::<(u64, Contacts)>(threads);
+    // (walk, chunk, last chunk of the walk)
+    let (sender, receiver) = crossbeam_channel::bounded::<(u64, Contacts, bool)>(4 * threads);
     std::thread::scope(|scope| {
         let next = &next;
         let mut handles = Vec::with_capacity(threads);
@@ -238,8 +247,14 @@ pub fn explore_each(body: &Body, seed: u64, spec: &ExploreSpec, threads: usize, 
                             break;
                         }
                         let mut out = Contacts::new(body.fields());
-                        run_walk(body, seed, walk, spec, &mut out, progress);
-                        if sender.send((walk, out)).is_err() {
+                        let mut open = true;
+                        let mut emit = |c: &mut Contacts| {
+                            if open && !c.is_empty() {
+                                open = sender.send((walk, std::mem::replace(c, Contacts::new(body.fields())), false)).is_ok();
+                            }
+                        };
+                        run_walk(body, seed, walk, spec, &mut out, progress, &mut emit);
+                        if !open || sender.send((walk, Contacts::new(body.fields()), true)).is_err() {
                             break;
                         }
                     })
@@ -247,14 +262,37 @@ pub fn explore_each(body: &Body, seed: u64, spec: &ExploreSpec, threads: usize, 
             );
         }
         drop(sender);
-        // Reorder: deliver walk w only after walks 0..w.
-        let mut waiting = std::collections::BTreeMap::new();
+        // The walk due streams through; chunks of later walks wait in order.
+        let mut waiting: std::collections::BTreeMap<u64, (Vec<Contacts>, bool)> = std::collections::BTreeMap::new();
         let mut due = 0u64;
-        for (walk, contacts) in receiver.iter() {
-            waiting.insert(walk, contacts);
-            while let Some(c) = waiting.remove(&due) {
-                sink(due, c);
-                due += 1;
+        for (walk, chunk, last) in receiver.iter() {
+            if walk == due {
+                sink(walk, chunk, last);
+                if last {
+                    due += 1;
+                    // Deliver walks that already finished, and the start of the next one.
+                    while let Some((chunks, finished)) = waiting.remove(&due) {
+                        let n = chunks.len();
+                        for (i, c) in chunks.into_iter().enumerate() {
+                            sink(due, c, finished && i + 1 == n);
+                        }
+                        if finished {
+                            if n == 0 {
+                                sink(due, Contacts::new(body.fields()), true);
+                            }
+                            due += 1;
+                        } else {
+                            break;
+                        }
+                    }
+                }
+            } else {
+                let entry = waiting.entry(walk).or_insert_with(|| (Vec::new(), false));
+                if last {
+                    entry.1 = true;
+                } else {
+                    entry.0.push(chunk);
+                }
             }
         }
         for h in handles {

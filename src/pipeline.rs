@@ -358,13 +358,16 @@ pub fn explore_online(config: &Config, body: &Body, threads: usize, progress: &P
     let mut growth = Vec::new();
     let mut contacts = 0usize;
     let mut failure = None;
-    explore::explore_each(body, config.seed, &config.explore, threads, &progress.samples_done, |walk, c| {
+    explore::explore_each(body, config.seed, &config.explore, threads, &progress.samples_done, |walk, c, last| {
         if failure.is_some() {
             return;
         }
         contacts += c.len();
         if let Err(e) = online.ingest_contacts(&c, 4096) {
             failure = Some(e);
+            return;
+        }
+        if !last {
             return;
         }
         let done = (walk + 1) * config.explore.steps;
