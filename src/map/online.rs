@@ -26,7 +26,7 @@ use serde::Serialize;
 use crate::body::JOINTS;
 use crate::config::{CapPolicy, Config, Delta, MAX_FIELDS};
 use crate::explore::Contacts;
-use crate::map::{farthest_point_selection, sensation_distance2, smallest_pairwise_distance, KernelMap};
+use crate::map::{farthest_point_selection, smallest_pairwise_distance, KernelMap};
 use crate::metric::{chordal, closest_pair, nearest_members, SetColumns, SquareMatrix, CHORDAL};
 
 /// Snapshot file format version; bump on any layout change.
@@ -699,31 +699,11 @@ impl Reader<'_> {
     }
 }
 
-/// Sets and their targets are the same, and every set holds the same members (in any order).
-pub fn same_map(a: &KernelMap, b: &KernelMap) -> bool {
-    if a.len() != b.len() || a.targets != b.targets {
-        return false;
-    }
-    (0..a.len()).all(|i| {
-        let mut x = a.set(i).to_vec();
-        let mut y = b.set(i).to_vec();
-        let key = |m: &[f32; JOINTS]| m.map(f32::to_bits);
-        x.sort_by_key(key);
-        y.sort_by_key(key);
-        x == y
-    })
-}
-
-/// Checks every invariant of an online map, for tests: targets pairwise ≥ δ, members within δ/2
-/// of their target (by the contacts that produced them), rho equal to brute force.
-pub fn nearest_target_distance(map: &KernelMap, s: &[f32]) -> Option<(usize, f32)> {
-    (0..map.len()).map(|i| (i, sensation_distance2(map.target(i), s).sqrt())).min_by(|a, b| a.1.total_cmp(&b.1))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::body::Body;
+    use crate::map::sensation_distance2;
     use std::sync::atomic::AtomicU64;
 
     fn scenario(sets: &[&str]) -> Config {
