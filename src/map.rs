@@ -72,6 +72,19 @@ impl KernelMap {
         KernelMap { fields, delta, targets, target_motor, set_offsets, members }
     }
 
+    /// The same map with at most `cap` members per set, spread by farthest-point selection in
+    /// motor space (the members rho was computed over, with `map.rho_members`).
+    pub fn spread_capped(&self, cap: usize) -> KernelMap {
+        let sets: Vec<Vec<[f32; JOINTS]>> = (0..self.len())
+            .map(|i| {
+                let set = self.set(i);
+                let coords: Vec<_> = set.iter().map(crate::metric::chordal).collect();
+                crate::metric::spread_indices(&coords, cap).into_iter().map(|m| set[m]).collect()
+            })
+            .collect();
+        KernelMap::from_sets(self.fields, self.delta, self.targets.clone(), self.target_motor.clone(), &sets)
+    }
+
     /// The kernel set whose target sensation is nearest to `sensation`, and the distance.
     pub fn nearest_target(&self, sensation: &[f32]) -> Option<(usize, f32)> {
         (0..self.len())

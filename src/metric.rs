@@ -403,14 +403,20 @@ pub fn compute(map: &KernelMap, rho_members: Option<usize>, threads: usize) -> M
 
 /// Up to `k` points spread by farthest-point selection (from the first).
 fn spread_subsample(points: &[[f32; CHORDAL]], k: usize) -> Vec<[f32; CHORDAL]> {
+    spread_indices(points, k).into_iter().map(|i| points[i]).collect()
+}
+
+/// Indices of up to `k` points spread by farthest-point selection from the first (all of them,
+/// in order, if there are at most `k`).
+pub fn spread_indices(points: &[[f32; CHORDAL]], k: usize) -> Vec<usize> {
     if points.len() <= k {
-        return points.to_vec();
+        return (0..points.len()).collect();
     }
-    let mut chosen = vec![points[0]];
+    let mut chosen = vec![0];
     let mut d: Vec<f32> = points.iter().map(|p| chordal_distance2(p, &points[0])).collect();
     while chosen.len() < k {
         let (i, _) = d.iter().enumerate().fold((0, -1.0f32), |best, (i, &v)| if v > best.1 { (i, v) } else { best });
-        chosen.push(points[i]);
+        chosen.push(i);
         for (dj, p) in d.iter_mut().zip(points) {
             *dj = dj.min(chordal_distance2(p, &points[i]));
         }

@@ -232,7 +232,17 @@ pub struct PlanRun {
     pub metrics: PlanMetrics,
 }
 
+/// Plans from kernel set `start` to `goal` and executes the plan through the body. The planner
+/// sees the members rho was computed over (at most `map.rho_members` per set).
 pub fn plan_and_execute(config: &Config, body: &Body, map: &KernelMap, metric: &Metric, start: usize, goal: usize) -> Result<PlanRun, plan::PlanError> {
+    let capped;
+    let map = match config.map.rho_members {
+        Some(cap) if (0..map.len()).any(|i| map.set_size(i) > cap) => {
+            capped = map.spread_capped(cap);
+            &capped
+        }
+        _ => map,
+    };
     let plan = plan::plan(map, &metric.rho, start, goal, &config.plan, 16)?;
     let execution = plan::execute(&plan, map, goal, &mut BodyWorld { body });
     let tips: Vec<Tips> = plan.commands.iter().map(|c| body.tips(&c.q)).collect();
@@ -281,13 +291,14 @@ pub struct GrowthPoint {
     pub continuity: f64,
 }
 
-/// The sample counts at which growth is recorded: 10^5, 10^5.5, 10^6, ... and the total.
+/// The sample counts at which growth is recorded: 10^5, 10^6, ... and the total (each point
+/// costs a farthest-point selection and an embedding, so a decade apart).
 pub fn growth_milestones(total: u64) -> Vec<u64> {
     let mut out = Vec::new();
-    let mut m = 1e5f64;
-    while (m as u64) < total {
-        out.push(m as u64);
-        m *= 10f64.sqrt();
+    let mut m = 100_000u64;
+    while m < total {
+        out.push(m);
+        m = m.saturating_mul(10);
     }
     out.push(total);
     out
