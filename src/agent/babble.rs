@@ -3,7 +3,9 @@
 //! mode; the body only executes what it receives.
 //!
 //! A batch never spans two walks, and carries (walk, first step) so that the mapper knows when the
-//! last step of the last walk has been ingested (the end of the exploration).
+//! last step of the last walk has been ingested (the end of the exploration). Batches also end at
+//! the growth milestones (`pipeline::growth_milestones`), so that the mapper can record its map
+//! exactly after the first m samples, as `sm-batch` does.
 
 use crate::body::Motor;
 use crate::config::{Config, ExploreSpec};
@@ -25,13 +27,18 @@ pub struct Babbler {
     walk: u64,
     step: u64,
     walker: Option<Walk>,
+    /// Global sample counts at which a batch must end (ascending).
+    breaks: Vec<u64>,
     /// Samples issued so far.
     pub issued: u64,
 }
 
 impl Babbler {
-    pub fn new(config: &Config, batch_steps: usize) -> Babbler {
-        Babbler { seed: config.seed, spec: config.explore, batch_steps: batch_steps.max(1), walk: 0, step: 0, walker: None, issued: 0 }
+    /// Batches of at most `batch_steps`, also cut at every global sample count in `breaks`.
+    pub fn new(config: &Config, batch_steps: usize, breaks: &[u64]) -> Babbler {
+        let mut breaks = breaks.to_vec();
+        breaks.sort_unstable();
+        Babbler { seed: config.seed, spec: config.explore, batch_steps: batch_steps.max(1), walk: 0, step: 0, walker: None, breaks, issued: 0 }
     }
 
     pub fn done(&self) -> bool {
@@ -51,7 +58,9 @@ impl Babbler {
         if self.walker.is_none() {
             self.walker = Some(Walk::new(self.seed, self.walk, &self.spec));
         }
-        let count = (self.spec.steps - self.step).min(self.batch_steps as u64) as usize;
+        let global = self.walk * self.spec.steps + self.step;
+        let to_break = self.breaks.iter().find(|&&b| b > global).map_or(u64::MAX, |b| b - global);
+        let count = (self.spec.steps - self.step).min(self.batch_steps as u64).min(to_break) as usize;
         Some(BatchInfo { walk: self.walk, first_step: self.step, count })
     }
 
@@ -81,7 +90,7 @@ mod tests {
         let mut config = Config::default();
         config.explore.walks = 3;
         config.explore.steps = 1000;
-        let mut b = Babbler::new(&config, 300);
+        let mut b = Babbler::new(&config, 300, &[1500]);
         let mut got: Vec<(BatchInfo, Vec<Motor>)> = Vec::new();
         while let Some(info) = b.begin() {
             let qs: Vec<Motor> = (0..info.count).map(|_| b.next_q()).collect();
@@ -90,11 +99,109 @@ mod tests {
         }
         assert_eq!(got.len(), 12);
         assert_eq!(got[3].0, BatchInfo { walk: 0, first_step: 900, count: 100 });
+        assert_eq!(got[5].0, BatchInfo { walk: 1, first_step: 300, count: 200 });
+        assert_eq!(got[6].0, BatchInfo { walk: 1, first_step: 500, count: 300 });
         for w in 0..3 {
             let expected: Vec<Motor> = Walk::new(config.seed, w, &config.explore).collect();
             let mine: Vec<Motor> = got.iter().filter(|(i, _)| i.walk == w).flat_map(|(_, q)| q.clone()).collect();
             assert_eq!(mine, expected);
         }
         assert_eq!(b.issued, 3000);
+    }
+}
+
+/// Babbling on a thread of its own: the walk is generated ahead into a bounded queue of batches
+/// (at most `ahead` batches, recycled), so the process's main loop only copies a ready batch into
+/// shared memory; generating (6 normal draws per step) and executing then run on different cores.
+pub struct BabbleThread {
+    ready: crossbeam_channel::Receiver<(BatchInfo, Vec<crate::ipc::wire::MotorCommand>)>,
+    recycle: crossbeam_channel::Sender<Vec<crate::ipc::wire::MotorCommand>>,
+    handle: Option<std::thread::JoinHandle<()>>,
+    finished: bool,
+    /// Samples handed out so far.
+    pub issued: u64,
+    pub walks: u64,
+    total: u64,
+}
+
+impl BabbleThread {
+    pub fn spawn(config: &Config, batch_steps: usize, breaks: &[u64], ahead: usize) -> std::io::Result<BabbleThread> {
+        let (tx, ready) = crossbeam_channel::bounded(ahead.max(1));
+        let (recycle, reuse) = crossbeam_channel::bounded::<Vec<crate::ipc::wire::MotorCommand>>(ahead.max(1) + 2);
+        let mut b = Babbler::new(config, batch_steps, breaks);
+        let handle = std::thread::Builder::new().name("babble".into()).spawn(move || {
+            while let Some(info) = b.begin() {
+                let mut v = reuse.try_recv().unwrap_or_else(|_| Vec::with_capacity(info.count));
+                v.clear();
+                v.extend((0..info.count).map(|_| crate::ipc::wire::MotorCommand { q: b.next_q() }));
+                b.end(&info);
+                if tx.send((info, v)).is_err() {
+                    return;
+                }
+            }
+        })?;
+        Ok(BabbleThread { ready, recycle, handle: Some(handle), finished: false, issued: 0, walks: config.explore.walks, total: config.explore.samples() })
+    }
+
+    /// The next ready batch, if any.
+    pub fn try_next(&mut self) -> Option<(BatchInfo, Vec<crate::ipc::wire::MotorCommand>)> {
+        match self.ready.try_recv() {
+            Ok(batch) => Some(batch),
+            Err(crossbeam_channel::TryRecvError::Disconnected) => {
+                self.finished = true;
+                None
+            }
+            Err(crossbeam_channel::TryRecvError::Empty) => None,
+        }
+    }
+
+    /// The next batch, waiting at most `timeout` for the generator.
+    pub fn next_timeout(&mut self, timeout: std::time::Duration) -> Option<(BatchInfo, Vec<crate::ipc::wire::MotorCommand>)> {
+        match self.ready.recv_timeout(timeout) {
+            Ok(batch) => Some(batch),
+            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => {
+                self.finished = true;
+                None
+            }
+            Err(crossbeam_channel::RecvTimeoutError::Timeout) => None,
+        }
+    }
+
+    /// Hands a sent batch's buffer back for reuse.
+    pub fn recycle(&self, v: Vec<crate::ipc::wire::MotorCommand>) {
+        let _ = self.recycle.try_send(v);
+    }
+
+    /// Counts a batch as issued (sent).
+    pub fn issued(&mut self, count: usize) {
+        self.issued += count as u64;
+    }
+
+    /// Every batch of every walk has been handed out and issued.
+    pub fn done(&self) -> bool {
+        self.issued >= self.total
+    }
+
+    pub fn walks_done(&self) -> u64 {
+        if self.done() {
+            self.walks
+        } else {
+            self.issued / (self.total / self.walks.max(1)).max(1)
+        }
+    }
+
+    pub fn exhausted(&self) -> bool {
+        self.finished
+    }
+}
+
+impl Drop for BabbleThread {
+    fn drop(&mut self) {
+        // Unblock the generator (its queue is drained by dropping the receiver) and join it.
+        let (_, empty) = crossbeam_channel::bounded(0);
+        self.ready = empty;
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
     }
 }

@@ -21,13 +21,13 @@ pub struct CommonArgs {
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
     /// The agent to join: its processes share the iceoryx2 prefix sm_NAME_.
-    #[arg(long, default_value = "default", env = "SM_AGENT")]
+    #[arg(long, default_value = "default")]
     pub agent: String,
     /// iceoryx2 configuration file (default: config/iceoryx2.toml, or SM_ICEORYX_CONFIG).
     #[arg(long)]
     pub iceoryx_config: Option<PathBuf>,
     /// Exit when the launching process dies.
-    #[arg(long, env = "SM_EXIT_WITH_PARENT")]
+    #[arg(long)]
     pub exit_with_parent: bool,
 }
 

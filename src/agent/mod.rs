@@ -24,11 +24,13 @@
 //! liveness, so a dead peer makes a process wait (visibly, state "waiting") but never hang.
 
 pub mod babble;
+pub mod bench;
 pub mod body;
 pub mod cli;
 pub mod collect;
 pub mod goal;
 pub mod mapper;
+pub mod plan_index;
 pub mod planner;
 pub mod replica;
 pub mod tap;
@@ -131,6 +133,11 @@ pub fn quiet_iceoryx() {
     iceoryx2::prelude::set_log_level_from_env_or(LogLevel::Error);
 }
 
+/// Peak resident memory of this process, KiB (Linux; 0 elsewhere).
+pub fn peak_memory_kib() -> u64 {
+    (crate::report::peak_memory_mib() * 1024.0) as u64
+}
+
 /// Watches the launching process: `gone()` once this process has been re-parented.
 #[derive(Debug, Clone, Copy)]
 pub struct ParentWatch {
@@ -159,6 +166,10 @@ pub struct Runtime {
     status_sequence: u64,
     last_status: Option<Instant>,
     parent: ParentWatch,
+    /// Time spent asleep waiting for peers, and how often (for the status: a busy pipeline
+    /// stage that sleeps a lot is starved by a peer).
+    pub slept_ns: std::cell::Cell<u64>,
+    pub sleeps: std::cell::Cell<u64>,
 }
 
 /// The status services of the other roles, read to check scenarios and follow peers.
@@ -192,6 +203,8 @@ impl Runtime {
             status_sequence: 0,
             last_status: None,
             parent: ParentWatch::new(common.exit_with_parent),
+            slept_ns: std::cell::Cell::new(0),
+            sleeps: std::cell::Cell::new(0),
         })
     }
 
@@ -212,7 +225,10 @@ impl Runtime {
 
     /// Sleeps until woken by a peer or `timeout` passes; consumes the pending wake-ups.
     pub fn sleep(&self, timeout: Duration) {
+        let t = Instant::now();
         let _ = self.inbox.timed_wait(|_| {}, timeout);
+        self.slept_ns.set(self.slept_ns.get() + t.elapsed().as_nanos() as u64);
+        self.sleeps.set(self.sleeps.get() + 1);
     }
 
     /// Consumes pending wake-ups without sleeping.
@@ -226,7 +242,10 @@ impl Runtime {
             return;
         }
         let mut s = Status { envelope: self.envelope(Kind::Status, self.status_sequence), pid: std::process::id(), state, started_unix_ns: self.started_unix_ns, ..Default::default() };
-        s.set_counters(counters);
+        let mut all: Vec<(&str, u64)> = counters.to_vec();
+        all.push(("slept_ns", self.slept_ns.get()));
+        all.push(("sleeps", self.sleeps.get()));
+        s.set_counters(&all);
         self.status_sequence += 1;
         let _ = self.status.send_copy(s);
         self.last_status = Some(Instant::now());

@@ -12,9 +12,10 @@
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-use crate::agent::babble::Babbler;
+use crate::agent::babble::BabbleThread;
+use crate::agent::plan_index::PlanIndex;
 use crate::agent::replica::MapFollower;
-use crate::agent::{AgentError, CommonOptions, Runtime, Stop, DEBUG, INFO, WARN};
+use crate::agent::{peak_memory_kib, AgentError, CommonOptions, Runtime, Stop, DEBUG, INFO, WARN};
 use crate::agent_log;
 use crate::body::Motor;
 use crate::config::{Config, PlanVariant};
@@ -23,6 +24,11 @@ use crate::ipc::wire::{self, goal, plan_status, state, CommandHeader, Goal, Kind
 use crate::map::KernelMap;
 use crate::metric::motor_distance;
 use crate::plan::{self, Plan, World};
+
+/// How long a goal may be planned on an index older than the map (the map keeps growing from
+/// every contact, including the planned moves' own; rebuilding the member graph costs ~1 s at
+/// 3·10^4 members).
+const INDEX_STALENESS: Duration = Duration::from_secs(2);
 
 /// Options of `sm-planner`.
 #[derive(Debug, Clone)]
@@ -95,6 +101,11 @@ pub struct PlannerCounters {
     pub no_feedback: u64,
     pub refused_samples: u64,
     pub failed_sends: u64,
+    pub index_builds: u64,
+    pub last_index_build_ns: u64,
+    /// Time spent generating babbling batches and following the map.
+    pub babble_ns: u64,
+    pub map_ns: u64,
 }
 
 fn variant_code(v: PlanVariant) -> u32 {
@@ -138,7 +149,10 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
     let _ = goals.has_samples();
 
     let fields = config.fields();
-    let mut babbler = options.explore.then(|| Babbler::new(config, options.batch_steps));
+    let mut babbler = match options.explore {
+        true => Some(BabbleThread::spawn(config, options.batch_steps, &crate::pipeline::growth_milestones(config.explore.samples()), 8).map_err(|e| AgentError::Failed(format!("cannot start the babbling thread: {e}")))?),
+        false => None,
+    };
     let mut c = PlannerCounters::default();
     let mut sequence = 0u64;
     let mut answered = 0u64;
@@ -150,6 +164,12 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
     let mut result_sequence = 0u64;
     let mut last_plan = (0u64, 0u64);
     let mut warned_refusal = false;
+    let mut index: Option<PlanIndex> = None;
+    let mut building: Option<crossbeam_channel::Receiver<PlanIndex>> = None;
+    let mut diverged_since: Option<Instant> = None;
+    let mut last_version = 0u64;
+    let mut last_change = Instant::now();
+    let mut pending_babble: Option<(crate::agent::babble::BatchInfo, Vec<MotorCommand>)> = None;
     agent_log!(INFO, "planner", "ready (agent {}, scenario {:016x}, {})", rt.agent.name, rt.fingerprint, if options.explore { "explore mode" } else { "goals only" });
 
     let stop = loop {
@@ -183,9 +203,40 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
                 }
             }
         }
-        // The map.
+        // The map, and its planning index.
+        let t_poll = Instant::now();
         if follower.poll() {
             busy = true;
+        }
+        c.map_ns += t_poll.elapsed().as_nanos() as u64;
+        let version = follower.replica().version;
+        if version != last_version {
+            last_version = version;
+            last_change = Instant::now();
+        }
+        if index.as_ref().is_some_and(|i| i.version != version) && diverged_since.is_none() {
+            diverged_since = Some(Instant::now());
+        }
+        if let Some(rx) = building.as_ref() {
+            if let Ok(built) = rx.try_recv() {
+                building = None;
+                c.index_builds += 1;
+                diverged_since = (built.version != version).then(Instant::now);
+                index = Some(built);
+            }
+        }
+        // Rebuild in the background once the map has settled, when babbling does not need the
+        // cores (a goal during babbling builds it on the spot).
+        let babbling = babbler.as_ref().is_some_and(|b| !b.done());
+        if !babbling && building.is_none() && follower.synced() && !follower.replica().is_empty() && index.as_ref().is_none_or(|i| i.version != version) && last_change.elapsed() > Duration::from_millis(200) {
+            let (tx, rx) = crossbeam_channel::bounded(1);
+            let (map, rho, spec) = (follower.replica().to_kernel_map(), follower.replica().rho(), config.plan);
+            let spawned = std::thread::Builder::new().name("plan-index".into()).spawn(move || {
+                let _ = tx.send(PlanIndex::build(map, rho, &spec, version));
+            });
+            if spawned.is_ok() {
+                building = Some(rx);
+            }
         }
         // Goals.
         while let Ok(Some(sample)) = goals.receive() {
@@ -235,8 +286,23 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
                 } else {
                     queue.pop_front();
                     busy = true;
-                    let map = replica.to_kernel_map();
-                    let rho = replica.rho();
+                    // The planning index: current, or younger than the staleness bound; otherwise
+                    // (re)built now (waiting for a build in flight if there is one).
+                    let version = replica.version;
+                    let fresh_enough = index.as_ref().is_some_and(|i| i.version == version || diverged_since.is_some_and(|t| t.elapsed() < INDEX_STALENESS));
+                    if !fresh_enough {
+                        let built = match building.take() {
+                            Some(rx) => rx.recv().ok().filter(|i: &PlanIndex| i.version == version),
+                            None => None,
+                        };
+                        let t = Instant::now();
+                        index = Some(built.unwrap_or_else(|| PlanIndex::build(replica.to_kernel_map(), replica.rho(), &config.plan, version)));
+                        c.index_builds += 1;
+                        c.last_index_build_ns = t.elapsed().as_nanos() as u64;
+                        diverged_since = None;
+                    }
+                    let Some(ix) = index.as_ref() else { continue };
+                    let map = ix.map.clone();
                     let start = match g.start_set {
                         goal::FROM_CURRENT => last_commanded.and_then(|q| nearest_set(&map, &q)),
                         s => Some(s as usize),
@@ -246,7 +312,7 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
                         _ => Some(g.goal_set as usize),
                     };
                     let planned = match (start, target) {
-                        (Some(s), Some(t)) => plan::plan(&map, &rho, s, t, &config.plan, 16).map(|p| (s, t, p)).map_err(|e| e.to_string()),
+                        (Some(s), Some(t)) => ix.plan(s, t, 16).map(|p| (s, t, p)).map_err(|e| e.to_string()),
                         _ => Err("no start (no command sent yet) or no goal set".to_string()),
                     };
                     let plan_ns = received.elapsed().as_nanos() as u64;
@@ -288,7 +354,16 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
         let outstanding = sequence - answered.min(sequence);
         if active.is_none() && queue.is_empty() && body_ready && outstanding < flow::COMMAND_WINDOW && last_babble.elapsed() >= options.babble_interval {
             if let Some(b) = babbler.as_mut() {
-                if let Some(info) = b.begin() {
+                // The next batch, generated ahead by the babbling thread; copied into the loan in
+                // one go. A batch that could not be sent stays pending: the walk never skips a step.
+                let t_babble = Instant::now();
+                if pending_babble.is_none() {
+                    // Waiting briefly for the generator rather than sleeping on the inbox: the body
+                    // is idle until this batch goes out.
+                    pending_babble = if b.exhausted() { None } else { b.next_timeout(Duration::from_millis(2)) };
+                    busy |= pending_babble.is_none() && !b.done();
+                }
+                if let Some((info, batch)) = pending_babble.take() {
                     let header = CommandHeader {
                         envelope: rt.envelope(Kind::Commands, sequence),
                         origin: Origin::Babble as u32,
@@ -298,42 +373,32 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
                         first_step: info.first_step,
                         count: info.count as u64,
                     };
-                    match commands.loan_slice_uninit(info.count) {
-                        Ok(mut loan) => {
-                            *loan.user_header_mut() = header;
-                            let mut last = [0.0; 6];
-                            let loan = loan.write_from_fn(|_| {
-                                last = b.next_q();
-                                MotorCommand { q: last }
-                            });
-                            b.end(&info);
-                            if loan.send().is_ok() {
-                                sequence += 1;
-                                c.babble_batches += 1;
-                                c.command_batches += 1;
-                                c.babble_samples += info.count as u64;
-                                last_commanded = Some(last);
-                                wake_body.notify();
-                                busy = true;
-                                last_babble = Instant::now();
-                                if b.done() {
-                                    agent_log!(INFO, "planner", "babbling issued: {} walks, {} samples", b.walks_done(), b.issued);
-                                }
-                            } else {
-                                c.failed_sends += 1;
-                            }
+                    if service::send_slice(&commands, header, &batch) {
+                        c.babble_ns += t_babble.elapsed().as_nanos() as u64;
+                        sequence += 1;
+                        c.babble_batches += 1;
+                        c.command_batches += 1;
+                        c.babble_samples += info.count as u64;
+                        last_commanded = batch.last().map(|m| m.q);
+                        b.issued(info.count);
+                        b.recycle(batch);
+                        wake_body.notify();
+                        busy = true;
+                        last_babble = Instant::now();
+                        if b.done() {
+                            agent_log!(INFO, "planner", "babbling issued: {} walks, {} samples", b.walks_done(), b.issued);
                         }
-                        Err(e) => {
-                            c.failed_sends += 1;
-                            agent_log!(WARN, "planner", "no command batch could be loaned: {e:?}");
-                            rt.sleep(Duration::from_millis(10));
-                        }
+                    } else {
+                        c.failed_sends += 1;
+                        pending_babble = Some((info, batch));
+                        agent_log!(WARN, "planner", "a babbling batch could not be sent; retrying");
+                        rt.sleep(Duration::from_millis(10));
                     }
                 }
             }
         }
         let outstanding = sequence - answered.min(sequence);
-        let babbling_done = babbler.as_ref().is_none_or(|b| b.done());
+        let babbling_done = babbler.as_ref().is_none_or(|b| b.done()) && pending_babble.is_none();
         let replica = follower.replica();
         rt.publish_status(
             if !body_ready {
@@ -358,6 +423,11 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
                 ("refused_samples", c.refused_samples),
                 ("failed_sends", c.failed_sends),
                 ("last_plan_ns", last_plan.0),
+                ("index_builds", c.index_builds),
+                ("babble_ns", c.babble_ns),
+                ("map_ns", c.map_ns),
+                ("last_index_build_ns", c.last_index_build_ns),
+                ("index_current", index.as_ref().is_some_and(|i| i.version == follower.replica().version) as u64),
                 ("last_first_command_ns", last_plan.1),
                 ("map_synced", follower.synced() as u64),
                 ("map_kernel_sets", replica.len() as u64),
@@ -368,6 +438,7 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
                 ("map_snapshots", follower.counters.snapshots),
                 ("map_malformed", follower.counters.malformed),
                 ("refused_peers", peers.refused),
+                ("peak_memory_kib", peak_memory_kib()),
             ],
             Duration::from_millis(100),
             false,

@@ -299,6 +299,29 @@ impl MapFollower {
         self.state = SyncState::NeedSnapshot;
     }
 
+    /// Asks for the snapshot the mapper keeps under `request_id` (a growth record).
+    pub fn request_id(&mut self, request_id: u64) {
+        self.parts.clear();
+        self.part_header = None;
+        self.send_request(request_id, 0);
+        self.state = SyncState::Loading { request_id, asked_until: flow::SNAPSHOT_WINDOW, last_progress: Instant::now() };
+    }
+
+    /// Gives up a pending request (e.g. a growth record that will not come).
+    pub fn cancel(&mut self) {
+        self.parts.clear();
+        self.part_header = None;
+        self.state = if self.live { SyncState::NeedSnapshot } else { SyncState::Synced };
+    }
+
+    /// How long the current request has gone without a part.
+    pub fn stalled_for(&self) -> Duration {
+        match &self.state {
+            SyncState::Loading { last_progress, .. } => last_progress.elapsed(),
+            _ => Duration::ZERO,
+        }
+    }
+
     /// Whether a requested snapshot is still loading.
     pub fn loading(&self) -> bool {
         !matches!(self.state, SyncState::Synced)

@@ -31,7 +31,7 @@ pub type Srv = ipc::Service;
 /// Why a service or a port could not be opened.
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
-    #[error("agent name {0:?}: use 1 to 40 characters of [A-Za-z0-9_-]")]
+    #[error("agent name {0:?}: use 1 to 40 characters of [A-Za-z0-9-]")]
     BadAgentName(String),
     #[error("{path}: iceoryx2 configuration: {detail}")]
     Config { path: PathBuf, detail: String },
@@ -94,7 +94,7 @@ pub mod names {
 /// Flow-control constants shared by both ends of a credited stream.
 pub mod flow {
     /// Command batches the babbler/planner may have outstanding at the body.
-    pub const COMMAND_WINDOW: u64 = 4;
+    pub const COMMAND_WINDOW: u64 = 16;
     /// Sample batches the body may have outstanding at the mapper.
     pub const SAMPLE_WINDOW: u64 = 32;
     /// Snapshot parts a requester asks for at once.
@@ -117,7 +117,7 @@ pub struct Qos {
 pub mod qos {
     use super::{flow, Qos};
     /// Buffer 2x the command window: credits keep the body's queue at most half full.
-    pub const COMMANDS: Qos = Qos { buffer: 2 * flow::COMMAND_WINDOW as usize, history: 0, max_publishers: 2, max_subscribers: 4, max_nodes: 16 };
+    pub const COMMANDS: Qos = Qos { buffer: 2 * flow::COMMAND_WINDOW as usize, history: 0, max_publishers: 2, max_subscribers: 3, max_nodes: 16 };
     /// Buffer 2x the sample window (mapper); the planner needs at most the command window.
     pub const SAMPLES: Qos = Qos { buffer: 2 * flow::SAMPLE_WINDOW as usize, history: 0, max_publishers: 2, max_subscribers: 8, max_nodes: 20 };
     pub const TRUTH: Qos = Qos { buffer: 64, history: 0, max_publishers: 2, max_subscribers: 4, max_nodes: 16 };
@@ -149,9 +149,109 @@ pub fn default_iceoryx_config_path() -> Option<PathBuf> {
     local.exists().then_some(local)
 }
 
-/// Is `name` usable as an agent name (it becomes part of file names)?
+/// Is `name` usable as an agent name (it becomes part of file names; no `_`, which separates the
+/// prefix from iceoryx2's own names)?
 pub fn valid_agent_name(name: &str) -> bool {
-    !name.is_empty() && name.len() <= 40 && name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+    !name.is_empty() && name.len() <= 40 && name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-')
+}
+
+/// Opens an existing publish-subscribe service of slices, never creating one (analysis tools).
+pub fn open_existing_slices<T, H>(node: &Node<Srv>, name: &str) -> Result<PortFactory<Srv, [T], H>, IpcError>
+where
+    T: std::fmt::Debug + ZeroCopySend + 'static,
+    H: std::fmt::Debug + ZeroCopySend + 'static,
+{
+    let service_name = ServiceName::new(name).map_err(|e| IpcError::Service { name: name.into(), detail: format!("{e:?}") })?;
+    node.service_builder(&service_name)
+        .publish_subscribe::<[T]>()
+        .user_header::<H>()
+        .open()
+        .map_err(|e| IpcError::Service { name: name.into(), detail: format!("{e:?}") })
+}
+
+/// Opens an existing publish-subscribe service of single messages, never creating one.
+pub fn open_existing_single<T>(node: &Node<Srv>, name: &str) -> Result<PortFactory<Srv, T, ()>, IpcError>
+where
+    T: std::fmt::Debug + ZeroCopySend + 'static,
+{
+    let service_name = ServiceName::new(name).map_err(|e| IpcError::Service { name: name.into(), detail: format!("{e:?}") })?;
+    node.service_builder(&service_name).publish_subscribe::<T>().open().map_err(|e| IpcError::Service { name: name.into(), detail: format!("{e:?}") })
+}
+
+/// The directory under which iceoryx2 keeps its node and service files.
+pub fn iceoryx_root(iceoryx: &IoxConfig) -> PathBuf {
+    PathBuf::from(String::from_utf8_lossy(iceoryx.global.root_path().as_bytes()).into_owned())
+}
+
+/// Agents with files in /dev/shm or under the iceoryx2 root (`sm_<name>_...`).
+pub fn agents_on_disk(iceoryx: &IoxConfig) -> Vec<String> {
+    let mut names = std::collections::BTreeSet::new();
+    let mut visit = |dir: &Path| {
+        let mut stack = vec![(dir.to_path_buf(), 3usize)];
+        while let Some((d, depth)) = stack.pop() {
+            let Ok(entries) = std::fs::read_dir(&d) else { continue };
+            for e in entries.flatten() {
+                let path = e.path();
+                if path.is_dir() {
+                    if depth > 0 {
+                        stack.push((path, depth - 1));
+                    }
+                    continue;
+                }
+                if let Some(name) = path.file_name().and_then(|n| n.to_str()) {
+                    if let Some(rest) = name.strip_prefix("sm_") {
+                        if let Some((agent, _)) = rest.split_once('_') {
+                            if valid_agent_name(agent) {
+                                names.insert(agent.to_string());
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    };
+    visit(Path::new("/dev/shm"));
+    visit(&iceoryx_root(iceoryx));
+    names.into_iter().collect()
+}
+
+/// Files of agent `name` in /dev/shm and under the iceoryx2 root.
+pub fn files_of(agent: &Agent) -> Vec<PathBuf> {
+    let prefix = agent.prefix();
+    let mut out = Vec::new();
+    let mut stack = vec![(PathBuf::from("/dev/shm"), 0usize), (iceoryx_root(&agent.iceoryx), 3usize)];
+    while let Some((d, depth)) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&d) else { continue };
+        for e in entries.flatten() {
+            let path = e.path();
+            if path.is_dir() {
+                if depth > 0 {
+                    stack.push((path, depth - 1));
+                }
+            } else if path.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with(&prefix)) {
+                out.push(path);
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// Removes what is left of agent `name` once none of its processes is alive: dead nodes and
+/// their resources (iceoryx2's cleanup), then the global management segment iceoryx2 keeps.
+/// Returns the files still there afterwards; refuses while a node is alive.
+pub fn remove_agent_leftovers(agent: &Agent) -> Result<Vec<PathBuf>, IpcError> {
+    let nodes = list_nodes(agent)?;
+    if let Some(alive) = nodes.iter().find(|n| n.alive) {
+        return Err(IpcError::Io { name: agent.prefix(), detail: format!("node {} (pid {:?}) is alive", alive.name, alive.pid) });
+    }
+    cleanup_dead(agent);
+    for f in files_of(agent) {
+        if f.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.ends_with(".global_mgmt")) {
+            let _ = std::fs::remove_file(&f);
+        }
+    }
+    Ok(files_of(agent))
 }
 
 impl Agent {
@@ -346,7 +446,7 @@ pub fn list_services(agent: &Agent) -> Result<Vec<ServiceInfo>, IpcError> {
         let pattern = format!("{:?}", s.messaging_pattern());
         let (payload, header) = if pattern.starts_with("PublishSubscribe") {
             let t = s.publish_subscribe().message_type_details();
-            (format!("{:?}", t.payload.type_name()), format!("{:?}", t.user_header.type_name()))
+            (t.payload.type_name().to_string(), t.user_header.type_name().to_string())
         } else {
             (String::new(), String::new())
         };

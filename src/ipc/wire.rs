@@ -384,6 +384,10 @@ impl Default for SnapshotRequest {
     }
 }
 
+/// Snapshot request ids `GROWTH_SNAPSHOT | k` name the mapper's record of its map after the k-th
+/// growth milestone (`pipeline::growth_milestones`); other ids ask for the map as it is now.
+pub const GROWTH_SNAPSHOT: u64 = 0x4752_4f57_0000_0000;
+
 /// Header of one part of a snapshot: the whole map as of feed batch `as_of_feed_sequence`.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
@@ -556,7 +560,7 @@ impl Default for PlanResultHeader {
 // ---------------------------------------------------------------------------------------------
 
 /// The most counters in a [`Status`].
-pub const MAX_COUNTERS: usize = 28;
+pub const MAX_COUNTERS: usize = 40;
 /// Bytes of a counter name.
 pub const COUNTER_NAME: usize = 24;
 
@@ -577,6 +581,7 @@ impl Default for Counter {
 
 impl Counter {
     pub fn new(name: &str, value: u64) -> Counter {
+        debug_assert!(name.len() <= COUNTER_NAME, "counter name {name:?} longer than {COUNTER_NAME} bytes");
         let mut c = Counter { name: [0; COUNTER_NAME], value };
         for (slot, b) in c.name.iter_mut().zip(name.bytes()) {
             *slot = b;

@@ -1,0 +1,70 @@
+//! `sm-bench`: the multi-process agent's throughput and latency table (see `agent::bench`). Thin
+//! over `agent::bench::run`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use sensorimotor::agent::{bench, cli};
+
+#[derive(Parser, Debug)]
+#[command(name = "sm-bench", version, about = "Throughput of the process set against the in-process pipeline, sample-batch latency, planner latency.")]
+struct Args {
+    #[arg(long, default_value = "config/sphere-one-finger.toml")]
+    config: PathBuf,
+    /// Overrides of the throughput runs (default: the paper's 10^8 samples, map.member_cap=64).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    /// Also time the in-process online mapper on the whole exploration.
+    #[arg(long)]
+    in_process_mapper: bool,
+    /// Random goals for the planner latency.
+    #[arg(long, default_value_t = 20)]
+    goals: usize,
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Niceness of the mapper process (run.sh uses 10).
+    #[arg(long, default_value_t = 10)]
+    mapper_nice: i32,
+    /// In-process / process-set pairs (the best ratio is reported).
+    #[arg(long, default_value_t = 1)]
+    repeat: usize,
+    /// Only the throughput rows.
+    #[arg(long)]
+    throughput_only: bool,
+    /// Write the figures as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+fn main() -> ExitCode {
+    let args: Args = match cli::parse() {
+        Ok(a) => a,
+        Err(code) => return code,
+    };
+    let sets = if args.sets.is_empty() { vec!["map.member_cap=64".to_string()] } else { args.sets.clone() };
+    let options = bench::BenchOptions {
+        config: args.config.clone(),
+        throughput_sets: sets,
+        in_process_mapper: args.in_process_mapper,
+        goals: args.goals.max(1),
+        threads: args.threads.unwrap_or_else(sensorimotor::explore::default_threads),
+        bin_dir: None,
+        iceoryx_config: None,
+        mapper_nice: args.mapper_nice,
+        repeat: args.repeat,
+        throughput_only: args.throughput_only,
+    };
+    match bench::run(&options) {
+        Ok(r) => {
+            if let Some(p) = &args.json {
+                if let Err(e) = sensorimotor::report::write_json(p, &r) {
+                    eprintln!("sm-bench: {e}");
+                    return ExitCode::from(1);
+                }
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => cli::fail("sm-bench", &e),
+    }
+}

@@ -1,0 +1,74 @@
+//! `sm-collect`: the evaluation side of a multi-process run — progress line, growth record, the
+//! task (two farthest targets, by truth), the run folder. Thin over `agent::collect::run`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::Parser;
+use sensorimotor::agent::{cli, collect};
+
+#[derive(Parser, Debug)]
+#[command(name = "sm-collect", version, about = "Follows a running agent, evaluates its map, runs the planned move between the two farthest targets and writes the run folder.")]
+struct Args {
+    #[command(flatten)]
+    common: cli::CommonArgs,
+    /// Run folder to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// No progress line.
+    #[arg(long)]
+    quiet: bool,
+    /// No planned move.
+    #[arg(long)]
+    no_plan: bool,
+    /// Threads for rho~ and the embedding (default: every core, or SM_THREADS).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Seconds to wait for the planner's result.
+    #[arg(long, default_value_t = 120.0)]
+    plan_timeout: f64,
+}
+
+fn main() -> ExitCode {
+    let args: Args = match cli::parse() {
+        Ok(a) => a,
+        Err(code) => return code,
+    };
+    let (config, common) = match args.common.load("sm-collect") {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    if !(args.plan_timeout > 0.0 && args.plan_timeout.is_finite()) {
+        eprintln!("sm-collect: --plan-timeout must be > 0 seconds");
+        return ExitCode::from(2);
+    }
+    let options = collect::CollectOptions {
+        common,
+        out: args.out.clone(),
+        progress: !args.quiet,
+        plan: !args.no_plan,
+        threads: args.threads.unwrap_or_else(sensorimotor::explore::default_threads),
+        plan_timeout: Duration::from_secs_f64(args.plan_timeout),
+    };
+    match collect::run(&config, &options) {
+        Ok(m) => {
+            let e = &m.embedding;
+            println!("{} (agent, online mapper) -> {}", m.name, args.out.display());
+            println!("  samples {}  contacts {}  kernel sets {}  members {}  delta {:.4}  lost {}", m.samples, m.contacts, m.kernel_sets, m.members, m.delta, m.extra.get("lost").cloned().unwrap_or_default());
+            println!("  embedding {} {}-D: trustworthiness {:.4}  continuity {:.4}  residual {:.4} d_body", e.method, e.dim, e.trustworthiness, e.continuity, e.residual_rms_over_size);
+            if let Some(p) = &m.plan {
+                println!(
+                    "  plan ({}): {} -> {} over {} kernel sets, {} commands, {:.1}% in contact, largest step {:.1} mm, final distance {:.4} -> {}",
+                    p.variant, p.start_kernel, p.goal_kernel, p.kernel_path_length, p.steps, 100.0 * p.contact_fraction, p.max_step_mm, p.final_sensation_distance,
+                    if p.reached { "reached" } else { "NOT reached" }
+                );
+            }
+            if let Some(t) = m.extra.get("throughput") {
+                println!("  throughput {t}");
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => cli::fail("sm-collect", &e),
+    }
+}

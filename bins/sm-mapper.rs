@@ -1,0 +1,52 @@
+//! `sm-mapper`: the online mapper as a process (kernel sets, rho, change feed, snapshots).
+//! Thin over `agent::mapper::run`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::Parser;
+use sensorimotor::agent::{cli, mapper};
+
+#[derive(Parser, Debug)]
+#[command(name = "sm-mapper", version, about = "The online mapper: ingests the body's samples, publishes map changes, serves snapshots, resumes from its snapshot file.")]
+struct Args {
+    #[command(flatten)]
+    common: cli::CommonArgs,
+    /// Snapshot file: resumed from if present, written periodically and on shutdown.
+    #[arg(long)]
+    snapshot: Option<PathBuf>,
+    /// Seconds between snapshots.
+    #[arg(long, default_value_t = 2.0)]
+    snapshot_every: f64,
+    /// The most received sample batches waiting to be ingested.
+    #[arg(long, default_value_t = 8192)]
+    pending_batches: usize,
+    /// Keep the map at each growth milestone for the report writer (sm-collect) to pull.
+    #[arg(long)]
+    growth: bool,
+    /// Niceness of the ingesting thread (0: as the process); the receiving thread keeps the
+    /// process's, so credits stay prompt while mapping yields to the motor loop.
+    #[arg(long, default_value_t = 10)]
+    ingest_nice: i32,
+}
+
+fn main() -> ExitCode {
+    let args: Args = match cli::parse() {
+        Ok(a) => a,
+        Err(code) => return code,
+    };
+    let (config, common) = match args.common.load("sm-mapper") {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    if !(args.snapshot_every.is_finite() && args.snapshot_every > 0.0) || args.pending_batches == 0 {
+        eprintln!("sm-mapper: --snapshot-every must be > 0 seconds and --pending-batches > 0");
+        return ExitCode::from(2);
+    }
+    let options = mapper::MapperOptions { common, snapshot: args.snapshot, snapshot_every: Duration::from_secs_f64(args.snapshot_every), pending_batches: args.pending_batches, growth: args.growth, ingest_nice: args.ingest_nice };
+    match mapper::run(&config, &options) {
+        Ok(_) => ExitCode::SUCCESS,
+        Err(e) => cli::fail("sm-mapper", &e),
+    }
+}

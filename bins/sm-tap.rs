@@ -1,0 +1,130 @@
+//! `sm-tap`: attaches to a running agent — lists its services and nodes, prints the processes'
+//! status, watches one service — and holds the launcher's helpers (ready handshake, cleanup of
+//! what crashed runs left). Thin over `agent::tap`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::{Parser, Subcommand};
+use sensorimotor::agent::{cli, tap, AgentError};
+use sensorimotor::ipc::service::{self, Agent, Role};
+
+#[derive(Parser, Debug)]
+#[command(name = "sm-tap", version, about = "Attach to a running agent: services, nodes, status, rates and contents of one service.")]
+struct Args {
+    /// The agent (iceoryx2 prefix sm_NAME_).
+    #[arg(long, default_value = "default", global = true)]
+    agent: String,
+    /// iceoryx2 configuration file (default: config/iceoryx2.toml).
+    #[arg(long, global = true)]
+    iceoryx_config: Option<PathBuf>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// The agent's services and nodes.
+    List,
+    /// Every process's status and counters.
+    Status,
+    /// Rates and contents of one service (commands, samples, truth, ack, changes, requests,
+    /// snapshot, goals, results, status/ROLE).
+    Watch {
+        service: String,
+        /// Seconds to watch (0: until Ctrl-C).
+        #[arg(long, default_value_t = 0.0)]
+        seconds: f64,
+    },
+    /// Waits until the given processes report ready (the launcher's handshake).
+    WaitReady {
+        /// Comma-separated roles: body, mapper, planner, collect.
+        #[arg(long, default_value = "body,mapper,planner")]
+        roles: String,
+        #[arg(long, default_value_t = 60.0)]
+        timeout: f64,
+    },
+    /// Files of this agent in /dev/shm and under the iceoryx2 root.
+    Files,
+    /// Removes what this agent's dead processes left (refused while one is alive).
+    Cleanup,
+    /// Removes what every agent without a live process left (after crashed runs).
+    Sweep,
+    /// Checks a scenario (exit 2 with the file and key on error) and prints its fingerprint.
+    Check {
+        #[arg(long)]
+        config: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+    },
+}
+
+fn main() -> ExitCode {
+    let args: Args = match cli::parse() {
+        Ok(a) => a,
+        Err(code) => return code,
+    };
+    sensorimotor::agent::quiet_iceoryx();
+    let agent = match Agent::new(&args.agent, args.iceoryx_config.as_deref()) {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("sm-tap: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    if let Command::Check { config, sets } = &args.command {
+        return match sensorimotor::config::Config::load(config, sets) {
+            Ok(c) => {
+                println!("{} {:016x}", c.name, c.fingerprint());
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("{e}");
+                ExitCode::from(2)
+            }
+        };
+    }
+    let result: Result<(), AgentError> = (|| {
+        match &args.command {
+            Command::List => print!("{}", tap::list(&agent)?),
+            Command::Status => print!("{}", tap::format_statuses(&tap::statuses(&agent, Duration::from_millis(400))?)),
+            Command::Watch { service, seconds } => tap::watch(&agent, service, *seconds)?,
+            Command::WaitReady { roles, timeout } => {
+                let mut list = Vec::new();
+                for r in roles.split(',').filter(|s| !s.is_empty()) {
+                    list.push(Role::parse(r.trim()).ok_or_else(|| AgentError::Failed(format!("unknown role {r:?}")))?);
+                }
+                tap::wait_ready(&agent, &list, Duration::from_secs_f64(timeout.max(0.0)))?;
+            }
+            Command::Files => {
+                for f in service::files_of(&agent) {
+                    println!("{}", f.display());
+                }
+            }
+            Command::Cleanup => {
+                let left = service::remove_agent_leftovers(&agent)?;
+                for f in left {
+                    println!("left: {}", f.display());
+                }
+            }
+            Command::Check { .. } => {}
+            Command::Sweep => {
+                for name in service::agents_on_disk(&agent.iceoryx) {
+                    if let Ok(other) = Agent::new(&name, args.iceoryx_config.as_deref()) {
+                        match service::remove_agent_leftovers(&other) {
+                            Ok(left) if left.is_empty() => println!("{name}: cleaned"),
+                            Ok(left) => println!("{name}: {} files left", left.len()),
+                            Err(e) => println!("{name}: skipped ({e})"),
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
+    })();
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => cli::fail("sm-tap", &e),
+    }
+}

@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Reproduces the README's results table: every scenario through sm-batch, one line each.
+# Usage: scripts/results.sh [OUT_ROOT]   (default runs/results). Takes ~10 minutes on 2 cores.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root="${1:-runs/results}"
+cargo build --release --quiet --bin sm-batch
+bin=./target/release/sm-batch
+run() { # name config mapper sets...
+  local name=$1 config=$2 mapper=$3; shift 3
+  local args=()
+  for s in "$@"; do args+=(--set "$s"); done
+  "$bin" --config "$config" --out "$root/$name" --mapper "$mapper" --quiet "${args[@]}" > "$root/$name.txt" 2>&1 || { echo "| $name | failed: $(tail -1 "$root/$name.txt") |"; return; }
+  python3 - "$root/$name/metrics.json" "$name" <<'PY'
+import json, sys
+m = json.load(open(sys.argv[1])); e = m["embedding"]; p = m.get("plan") or {}
+t = m["timings_s"]
+print(f'| {sys.argv[2]} | {m["samples"]:.0e} | {m["contacts"]} | {m["kernel_sets"]} | {m["delta"]:.4f} | '
+      f'{e["method"]} {e["trustworthiness"]:.4f} / {e["continuity"]:.4f} | {e["residual_rms_over_size"]:.3f} | '
+      f'{m["intrinsic_dimension"]:.2f} ({m["intrinsic_dimension_truth"]:.2f}) | '
+      f'{100*p.get("contact_fraction",0):.0f}% {p.get("max_step_mm",0):.1f} mm {"yes" if p.get("reached") else "no"} | '
+      f'{t.get("total_agent",0):.1f} s, {m["peak_memory_mib"]:.0f} MiB |')
+PY
+}
+mkdir -p "$root"
+echo "| scenario | samples | contacts | sets | delta | embedding T / C | residual / d_body | dim rho~ (truth) | plan: contact, largest step, reached | time, memory |"
+echo "|---|---|---|---|---|---|---|---|---|---|"
+run sphere-1e7 config/sphere-one-finger.toml batch explore.steps=100000
+run sphere-1e7-online config/sphere-one-finger.toml online explore.steps=100000
+run sphere-1e7-published config/sphere-one-finger.toml batch explore.steps=100000 'plan.variant="published"'
+run cube-1e7 config/cube-one-finger.toml batch explore.steps=100000
+run cube-1e7-online config/cube-one-finger.toml online explore.steps=100000
+run sphere-1e8 config/sphere-one-finger.toml batch
+run sphere-1e8-skin0.5 config/sphere-one-finger.toml batch body.skin=0.5
+run paper-sphere-1e7 config/paper/sphere-one-finger.toml batch explore.steps=100000
+run paper-cube-1e7 config/paper/cube-one-finger.toml batch explore.steps=100000
+run sphere-two-1e9 config/sphere-two-fingers.toml batch
+run sphere-two-1e9-online config/sphere-two-fingers.toml online
+run cube-two-1e9 config/cube-two-fingers.toml batch

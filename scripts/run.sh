@@ -1,0 +1,133 @@
+#!/usr/bin/env bash
+# scripts/run.sh FILE --out DIR [--set KEY=VALUE]... [--agent NAME] [--no-build] [--quiet]
+#
+# The whole method as the multi-process agent (DESIGN §6): builds if needed, starts sm-body,
+# sm-mapper and sm-planner (explore mode) under a per-run iceoryx2 prefix, waits for their ready
+# handshake, runs sm-collect (progress line, the exploration, then one planned move between the
+# two farthest targets, the run folder), and stops everything. Ctrl-C or SIGTERM stops every child
+# cleanly; if this script is killed, the children notice (--exit-with-parent) and exit by
+# themselves. Process logs and the mapper's snapshot go to DIR/agent/.
+#
+# Exit status: that of sm-collect (0 success, 2 bad usage or configuration, 1 other failure).
+set -uo pipefail
+
+usage() {
+    echo "usage: scripts/run.sh FILE --out DIR [--set KEY=VALUE]... [--agent NAME] [--no-build] [--quiet]" >&2
+    exit 2
+}
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT" || exit 1
+
+FILE=""
+OUT=""
+SETS=()
+AGENT="run-$$"
+BUILD=1
+QUIET=()
+while [ $# -gt 0 ]; do
+    case "$1" in
+        --out) [ $# -ge 2 ] || usage; OUT="$2"; shift 2 ;;
+        --out=*) OUT="${1#--out=}"; shift ;;
+        --set) [ $# -ge 2 ] || usage; SETS+=(--set "$2"); shift 2 ;;
+        --set=*) SETS+=(--set "${1#--set=}"); shift ;;
+        --agent) [ $# -ge 2 ] || usage; AGENT="$2"; shift 2 ;;
+        --no-build) BUILD=0; shift ;;
+        --quiet) QUIET=(--quiet); shift ;;
+        -h|--help) usage ;;
+        -*) echo "run.sh: unknown option $1" >&2; usage ;;
+        *) [ -z "$FILE" ] || usage; FILE="$1"; shift ;;
+    esac
+done
+[ -n "$FILE" ] && [ -n "$OUT" ] || usage
+[ -f "$FILE" ] || { echo "run.sh: $FILE: no such file" >&2; exit 2; }
+
+# SM_BIN_DIR: where the binaries are (tests point it at their own build); default target/release.
+BIN="${SM_BIN_DIR:-$ROOT/target/release}"
+if [ "$BUILD" = 1 ] && [ -z "${SM_BIN_DIR:-}" ]; then
+    cargo build --release --quiet --bins || { echo "run.sh: build failed" >&2; exit 1; }
+fi
+for b in sm-body sm-mapper sm-planner sm-collect sm-tap; do
+    [ -x "$BIN/$b" ] || { echo "run.sh: $BIN/$b missing (build with cargo build --release)" >&2; exit 1; }
+done
+
+# Refuse a bad configuration or agent name before starting anything (the message names the key
+# and the file).
+"$BIN/sm-tap" --agent "$AGENT" check --config "$FILE" "${SETS[@]}" >/dev/null || exit 2
+COMMON=(--config "$FILE" "${SETS[@]}" --agent "$AGENT" --exit-with-parent)
+
+# What crashed runs left behind (agents without a live process) goes first.
+"$BIN/sm-tap" sweep >/dev/null 2>&1 || true
+
+mkdir -p "$OUT/agent" || exit 1
+STATE="$OUT/agent"
+rm -f "$STATE/mapper.snapshot" "$STATE/mapper.snapshot.stream.json"
+
+PIDS=()
+stop_children() {
+    local pid
+    for pid in "${PIDS[@]}"; do kill -TERM "$pid" 2>/dev/null; done
+    # Reap them (a zombie's node is never seen as dead); insist after 10 s.
+    local waited=0
+    for pid in "${PIDS[@]}"; do
+        while kill -0 "$pid" 2>/dev/null && [ $waited -lt 100 ]; do sleep 0.1; waited=$((waited + 1)); done
+        kill -0 "$pid" 2>/dev/null && kill -KILL "$pid" 2>/dev/null
+        wait "$pid" 2>/dev/null
+    done
+    PIDS=()
+    "$BIN/sm-tap" --agent "$AGENT" cleanup >/dev/null 2>&1 || true
+}
+on_signal() {
+    echo "" >&2
+    echo "run.sh: stopping agent $AGENT" >&2
+    stop_children
+    exit 130
+}
+trap on_signal INT TERM
+
+"$BIN/sm-body" "${COMMON[@]}" 2>"$STATE/body.log" &
+PIDS+=($!)
+"$BIN/sm-mapper" "${COMMON[@]}" --growth --snapshot "$STATE/mapper.snapshot" 2>"$STATE/mapper.log" &
+PIDS+=($!)
+"$BIN/sm-planner" "${COMMON[@]}" 2>"$STATE/planner.log" &
+PIDS+=($!)
+
+# The ready handshake: every process reports "ready" on its status service (checked in short
+# rounds, so that a child that died at start is noticed at once).
+READY=0
+for _ in $(seq 1 120); do
+    if "$BIN/sm-tap" --agent "$AGENT" wait-ready --roles body,mapper,planner --timeout 0.5 2>/dev/null; then
+        READY=1
+        break
+    fi
+    for pid in "${PIDS[@]}"; do
+        if ! kill -0 "$pid" 2>/dev/null; then
+            wait "$pid"
+            CODE=$?
+            echo "run.sh: a process of the agent exited at start ($CODE); logs in $STATE/" >&2
+            tail -n 3 "$STATE"/*.log >&2
+            stop_children
+            [ $CODE -eq 2 ] && exit 2
+            exit 1
+        fi
+    done
+done
+if [ $READY -ne 1 ]; then
+    echo "run.sh: the agent did not come up within 60 s; logs in $STATE/" >&2
+    tail -n 5 "$STATE"/*.log >&2
+    stop_children
+    exit 1
+fi
+
+"$BIN/sm-collect" "${COMMON[@]}" --out "$OUT" "${QUIET[@]}" 2> >(tee "$STATE/collect.log" >&2) &
+COLLECT=$!
+PIDS+=($COLLECT)
+wait "$COLLECT"
+STATUS=$?
+PIDS=("${PIDS[@]:0:3}")
+stop_children
+if [ $STATUS -ne 0 ]; then
+    echo "run.sh: sm-collect failed ($STATUS); logs in $STATE/" >&2
+    tail -n 5 "$STATE"/body.log "$STATE"/mapper.log "$STATE"/planner.log >&2
+fi
+exit $STATUS

@@ -1,0 +1,184 @@
+//! Integration tests of the multi-process agent: the real binaries as separate processes, each
+//! test under its own iceoryx2 prefix (agent name), with checks that no process and no shared
+//! memory of that prefix is left afterwards.
+
+mod util;
+
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use sensorimotor::config::Config;
+use sensorimotor::ipc::service::Role;
+use util::*;
+
+const RUN_FOLDER: &[&str] = &["config.toml", "metrics.json", "kernel_sets.csv", "plan.csv", "growth.csv", "representation.png", "plan.png", "growth.png"];
+
+/// run.sh end to end: the run folder, lost = 0, the same map as `sm-batch --mapper online`, and
+/// nothing left behind.
+#[test]
+fn run_script_writes_the_run_folder_and_leaves_nothing() {
+    let agent = agent_name("run-script");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let mut cmd = Command::new(repo("scripts/run.sh"));
+    cmd.arg(repo("config/sphere-one-finger.toml")).arg("--out").arg(&out).args(["--agent", &agent, "--no-build", "--quiet"]);
+    for s in SMALL {
+        cmd.args(["--set", s]);
+    }
+    let bin_dir = bin("sm-body").parent().unwrap().to_path_buf();
+    let o = cmd.env("SM_BIN_DIR", &bin_dir).output().expect("run.sh");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "run.sh failed: {stderr}\n{}", String::from_utf8_lossy(&o.stdout));
+    for f in RUN_FOLDER {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+    let m = metrics(&out);
+    assert_eq!(m["lost"], 0, "{m}");
+    assert_eq!(m["samples"], 200_000);
+    assert!(m["kernel_sets"].as_u64().unwrap() >= 100, "{m}");
+    assert!(m["plan"]["steps"].as_u64().unwrap() > 0 && m["plan"]["reached"] == true, "{}", m["plan"]);
+    for role in ["body", "mapper", "planner"] {
+        assert!(m["processes"][role].is_object(), "no counters of the {role}: {m}");
+    }
+    assert_eq!(m["processes"]["mapper"]["stream_gaps"], 0);
+    // The same map, and the same measures, as the in-process online mapper on the same seed.
+    let batch = batch_reference(dir.path(), SMALL);
+    assert_eq!(map_columns(&out), map_columns(&batch));
+    let b = metrics(&batch);
+    for key in ["trustworthiness", "continuity"] {
+        let (x, y) = (m["embedding"][key].as_f64().unwrap(), b["embedding"][key].as_f64().unwrap());
+        assert!((x - y).abs() < 0.01, "{key}: agent {x}, sm-batch {y}");
+    }
+    assert_eq!(std::fs::read_to_string(out.join("growth.csv")).unwrap(), std::fs::read_to_string(batch.join("growth.csv")).unwrap());
+    assert_nothing_left(&agent);
+}
+
+/// The mapper is SIGKILLed mid-run: the body and the planner neither hang nor crash (they wait,
+/// still publishing their status), a restarted mapper resumes from its snapshot, the body replays
+/// what the snapshot lacked, and the final map is the uninterrupted one.
+#[test]
+fn killed_mapper_resumes_from_its_snapshot() {
+    let mut p = Procs::new("killed-mapper");
+    let args = common_args(&p.agent, SMALL);
+    let snapshot = p.path("mapper.snapshot").display().to_string();
+    let mut mapper_args = args.clone();
+    // A small queue so that the body feels the mapper's absence at once.
+    mapper_args.extend(["--snapshot".into(), snapshot, "--snapshot-every".into(), "0.05".into(), "--pending-batches".into(), "4".into()]);
+    let mut planner_args = args.clone();
+    planner_args.extend(["--batch-steps".into(), "2048".into(), "--babble-interval-ms".into(), "5".into()]);
+    p.spawn("sm-body", &args, "body");
+    p.spawn("sm-mapper", &mapper_args, "mapper");
+    p.spawn("sm-planner", &planner_args, "planner");
+    wait_ready(&p, &[Role::Body, Role::Mapper, Role::Planner]);
+    wait_until(&p, "a first snapshot on disk", Duration::from_secs(30), |s| counter(s, "mapper", "snapshots_saved") >= 1 && counter(s, "mapper", "samples_ingested") >= 20_000);
+    p.child("mapper").kill().unwrap();
+    p.child("mapper").wait().unwrap();
+    // The body and the planner are still there, alive and answering (their statuses move on).
+    let before = wait_until(&p, "statuses after the kill", Duration::from_secs(5), |s| s.contains_key("body") && s.contains_key("planner"));
+    std::thread::sleep(Duration::from_millis(800));
+    assert!(p.alive("body") && p.alive("planner"), "{}", p.logs());
+    let after = wait_until(&p, "fresh statuses", Duration::from_secs(5), |s| counter(s, "body", "sequence") > counter(&before, "body", "sequence") && counter(s, "planner", "sequence") > counter(&before, "planner", "sequence"));
+    assert!(counter(&after, "body", "samples") < 200_000, "the exploration finished before the kill: the test proves nothing");
+    let stalled = counter(&after, "body", "samples");
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(counter(&statuses(&p.agent), "body", "samples"), stalled, "the body went on without a mapper");
+    // A new mapper resumes.
+    p.children.retain(|(l, _)| l != "mapper");
+    p.spawn("sm-mapper", &mapper_args, "mapper2");
+    let done = wait_until(&p, "the end of the exploration", Duration::from_secs(60), |s| counter(s, "mapper", "exploration_complete") == 1 && counter(s, "mapper", "pending") == 0);
+    assert_eq!(counter(&done, "mapper", "restored"), 1, "{}", p.logs());
+    assert!(p.log("mapper2").contains("resumed from"), "{}", p.log("mapper2"));
+    assert_eq!(counter(&done, "body", "given_up_batches"), 0);
+    assert_eq!(counter(&done, "mapper", "stream_gaps"), 0);
+    // The run folder of the resumed run has the uninterrupted map, and lost = 0.
+    let out = p.path("run");
+    let mut collect_args = args.clone();
+    collect_args.extend(["--out".into(), out.display().to_string(), "--quiet".into()]);
+    p.spawn("sm-collect", &collect_args, "collect");
+    let status = wait_for(p.child("collect"), Duration::from_secs(60));
+    assert!(status.is_some_and(|s| s.success()), "{}", p.logs());
+    p.children.retain(|(l, _)| l != "collect");
+    let m = metrics(&out);
+    assert_eq!(m["lost"], 0, "{m}");
+    let batch = batch_reference(p.dir.path(), SMALL);
+    assert_eq!(map_columns(&out), map_columns(&batch));
+    for (role, status) in p.stop_all() {
+        assert!(status.is_some_and(|s| s.success()), "{role} did not stop cleanly on SIGTERM: {status:?}");
+    }
+    assert_nothing_left(&p.agent);
+}
+
+/// A process started with another scenario is refused, with both fingerprints in the message.
+#[test]
+fn another_scenario_is_refused() {
+    let mut p = Procs::new("mismatch");
+    let args = common_args(&p.agent, SMALL);
+    p.spawn("sm-body", &args, "body");
+    wait_ready(&p, &[Role::Body]);
+    let mut other: Vec<&str> = SMALL.to_vec();
+    other.push("seed=2");
+    let other_args = common_args(&p.agent, &other);
+    let o = Command::new(bin("sm-mapper")).args(&other_args).output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let mine = Config::load(&repo("config/sphere-one-finger.toml"), &SMALL.iter().map(|s| s.to_string()).collect::<Vec<_>>()).unwrap().fingerprint();
+    let theirs = Config::load(&repo("config/sphere-one-finger.toml"), &other.iter().map(|s| s.to_string()).collect::<Vec<_>>()).unwrap().fingerprint();
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains(&format!("{mine:016x}")) && stderr.contains(&format!("{theirs:016x}")), "{stderr}");
+    // The body is unharmed and refused nothing it should have taken.
+    assert!(p.alive("body"));
+    let st = statuses(&p.agent);
+    assert_eq!(counter(&st, "body", "samples"), 0);
+    for (role, status) in p.stop_all() {
+        assert!(status.is_some_and(|s| s.success()), "{role}: {status:?}");
+    }
+    assert_nothing_left(&p.agent);
+}
+
+/// SIGTERM to run.sh stops every child cleanly; SIGKILL to run.sh makes the children exit by
+/// themselves; a second run right after starts cleanly.
+#[test]
+fn launcher_signals_stop_the_agent() {
+    let agent = agent_name("launcher");
+    let dir = tempfile::tempdir().unwrap();
+    let bin_dir = bin("sm-body").parent().unwrap().to_path_buf();
+    let long = ["explore.walks=50", "explore.steps=1000000", "map.targets=200"];
+    let launch = |out: &str, sets: &[&str]| {
+        let mut cmd = Command::new(repo("scripts/run.sh"));
+        cmd.arg(repo("config/sphere-one-finger.toml")).arg("--out").arg(dir.path().join(out)).args(["--agent", &agent, "--no-build", "--quiet"]);
+        for s in sets {
+            cmd.args(["--set", s]);
+        }
+        cmd.env("SM_BIN_DIR", &bin_dir).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().expect("run.sh")
+    };
+    let babbling = |agent: &str| {
+        let until = Instant::now() + Duration::from_secs(30);
+        while counter(&statuses(agent), "body", "samples") == 0 {
+            assert!(Instant::now() < until, "the agent never started babbling");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    };
+    // SIGTERM: a clean stop, exit status 130.
+    let mut run = launch("term", &long);
+    babbling(&agent);
+    signal(run.id(), "TERM");
+    let status = wait_for(&mut run, Duration::from_secs(20));
+    assert_eq!(status.and_then(|s| s.code()), Some(130), "{status:?}");
+    assert_nothing_left(&agent);
+    // SIGKILL: the children notice and exit by themselves.
+    let mut run = launch("kill", &long);
+    babbling(&agent);
+    run.kill().unwrap();
+    run.wait().unwrap();
+    let a = iceoryx(&agent);
+    let until = Instant::now() + Duration::from_secs(10);
+    while sensorimotor::ipc::service::list_nodes(&a).unwrap_or_default().iter().any(|n| n.alive) {
+        assert!(Instant::now() < until, "children of a killed run.sh are still running");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // A second run right after starts cleanly and completes.
+    let mut run = launch("again", SMALL);
+    let status = wait_for(&mut run, Duration::from_secs(60));
+    assert!(status.is_some_and(|s| s.success()), "{status:?}");
+    assert_eq!(metrics(&dir.path().join("again"))["lost"], 0);
+    assert_nothing_left(&agent);
+}
