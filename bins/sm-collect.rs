@@ -28,6 +28,10 @@ struct Args {
     /// Seconds to wait for the planner's result.
     #[arg(long, default_value_t = 120.0)]
     plan_timeout: f64,
+    /// Seconds a process may stay silent before the run is given up (a crashed mapper restarted
+    /// by run.sh comes back well within it).
+    #[arg(long, default_value_t = 30.0)]
+    peer_timeout: f64,
 }
 
 fn main() -> ExitCode {
@@ -39,8 +43,8 @@ fn main() -> ExitCode {
         Ok(c) => c,
         Err(code) => return code,
     };
-    if !(args.plan_timeout > 0.0 && args.plan_timeout.is_finite()) {
-        eprintln!("sm-collect: --plan-timeout must be > 0 seconds");
+    if !(args.plan_timeout > 0.0 && args.plan_timeout.is_finite() && args.peer_timeout > 0.0 && args.peer_timeout.is_finite()) {
+        eprintln!("sm-collect: --plan-timeout and --peer-timeout must be > 0 seconds");
         return ExitCode::from(2);
     }
     let options = collect::CollectOptions {
@@ -50,13 +54,14 @@ fn main() -> ExitCode {
         plan: !args.no_plan,
         threads: args.threads.unwrap_or_else(sensorimotor::explore::default_threads),
         plan_timeout: Duration::from_secs_f64(args.plan_timeout),
+        peer_timeout: Duration::from_secs_f64(args.peer_timeout),
     };
     match collect::run(&config, &options) {
         Ok(m) => {
             let e = &m.embedding;
-            println!("{} (agent, online mapper) -> {}", m.name, args.out.display());
-            println!("  samples {}  contacts {}  kernel sets {}  members {}  delta {:.4}  lost {}", m.samples, m.contacts, m.kernel_sets, m.members, m.delta, m.extra.get("lost").cloned().unwrap_or_default());
-            println!("  embedding {} {}-D: trustworthiness {:.4}  continuity {:.4}  residual {:.4} d_body", e.method, e.dim, e.trustworthiness, e.continuity, e.residual_rms_over_size);
+            sensorimotor::say!("{}\n", format_args!("{} (agent, online mapper) -> {}", m.name, args.out.display()));
+            sensorimotor::say!("{}\n", format_args!("  samples {}  contacts {}  kernel sets {}  members {}  delta {:.4}  lost {}", m.samples, m.contacts, m.kernel_sets, m.members, m.delta, m.extra.get("lost").cloned().unwrap_or_default()));
+            sensorimotor::say!("{}\n", format_args!("  embedding {} {}-D: trustworthiness {:.4}  continuity {:.4}  residual {:.4} d_body", e.method, e.dim, e.trustworthiness, e.continuity, e.residual_rms_over_size));
             if let Some(p) = &m.plan {
                 println!(
                     "  plan ({}): {} -> {} over {} kernel sets, {} commands, {:.1}% in contact, largest step {:.1} mm, final distance {:.4} -> {}",
@@ -65,7 +70,7 @@ fn main() -> ExitCode {
                 );
             }
             if let Some(t) = m.extra.get("throughput") {
-                println!("  throughput {t}");
+                sensorimotor::say!("{}\n", format_args!("  throughput {t}"));
             }
             ExitCode::SUCCESS
         }

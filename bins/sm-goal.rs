@@ -56,7 +56,7 @@ fn main() -> ExitCode {
     }
     match goal::run(&config, &common, &spec, Duration::from_secs_f64(args.timeout)) {
         Ok(answers) => {
-            print!("{}", goal::report(&answers));
+            sensorimotor::say!("{}", goal::report(&answers));
             ExitCode::SUCCESS
         }
         Err(e) => cli::fail("sm-goal", &e),

@@ -49,7 +49,8 @@ enum Command {
     Files,
     /// Removes what this agent's dead processes left (refused while one is alive).
     Cleanup,
-    /// Removes what every agent without a live process left (after crashed runs).
+    /// Removes what crashed launches of scripts/run.sh left: agents named run-PID whose launcher
+    /// PID is gone and that have no live process (other agents are never touched).
     Sweep,
     /// Checks a scenario (exit 2 with the file and key on error) and prints its fingerprint.
     Check {
@@ -76,7 +77,7 @@ fn main() -> ExitCode {
     if let Command::Check { config, sets } = &args.command {
         return match sensorimotor::config::Config::load(config, sets) {
             Ok(c) => {
-                println!("{} {:016x}", c.name, c.fingerprint());
+                sensorimotor::say!("{}\n", format_args!("{} {:016x}", c.name, c.fingerprint()));
                 ExitCode::SUCCESS
             }
             Err(e) => {
@@ -85,10 +86,12 @@ fn main() -> ExitCode {
             }
         };
     }
+    // A tap on an agent that is not running must not leave the agent's files behind.
+    let was_running = service::list_nodes(&agent).map(|n| n.iter().any(|x| x.alive)).unwrap_or(true);
     let result: Result<(), AgentError> = (|| {
         match &args.command {
-            Command::List => print!("{}", tap::list(&agent)?),
-            Command::Status => print!("{}", tap::format_statuses(&tap::statuses(&agent, Duration::from_millis(400))?)),
+            Command::List => sensorimotor::say!("{}", tap::list(&agent)?),
+            Command::Status => sensorimotor::say!("{}", tap::format_statuses(&tap::statuses(&agent, Duration::from_millis(400))?)),
             Command::Watch { service, seconds } => tap::watch(&agent, service, *seconds)?,
             Command::WaitReady { roles, timeout } => {
                 let mut list = Vec::new();
@@ -99,18 +102,22 @@ fn main() -> ExitCode {
             }
             Command::Files => {
                 for f in service::files_of(&agent) {
-                    println!("{}", f.display());
+                    sensorimotor::say!("{}\n", format_args!("{}", f.display()));
                 }
             }
             Command::Cleanup => {
                 let left = service::remove_agent_leftovers(&agent)?;
                 for f in left {
-                    println!("left: {}", f.display());
+                    sensorimotor::say!("{}\n", format_args!("left: {}", f.display()));
                 }
             }
             Command::Check { .. } => {}
             Command::Sweep => {
                 for name in service::agents_on_disk(&agent.iceoryx) {
+                    let launcher_gone = name.strip_prefix("run-").and_then(|p| p.parse::<u32>().ok()).is_some_and(|pid| !std::path::Path::new(&format!("/proc/{pid}")).exists());
+                    if !launcher_gone {
+                        continue;
+                    }
                     if let Ok(other) = Agent::new(&name, args.iceoryx_config.as_deref()) {
                         match service::remove_agent_leftovers(&other) {
                             Ok(left) if left.is_empty() => println!("{name}: cleaned"),
@@ -123,6 +130,10 @@ fn main() -> ExitCode {
         }
         Ok(())
     })();
+    let tidy = !was_running && matches!(args.command, Command::List | Command::Status | Command::Watch { .. } | Command::Files);
+    if tidy {
+        let _ = service::remove_agent_leftovers(&agent);
+    }
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => cli::fail("sm-tap", &e),

@@ -56,8 +56,10 @@ done
 "$BIN/sm-tap" --agent "$AGENT" check --config "$FILE" "${SETS[@]}" >/dev/null || exit 2
 COMMON=(--config "$FILE" "${SETS[@]}" --agent "$AGENT" --exit-with-parent)
 
-# What crashed runs left behind (agents without a live process) goes first.
+# What crashed runs left behind goes first: earlier launches whose launcher is gone, and this
+# agent's own leftovers (refused while one of its processes is alive).
 "$BIN/sm-tap" sweep >/dev/null 2>&1 || true
+"$BIN/sm-tap" --agent "$AGENT" cleanup >/dev/null 2>&1 || true
 
 mkdir -p "$OUT/agent" || exit 1
 STATE="$OUT/agent"
@@ -85,12 +87,16 @@ on_signal() {
 }
 trap on_signal INT TERM
 
+start_mapper() {
+    "$BIN/sm-mapper" "${COMMON[@]}" --growth --snapshot "$STATE/mapper.snapshot" 2>>"$STATE/mapper.log" &
+    MAPPER=$!
+}
 "$BIN/sm-body" "${COMMON[@]}" 2>"$STATE/body.log" &
-PIDS+=($!)
-"$BIN/sm-mapper" "${COMMON[@]}" --growth --snapshot "$STATE/mapper.snapshot" 2>"$STATE/mapper.log" &
-PIDS+=($!)
+BODY=$!
+start_mapper
 "$BIN/sm-planner" "${COMMON[@]}" 2>"$STATE/planner.log" &
-PIDS+=($!)
+PLANNER=$!
+PIDS=($BODY $MAPPER $PLANNER)
 
 # The ready handshake: every process reports "ready" on its status service (checked in short
 # rounds, so that a child that died at start is noticed at once).
@@ -122,9 +128,22 @@ fi
 "$BIN/sm-collect" "${COMMON[@]}" --out "$OUT" "${QUIET[@]}" 2> >(tee "$STATE/collect.log" >&2) &
 COLLECT=$!
 PIDS+=($COLLECT)
+# Supervision: a mapper that dies is restarted from its snapshot (the body replays what the
+# snapshot lacks); a body or planner that dies ends the run (sm-collect notices and fails).
+RESTARTS=0
+while kill -0 "$COLLECT" 2>/dev/null; do
+    if ! kill -0 "$MAPPER" 2>/dev/null && [ $RESTARTS -lt 3 ]; then
+        wait "$MAPPER" 2>/dev/null
+        RESTARTS=$((RESTARTS + 1))
+        echo "run.sh: the mapper exited; restarting it from its snapshot ($RESTARTS)" >&2
+        start_mapper
+        PIDS=($BODY $MAPPER $PLANNER $COLLECT)
+    fi
+    sleep 0.2
+done
 wait "$COLLECT"
 STATUS=$?
-PIDS=("${PIDS[@]:0:3}")
+PIDS=($BODY $MAPPER $PLANNER)
 stop_children
 if [ $STATUS -ne 0 ]; then
     echo "run.sh: sm-collect failed ($STATUS); logs in $STATE/" >&2

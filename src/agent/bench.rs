@@ -160,7 +160,7 @@ pub fn run(o: &BenchOptions) -> Result<BenchReport, AgentError> {
     let config = Config::load(&o.config, &o.throughput_sets).map_err(|e| AgentError::Failed(e.to_string()))?;
     let total = config.explore.samples();
     let mut report = BenchReport { samples: total, ..Default::default() };
-    println!("| measure | value | note |\n|---|---|---|");
+    crate::say!("{}\n", format_args!("| measure | value | note |\n|---|---|---|"));
 
     for round in 0..o.repeat.max(1) {
         let r = throughput_round(o, &config, round)?;
@@ -187,7 +187,7 @@ pub fn run(o: &BenchOptions) -> Result<BenchReport, AgentError> {
         wait_for(&idle_agent, Duration::from_secs(60), "idle batches", |_, m, _| c(m, "batches_received") >= 200)?;
         let m = status_of(&idle_agent, Role::Mapper).ok_or_else(|| AgentError::Failed("no mapper status".into()))?;
         report.latency_idle_us = (c(&m, "latency_p50_ns") as f64 / 1e3, c(&m, "latency_p99_ns") as f64 / 1e3);
-        println!("| sample batch body -> mapper, idle | p50 {:.0} µs, p99 {:.0} µs | one batch of 1024 commands every 10 ms |", report.latency_idle_us.0, report.latency_idle_us.1);
+        crate::say!("{}\n", format_args!("| sample batch body -> mapper, idle | p50 {:.0} µs, p99 {:.0} µs | one batch of 1024 commands every 10 ms |", report.latency_idle_us.0, report.latency_idle_us.1));
     }
 
     // Planner latency on a map of N = 1000 kernel sets (10^7 samples), both variants.
@@ -216,10 +216,10 @@ pub fn run(o: &BenchOptions) -> Result<BenchReport, AgentError> {
             first_command_ms_p99: first.quantile(0.99) as f64 / 1e6,
             plan_ms_p50: plan.quantile(0.5) as f64 / 1e6,
         };
-        println!(
+        crate::say!("{}\n", format_args!(
             "| planner goal -> first command ({variant}) | p50 {:.1} ms, p99 {:.1} ms | N = {}, {} members, {} random goals, {} reached |",
             l.first_command_ms_p50, l.first_command_ms_p99, l.kernel_sets, l.members, l.goals, l.reached
-        );
+        ));
         report.planner.push(l);
     }
     Ok(report)
@@ -235,7 +235,7 @@ fn throughput_round(o: &BenchOptions, config: &Config, round: usize) -> Result<B
     let contacts = explore::explore(&body, config.seed, &config.explore, o.threads, &AtomicU64::new(0));
     let explore_s = t.elapsed().as_secs_f64();
     report.in_process_explore_samples_per_second = total as f64 / explore_s;
-    println!("| in-process exploration | {:.1} M samples/s | {} samples, {} contacts, {} threads, {:.2} s |", total as f64 / explore_s / 1e6, total, contacts.len(), o.threads, explore_s);
+    crate::say!("{}\n", format_args!("| in-process exploration | {:.1} M samples/s | {} samples, {} contacts, {} threads, {:.2} s |", total as f64 / explore_s / 1e6, total, contacts.len(), o.threads, explore_s));
     if o.in_process_mapper {
         let mut m = OnlineMapper::new(config)?;
         m.set_record_events(false);
@@ -244,7 +244,7 @@ fn throughput_round(o: &BenchOptions, config: &Config, round: usize) -> Result<B
         m.finish_calibration();
         let s = t.elapsed().as_secs_f64();
         report.in_process_map_seconds = Some(s);
-        println!("| in-process online mapper | {s:.2} s | {} kernel sets, {} members; exploration + mapping = {:.1} M samples/s |", m.len(), m.members(), total as f64 / (explore_s + s) / 1e6);
+        crate::say!("{}\n", format_args!("| in-process online mapper | {s:.2} s | {} kernel sets, {} members; exploration + mapping = {:.1} M samples/s |", m.len(), m.members(), total as f64 / (explore_s + s) / 1e6));
     }
     drop(contacts);
 
@@ -263,15 +263,15 @@ fn throughput_round(o: &BenchOptions, config: &Config, round: usize) -> Result<B
         report.motor_rate_over_in_process = report.process_set_motor_samples_per_second / report.in_process_explore_samples_per_second;
         report.lost = c(&b, "samples_unacked") + c(&b, "given_up_batches");
         report.latency_full_load_us = full_load;
-        println!(
+        crate::say!("{}\n", format_args!(
             "| process set, body executing babbling | {:.1} M samples/s | {:.0}% of in process; {:.2} s; lost {} |",
             report.process_set_motor_samples_per_second / 1e6,
             100.0 * report.motor_rate_over_in_process,
             motor_s,
             report.lost
-        );
-        println!("| process set, end to end (mapper done) | {:.1} M samples/s | {:.2} s; {} kernel sets, {} members |", report.process_set_end_to_end_samples_per_second / 1e6, end_s, c(&m, "kernel_sets"), c(&m, "members"));
-        println!("| sample batch body -> mapper, full load | p50 {:.0} µs, p99 {:.0} µs | batches of 16384 commands (~115 contacts) |", full_load.0, full_load.1);
+        ));
+        crate::say!("{}\n", format_args!("| process set, end to end (mapper done) | {:.1} M samples/s | {:.2} s; {} kernel sets, {} members |", report.process_set_end_to_end_samples_per_second / 1e6, end_s, c(&m, "kernel_sets"), c(&m, "members")));
+        crate::say!("{}\n", format_args!("| sample batch body -> mapper, full load | p50 {:.0} µs, p99 {:.0} µs | batches of 16384 commands (~115 contacts) |", full_load.0, full_load.1));
     }
 
     Ok(report)

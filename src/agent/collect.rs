@@ -43,11 +43,13 @@ pub struct CollectOptions {
     pub threads: usize,
     /// How long to wait for the planner's result.
     pub plan_timeout: Duration,
+    /// How long a process may stay silent (no status) before the run is given up.
+    pub peer_timeout: Duration,
 }
 
 impl Default for CollectOptions {
     fn default() -> Self {
-        CollectOptions { common: CommonOptions::default(), out: PathBuf::from("runs/agent"), progress: true, plan: true, threads: 2, plan_timeout: Duration::from_secs(120) }
+        CollectOptions { common: CommonOptions::default(), out: PathBuf::from("runs/agent"), progress: true, plan: true, threads: 2, plan_timeout: Duration::from_secs(120), peer_timeout: Duration::from_secs(30) }
     }
 }
 
@@ -160,6 +162,18 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
         let body_status = peers.get_any(Role::Body).copied();
         let mapper_status = peers.get_any(Role::Mapper).copied();
         let planner_status = peers.get_any(Role::Planner).copied();
+        // Nothing waits forever on a process that died: a peer silent for too long ends the run.
+        if phase != Phase::Done {
+            for role in [Role::Body, Role::Mapper, Role::Planner] {
+                let silent = peers.get(role, options.peer_timeout).is_none();
+                if silent && started.elapsed() > options.peer_timeout {
+                    if options.progress && terminal {
+                        eprintln!();
+                    }
+                    return Err(AgentError::Failed(format!("the {} has not reported for {:?}: it is not running (see its log)", role.name(), options.peer_timeout)));
+                }
+            }
+        }
         // The progress line.
         if options.progress && last_progress.elapsed() >= Duration::from_millis(if terminal { 200 } else { 5000 }) {
             last_progress = Instant::now();

@@ -4,13 +4,15 @@
 //! - [`body`] (`sm-body`): the world. Executes every motor command batch it receives and
 //!   publishes sample batches (contacts + count) and, separately, truth.
 //! - [`babble`]: motor babbling (Eq. 9), issued by the planner process in explore mode.
+//! - [`plan_index`]: the planner's cached planning graphs (the plans of `plan::plan`, faster).
 //! - [`mapper`] (`sm-mapper`): the online mapper behind a credit-controlled sample stream; the
 //!   map-change feed, snapshots to late joiners, snapshots on disk, restart from them.
 //! - [`planner`] (`sm-planner`): a copy of the map from the feed ([`replica`]), goals, Algorithm 2,
 //!   plan execution through the body, results.
 //! - [`collect`] (`sm-collect`): the evaluation side and report writer: progress line, the task
 //!   (two farthest targets, chosen with truth), the run folder.
-//! - [`tap`] (`sm-tap`) and [`goal`] (`sm-goal`): tools that attach to a running agent.
+//! - [`tap`] (`sm-tap`) and [`goal`] (`sm-goal`): tools that attach to a running agent; [`mod@bench`]
+//!   (`sm-bench`): the throughput and latency table; [`cli`]: the arguments all binaries share.
 //!
 //! Flow control (the mapper never misses a sample; nothing waits forever on a dead process):
 //! every iceoryx2 service keeps safe overflow on, so no send ever blocks in iceoryx2; the two
@@ -97,7 +99,7 @@ pub enum Stop {
     Done,
 }
 
-/// Log levels of [`log`]: SM_LOG=error|warn|info|debug (default info).
+/// Log levels of [`agent_log!`](crate::agent_log): SM_LOG=error|warn|info|debug (default info).
 pub fn log_level() -> u8 {
     static LEVEL: std::sync::OnceLock<u8> = std::sync::OnceLock::new();
     *LEVEL.get_or_init(|| match std::env::var("SM_LOG").as_deref() {
@@ -106,6 +108,15 @@ pub fn log_level() -> u8 {
         Ok("debug") => 3,
         _ => 2,
     })
+}
+
+/// Prints to stdout, ignoring a closed pipe (`sm-tap watch samples | head` must not panic).
+#[macro_export]
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = write!(std::io::stdout(), $($arg)*);
+    }};
 }
 
 /// `log!(level, role, ...)`: one line on stderr, with the role and the time since start.

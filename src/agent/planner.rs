@@ -1,9 +1,11 @@
-//! `sm-planner`: the agent's motion. In explore mode it babbles (Eq. 9, [`babble`]); it keeps its
-//! own copy of the map from the mapper's change feed ([`MapFollower`]); on a goal (a kernel-set id
-//! or a target sensation, from the run script's evaluation side or from `sm-goal`) it plans with
-//! Algorithm 2 (`plan::plan`) on the current map — which may still be growing —, streams the
-//! commands to the body, watches the resulting sensations (`plan::execute` over the sensations the
-//! body sent back) and publishes the result. It never reads truth.
+//! `sm-planner`: the agent's motion. In explore mode it babbles (Eq. 9, `babble::BabbleThread`:
+//! the walk generated ahead on a thread of its own); it keeps its own copy of the map from the
+//! mapper's change feed ([`MapFollower`]); on a goal (a kernel-set id or a target sensation, from
+//! the run script's evaluation side or from `sm-goal`) it plans with Algorithm 2 on the current map
+//! — which may still be growing — through a planning index (`plan_index::PlanIndex`, the same plans
+//! as `plan::plan`, with the graphs built once per map version, in the background once the map has
+//! settled), streams the commands to the body, watches the resulting sensations (`plan::execute`
+//! over the sensations the body sent back) and publishes the result. It never reads truth.
 //!
 //! Commands are credited: at most `flow::COMMAND_WINDOW` batches are sent and not yet answered by
 //! a sample batch, so the body's queue never overflows and, if the body (or, behind it, the mapper)

@@ -124,12 +124,12 @@ fn watch_generic<F: FnMut(&mut Rates) -> bool>(node: &Node<Srv>, name: &str, sec
     let started = Instant::now();
     let mut tick = Instant::now();
     let mut r = Rates { messages: 0, records: 0, bytes: 0, tracker: SequenceTracker::default(), last: String::new() };
-    println!("watching {name} (Ctrl-C to stop)");
+    crate::say!("{}\n", format_args!("watching {name} (Ctrl-C to stop)"));
     while seconds <= 0.0 || started.elapsed().as_secs_f64() < seconds {
         while poll(&mut r) {}
         let dt = tick.elapsed().as_secs_f64();
         if dt >= 1.0 {
-            println!(
+            crate::say!("{}\n", format_args!(
                 "{name}: {:.0} msg/s  {:.0} records/s  {:.2} MB/s  gaps {}  duplicates {}\n  last: {}",
                 r.messages as f64 / dt,
                 r.records as f64 / dt,
@@ -137,7 +137,7 @@ fn watch_generic<F: FnMut(&mut Rates) -> bool>(node: &Node<Srv>, name: &str, sec
                 r.tracker.gaps,
                 r.tracker.duplicates,
                 if r.last.is_empty() { "(nothing yet)" } else { &r.last }
-            );
+            ));
             r.messages = 0;
             r.records = 0;
             r.bytes = 0;

@@ -316,7 +316,7 @@ pub mod change {
     pub const MEMBER: u32 = 3;
     /// rho(set, other) = value (Eq. 14).
     pub const RHO: u32 = 4;
-    /// Snapshots: rho(set, other + k) = data[k] for k < count.
+    /// Snapshots: rho(set, other + k) = `data[k]` for k < count.
     pub const RHO_ROW: u32 = 5;
 }
 
