@@ -140,7 +140,7 @@ impl Iterator for Walk {
 
 /// sin μ and cos μ by their series (|μ| ≲ 1: errors below 1e-7; typical steps 1e-15).
 #[inline(always)]
-fn small_sin_cos(mu: f64) -> (f64, f64) {
+pub fn small_sin_cos(mu: f64) -> (f64, f64) {
     // Horner form in μ² with the reciprocal factorials precomputed (a division per term would
     // dominate the hot loop).
     const S3: f64 = -1.0 / 6.0;

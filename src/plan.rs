@@ -1,23 +1,50 @@
-//! Planning on the learned map (the paper's Algorithm 2) and its execution through a world that
-//! only answers sensations.
+//! Planning on the learned map (the paper's Algorithm 2, and our member-path variant) and its
+//! execution through a world that only answers sensations.
 //!
-//! Both variants share the route: a k-nearest-neighbour graph of kernel sets under rho and
-//! Dijkstra from the start set to the goal set.
-//! - [`PlanVariant::Published`]: for each step, M3 = the member of the next set closest to M1,
-//!   M2 = the member of the current set closest to M3, and I configurations interpolated on the
-//!   shortest angular way M1 → M2 → M3; M1 ← M3. k and the start member are chosen to minimise the
-//!   largest jump between kernel sets, |M2 − M3|.
-//! - [`PlanVariant::MemberPath`] (ours): the same route, executed member to member. The members
-//!   of the route's sets form a k-NN graph in motor space; Dijkstra with squared distances as
-//!   weights (which prefers many short moves to one long swing) goes from the start member to
-//!   the goal set, and I configurations are interpolated between successive members. Members are
-//!   configurations the agent has felt in contact, so short moves between them stay on the skin;
-//!   the published variant's M1 → M2 swing inside one set (two postures touching the same spot)
-//!   is what leaves it.
+//! - [`PlanVariant::Published`]: a k-nearest-neighbour graph of kernel sets under rho, Dijkstra
+//!   from the start set to the goal set; then, for each step, M3 = the member of the next set
+//!   closest to M1, M2 = the member of the current set closest to M3, and I configurations
+//!   interpolated on the shortest angular way M1 → M2 → M3; M1 ← M3. k and the start member are
+//!   chosen to minimise the largest jump between kernel sets, |M2 − M3|. Executed open loop.
+//! - [`PlanVariant::MemberPath`] (ours): a route from member to member. Members are
+//!   configurations the agent has felt in contact; the straight motor interpolation between two
+//!   of them bends the fingertip off the chord by about L·Δq²/8 (L the lever arm), and the chord
+//!   itself cuts under a curved skin or across an edge, so a long hop leaves the 3 mm skin. The
+//!   variant therefore
+//!   1. learns a motor metric from the map ([`MotorMetric::learn`]): per-joint weights w_p, the
+//!      mean sensitivity of the touch to each joint, fitted on members and their sets' target
+//!      sensations. A joint that does not change the touch (q6 turns the fingertip about its own
+//!      axis) gets a weight near zero, the wrist joints small ones;
+//!   2. links every member to its [`MEMBER_NEIGHBOURS`] nearest members under that metric (a k-d
+//!      tree, queries split over the cores; symmetric graph), each hop costing
+//!      `(h / h0)^6 + 10⁻³` with h² = weighted motor distance² + distance² between the two
+//!      members' target sensations and h0 = 0.8 × the median distance between neighbouring
+//!      members: many short hops are preferred to one long one, hops that change the touch a
+//!      lot are avoided even where the motor distance is short, and the route's cost is
+//!      dominated by its longest hops;
+//!   3. runs Dijkstra from the goal set over the whole graph (the cost to go of every member)
+//!      and starts from the member of the start set with the cheapest cost to go, following it;
+//!      I configurations are interpolated between successive members;
+//!   4. executes closed loop ([`Index::execute`]): when a command comes back without contact, the
+//!      arm moves back the way it came to the member the hop started from (configurations just
+//!      felt in contact, at most [`RETREAT_STRIDE`] interpolation steps per command), the hop is
+//!      struck from the graph and the route is replanned from there by A* (the cost to go
+//!      without the struck hops is an exact lower bound, so replanning touches few members). At
+//!      most [`MAX_RECOVERIES`] times; after that, the rest of the route runs open loop. Every
+//!      command sent — the one that found no contact and the moves back included — is returned
+//!      and counted.
 //!
 //! Planning reads only the map (members, rho, target sensations); execution sends commands to a
 //! [`World`] and reads back sensations. No truth is involved.
+//!
+//! [`Index`] holds what planning needs for one version of the map (the learned metric and the
+//! member graph, or the kernel-set graphs of every k tried), so that a goal costs only the
+//! searches; [`plan`] builds one for a single call. [`execute`] runs any plan open loop (the
+//! multi-process planner replays the body's answers through it).
 
+use std::borrow::Cow;
+use std::cmp::Reverse;
+use std::collections::{BinaryHeap, HashSet};
 use std::num::NonZero;
 
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
@@ -27,7 +54,7 @@ use crate::body::{Motor, JOINTS};
 use crate::config::{PlanSpec, PlanVariant};
 use crate::explore::wrap_angle;
 use crate::map::{sensation_distance2, KernelMap};
-use crate::metric::{chordal, motor_distance, SquareMatrix, CHORDAL};
+use crate::metric::{motor_distance, OrdF32, SquareMatrix, CHORDAL};
 
 /// What executes motor commands: the body, in-process or over IPC.
 pub trait World {
@@ -48,6 +75,7 @@ pub struct Plan {
     pub route: Vec<usize>,
     /// Sum of rho along the route.
     pub route_rho: f64,
+    /// k of the graph searched: kernel sets (published) or members (member-path).
     pub neighbors: usize,
     pub commands: Vec<Command>,
     /// The largest motor distance between two successive commands.
@@ -56,7 +84,8 @@ pub struct Plan {
     pub max_set_jump: f64,
 }
 
-#[derive(Debug, thiserror::Error, PartialEq)]
+/// Why no plan was made.
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum PlanError {
     #[error("kernel set {0} does not exist or is empty")]
     BadSet(usize),
@@ -96,13 +125,12 @@ pub fn knn_graph(rho: &SquareMatrix, k: usize, sizes: &[usize]) -> Vec<Vec<(u32,
 pub fn route(adjacency: &[Vec<(u32, f32)>], start: usize, goal: usize) -> Option<Vec<usize>> {
     let n = adjacency.len();
     let mut dist = vec![f32::INFINITY; n];
-    // Dijkstra with predecessor tracking (a copy of metric::dijkstra that keeps parents).
     let mut parent = vec![usize::MAX; n];
     let mut done = vec![false; n];
-    let mut heap = std::collections::BinaryHeap::new();
+    let mut heap = BinaryHeap::new();
     dist[start] = 0.0;
-    heap.push(std::cmp::Reverse((crate::metric::OrdF32(0.0), start)));
-    while let Some(std::cmp::Reverse((crate::metric::OrdF32(d), u))) = heap.pop() {
+    heap.push(Reverse((OrdF32(0.0), start)));
+    while let Some(Reverse((OrdF32(d), u))) = heap.pop() {
         if done[u] {
             continue;
         }
@@ -116,7 +144,7 @@ pub fn route(adjacency: &[Vec<(u32, f32)>], start: usize, goal: usize) -> Option
             if nd < dist[v] {
                 dist[v] = nd;
                 parent[v] = u;
-                heap.push(std::cmp::Reverse((crate::metric::OrdF32(nd), v)));
+                heap.push(Reverse((OrdF32(nd), v)));
             }
         }
     }
@@ -133,26 +161,39 @@ pub fn route(adjacency: &[Vec<(u32, f32)>], start: usize, goal: usize) -> Option
     Some(path)
 }
 
-fn to_f64(q: &[f32; JOINTS]) -> Motor {
+/// A member's configuration as a command.
+pub(crate) fn to_f64(q: &[f32; JOINTS]) -> Motor {
     q.map(|v| v as f64)
 }
 
-fn distance(a: &Motor, b: &Motor) -> f64 {
+/// The motor distance (chordal, unweighted) between two commands.
+pub(crate) fn distance(a: &Motor, b: &Motor) -> f64 {
     motor_distance(&a.map(|v| v as f32), &b.map(|v| v as f32)) as f64
 }
 
-/// `count` configurations strictly after `from` up to and including `to`, on the shortest angular way.
-fn interpolate(from: &Motor, to: &Motor, count: usize, kernel: usize, out: &mut Vec<Command>) {
-    let delta: Motor = std::array::from_fn(|p| wrap_angle(to[p] - from[p]));
-    let steps = count + 1;
-    for s in 1..=steps {
-        let t = s as f64 / steps as f64;
-        let q = std::array::from_fn(|p| if s == steps { to[p] } else { wrap_angle(from[p] + t * delta[p]) });
-        out.push(Command { q, kernel });
-    }
+/// The largest motor distance between two successive commands.
+fn largest_jump(commands: &[Command]) -> f64 {
+    commands.windows(2).map(|w| distance(&w[0].q, &w[1].q)).fold(0.0, f64::max)
 }
 
-fn closest_member(map: &KernelMap, set: usize, to: &Motor) -> Motor {
+/// `count` configurations strictly after `from` up to and including `to`, on the shortest angular way.
+pub(crate) fn interpolate(from: &Motor, to: &Motor, count: usize, kernel: usize, out: &mut Vec<Command>) {
+    let steps = count + 1;
+    out.extend((1..=steps).map(|s| Command { q: interpolated(from, to, s, steps), kernel }));
+}
+
+/// Configuration `s` of `steps` on the shortest angular way from `from` to `to` (`to` itself at
+/// `s = steps`).
+fn interpolated(from: &Motor, to: &Motor, s: usize, steps: usize) -> Motor {
+    if s >= steps {
+        return *to;
+    }
+    let t = s as f64 / steps as f64;
+    std::array::from_fn(|p| wrap_angle(from[p] + t * wrap_angle(to[p] - from[p])))
+}
+
+/// The member of `set` closest to `to` in motor space (`to` itself if the set is empty).
+pub(crate) fn closest_member(map: &KernelMap, set: usize, to: &Motor) -> Motor {
     let target = to.map(|v| v as f32);
     map.set(set)
         .iter()
@@ -178,84 +219,8 @@ fn published_commands(map: &KernelMap, route: &[usize], start_q: Motor, interpol
     (commands, max_set_jump)
 }
 
-/// Members' neighbours in the member graph of [`PlanVariant::MemberPath`].
-pub const MEMBER_NEIGHBOURS: usize = 10;
-
-/// Our variant: Dijkstra over the k-NN graph of every member of the map in motor space, weights
-/// = squared motor distance, from all members of the start set at once to the nearest member of
-/// the goal set; the route is the sequence of kernel sets the chain passes through.
-fn member_path(map: &KernelMap, start: usize, goal: usize, interpolation: usize) -> Option<Plan> {
-    let n = map.members.len();
-    if n < 2 {
-        return None;
-    }
-    let points: Vec<[f32; CHORDAL]> = map.members.iter().map(chordal).collect();
-    let mut kernel = vec![0usize; n];
-    for s in 0..map.len() {
-        kernel[map.set_offsets[s]..map.set_offsets[s + 1]].fill(s);
-    }
-    let k = MEMBER_NEIGHBOURS.min(n - 1);
-    let tree: ImmutableKdTree<f32, u64, CHORDAL, 32> = ImmutableKdTree::new_from_slice(&points);
-    let mut adjacency: Vec<Vec<(u32, f32)>> = vec![Vec::with_capacity(2 * k); n];
-    for (i, p) in points.iter().enumerate() {
-        for nb in tree.nearest_n::<SquaredEuclidean>(p, NonZero::new(k + 1).unwrap_or(NonZero::<usize>::MIN)) {
-            let j = nb.item as usize;
-            if j != i {
-                adjacency[i].push((j as u32, nb.distance));
-                adjacency[j].push((i as u32, nb.distance));
-            }
-        }
-    }
-    // Multi-source Dijkstra with parents.
-    let mut dist = vec![f32::INFINITY; n];
-    let mut parent = vec![u32::MAX; n];
-    let mut heap = std::collections::BinaryHeap::new();
-    for i in map.set_offsets[start]..map.set_offsets[start + 1] {
-        dist[i] = 0.0;
-        heap.push(std::cmp::Reverse((crate::metric::OrdF32(0.0), i as u32)));
-    }
-    let mut end = None;
-    while let Some(std::cmp::Reverse((crate::metric::OrdF32(d), u))) = heap.pop() {
-        let u = u as usize;
-        if d > dist[u] {
-            continue;
-        }
-        if kernel[u] == goal {
-            end = Some(u);
-            break;
-        }
-        for &(v, w) in &adjacency[u] {
-            let nd = d + w;
-            if nd < dist[v as usize] {
-                dist[v as usize] = nd;
-                parent[v as usize] = u as u32;
-                heap.push(std::cmp::Reverse((crate::metric::OrdF32(nd), v)));
-            }
-        }
-    }
-    let end = end?;
-    let mut chain = vec![end];
-    while parent[*chain.last()?] != u32::MAX {
-        chain.push(parent[*chain.last()?] as usize);
-    }
-    chain.reverse();
-    let motor = |i: usize| to_f64(&map.members[i]);
-    let mut commands = vec![Command { q: motor(chain[0]), kernel: kernel[chain[0]] }];
-    let mut max_set_jump = 0f64;
-    let mut route = vec![kernel[chain[0]]];
-    for w in chain.windows(2) {
-        max_set_jump = max_set_jump.max(distance(&motor(w[0]), &motor(w[1])));
-        interpolate(&motor(w[0]), &motor(w[1]), interpolation, kernel[w[1]], &mut commands);
-        if route.last() != Some(&kernel[w[1]]) {
-            route.push(kernel[w[1]]);
-        }
-    }
-    let max_jump = commands.windows(2).map(|w| distance(&w[0].q, &w[1].q)).fold(0.0, f64::max);
-    Some(Plan { route, route_rho: 0.0, neighbors: k, commands, max_jump, max_set_jump })
-}
-
 /// The k values tried when choosing k: a few up to `max_k`.
-fn k_candidates(max_k: usize) -> Vec<usize> {
+pub(crate) fn k_candidates(max_k: usize) -> Vec<usize> {
     let mut ks: Vec<usize> = [2, 3, 4, 6, 8, 10, 12, 16, 24, 32].into_iter().filter(|&k| k <= max_k).collect();
     if !ks.contains(&max_k) {
         ks.push(max_k);
@@ -263,44 +228,637 @@ fn k_candidates(max_k: usize) -> Vec<usize> {
     ks
 }
 
-/// Plans from kernel set `start` to kernel set `goal`. The start member and k are chosen to
-/// minimise the largest jump between kernel sets (up to `starts` members of the start set tried).
+/// Neighbours of a member in the member graph of [`PlanVariant::MemberPath`].
+pub const MEMBER_NEIGHBOURS: usize = 8;
+
+/// The most contact losses [`Index::execute`] recovers from in one move; after that the rest of
+/// the route is executed open loop.
+pub const MAX_RECOVERIES: usize = 24;
+
+/// On a move back after a contact loss, the most interpolation steps one command covers (so that
+/// the move back is no coarser than three steps of the hop).
+pub const RETREAT_STRIDE: usize = 3;
+
+/// Places (members spread over the map) where [`MotorMetric::learn`] fits a local model.
+const LEARN_SAMPLES: usize = 256;
+/// Members each local model is fitted on.
+const LEARN_NEIGHBOURS: usize = 16;
+/// Rounds of the fit: each finds the neighbours under the weights of the previous one.
+const LEARN_ROUNDS: usize = 3;
+/// h0, the hop length at which a hop costs 1 (a thousand times [`HOP_PENALTY`]), in units of
+/// the median distance between neighbouring members; the cost grows as (h / h0)^6.
+const HOP_SCALE: f32 = 0.8;
+/// The cost of a hop of length zero: what one more hop costs.
+const HOP_PENALTY: f32 = 1e-3;
+/// The most a hop costs (beyond 10⁵ h0 they are all alike: never taken while another way exists).
+const MAX_HOP_COST: f64 = 1e30;
+
+/// Squared chordal difference of each joint, `2 − 2 cos(a_p − b_p)`.
+fn joint_chordal2(a: &[f32; JOINTS], b: &[f32; JOINTS]) -> [f64; JOINTS] {
+    std::array::from_fn(|p| 2.0 - 2.0 * ((a[p] - b[p]) as f64).cos())
+}
+
+/// The kernel set of every member.
+fn member_kernels(map: &KernelMap) -> Vec<u32> {
+    let mut kernel = vec![0u32; map.members.len()];
+    for s in 0..map.len() {
+        kernel[map.set_offsets[s]..map.set_offsets[s + 1]].fill(s as u32);
+    }
+    kernel
+}
+
+fn neighbours_wanted(k: usize) -> NonZero<usize> {
+    NonZero::new(k).unwrap_or(NonZero::<usize>::MIN)
+}
+
+/// The motor metric the member-path variant plans with, learned from the map:
+/// `d² = Σ_p w_p² (2 − 2 cos Δq_p)` with per-joint weights w_p, and the typical distance between
+/// neighbouring members under it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotorMetric {
+    /// w_p: how far the touch moves (sensation distance) per radian of joint p alone.
+    pub weights: [f32; JOINTS],
+    /// The median distance from a member to its nearest other member under `weights`.
+    pub neighbour_distance: f32,
+}
+
+impl MotorMetric {
+    /// Every joint alike, unit neighbour distance: what is used when the map is too small to learn from.
+    pub fn uniform() -> MotorMetric {
+        MotorMetric { weights: [1.0; JOINTS], neighbour_distance: 1.0 }
+    }
+
+    /// The coordinates in R^12 whose Euclidean distance is this metric: (w_p cos q_p, w_p sin q_p).
+    pub fn coords(&self, q: &[f32; JOINTS]) -> [f32; CHORDAL] {
+        let mut out = [0f32; CHORDAL];
+        for p in 0..JOINTS {
+            let (s, c) = q[p].sin_cos();
+            out[2 * p] = self.weights[p] * c;
+            out[2 * p + 1] = self.weights[p] * s;
+        }
+        out
+    }
+
+    /// The distance between two configurations under this metric.
+    pub fn distance(&self, a: &[f32; JOINTS], b: &[f32; JOINTS]) -> f32 {
+        let d = joint_chordal2(a, b);
+        (0..JOINTS).map(|p| (self.weights[p] as f64).powi(2) * d[p]).sum::<f64>().sqrt() as f32
+    }
+
+    /// Learns the weights from the map alone: members are configurations, their kernel sets'
+    /// targets are (within δ/2) their sensations. Around members spread over the map, a local
+    /// linear model `Δs ≈ J Δq` is fitted by least squares (ridge 1%) on the member's nearest
+    /// members; w_p² is the mean over those places of |J e_p|², how much the touch changes when
+    /// joint p alone moves. The neighbours are found again under the new weights, for a few rounds
+    /// (the neighbourhoods shrink along the joints that matter).
+    pub fn learn(map: &KernelMap) -> MotorMetric {
+        let n = map.members.len();
+        let mut metric = MotorMetric::uniform();
+        if n < 3 {
+            return metric;
+        }
+        let kernel = member_kernels(map);
+        let samples: Vec<usize> = (0..LEARN_SAMPLES.min(n)).map(|s| s * n / LEARN_SAMPLES.min(n)).collect();
+        for round in 0..=LEARN_ROUNDS {
+            let points: Vec<[f32; CHORDAL]> = map.members.iter().map(|q| metric.coords(q)).collect();
+            let tree: ImmutableKdTree<f32, u32, CHORDAL, 32> = ImmutableKdTree::new_from_slice(&points);
+            let mut nearest = Vec::with_capacity(samples.len());
+            let mut sensitivity = [0f64; JOINTS];
+            let mut places = 0usize;
+            for &i in &samples {
+                let found = tree.nearest_n::<SquaredEuclidean>(&points[i], neighbours_wanted(LEARN_NEIGHBOURS + 1));
+                let others: Vec<usize> = found.iter().map(|nb| nb.item as usize).filter(|&j| j != i).take(LEARN_NEIGHBOURS).collect();
+                if let Some(&j) = others.first() {
+                    nearest.push(metric.distance(&map.members[i], &map.members[j]));
+                }
+                if round < LEARN_ROUNDS {
+                    if let Some(columns) = local_sensitivity(map, &kernel, i, &others) {
+                        for p in 0..JOINTS {
+                            sensitivity[p] += columns[p];
+                        }
+                        places += 1;
+                    }
+                }
+            }
+            nearest.retain(|d| *d > 0.0 && d.is_finite());
+            nearest.sort_unstable_by(f32::total_cmp);
+            if let Some(&median) = nearest.get(nearest.len() / 2) {
+                metric.neighbour_distance = median;
+            }
+            let largest = sensitivity.iter().copied().fold(0f64, f64::max);
+            // The last round only measures the neighbour distance under the final weights.
+            if round == LEARN_ROUNDS || places == 0 || !(largest > 0.0 && largest.is_finite()) {
+                break;
+            }
+            metric.weights = sensitivity.map(|v| (v.max(largest * 1e-4) / places as f64).sqrt() as f32);
+        }
+        metric
+    }
+}
+
+/// |J e_p|² for each joint p of the local linear model `s_j − s_i ≈ J (q_j − q_i)` fitted on the
+/// members `others` around member `i` (targets standing for sensations), or None if singular.
+fn local_sensitivity(map: &KernelMap, kernel: &[u32], i: usize, others: &[usize]) -> Option<[f64; JOINTS]> {
+    if others.len() < JOINTS {
+        return None;
+    }
+    let mut xtx = [[0f64; JOINTS]; JOINTS];
+    let mut xty = vec![[0f64; JOINTS]; map.fields];
+    let si = map.target(kernel[i] as usize);
+    for &j in others {
+        let dq: [f64; JOINTS] = std::array::from_fn(|p| wrap_angle((map.members[j][p] - map.members[i][p]) as f64));
+        for a in 0..JOINTS {
+            for b in 0..JOINTS {
+                xtx[a][b] += dq[a] * dq[b];
+            }
+        }
+        for (row, (&sj, &s0)) in xty.iter_mut().zip(map.target(kernel[j] as usize).iter().zip(si)) {
+            let ds = (sj - s0) as f64;
+            for a in 0..JOINTS {
+                row[a] += dq[a] * ds;
+            }
+        }
+    }
+    // Ridge: 1% of the mean spread of the joints. It keeps a joint the neighbourhood hardly
+    // varies from taking a large weight on little evidence (and defines one that never moves).
+    let ridge = 1e-2 * (0..JOINTS).map(|p| xtx[p][p]).sum::<f64>() / JOINTS as f64;
+    for (p, row) in xtx.iter_mut().enumerate() {
+        row[p] += ridge;
+    }
+    let mut columns = [0f64; JOINTS];
+    for row in &xty {
+        let j_row = solve_linear(xtx, *row)?;
+        for p in 0..JOINTS {
+            columns[p] += j_row[p] * j_row[p];
+        }
+    }
+    Some(columns)
+}
+
+/// Solves `m x = rhs` by Gaussian elimination with partial pivoting; None if singular.
+fn solve_linear<const N: usize>(mut m: [[f64; N]; N], mut rhs: [f64; N]) -> Option<[f64; N]> {
+    let scale = m.iter().flatten().fold(0f64, |a, &v| a.max(v.abs()));
+    if !(scale > 0.0 && scale.is_finite()) {
+        return None;
+    }
+    for c in 0..N {
+        let pivot = (c..N).max_by(|&a, &b| m[a][c].abs().total_cmp(&m[b][c].abs()))?;
+        if m[pivot][c].abs() <= scale * 1e-12 {
+            return None;
+        }
+        m.swap(c, pivot);
+        rhs.swap(c, pivot);
+        for r in 0..N {
+            if r != c {
+                let f = m[r][c] / m[c][c];
+                for k in c..N {
+                    m[r][k] -= f * m[c][k];
+                }
+                rhs[r] -= f * rhs[c];
+            }
+        }
+    }
+    let x: [f64; N] = std::array::from_fn(|c| rhs[c] / m[c][c]);
+    x.iter().all(|v| v.is_finite()).then_some(x)
+}
+
+/// The symmetric k-NN graph of all members under the learned metric, with the hop cost on
+/// every edge (see the module doc).
+#[derive(Debug)]
+struct MemberGraph {
+    metric: MotorMetric,
+    /// The kernel set of each member.
+    kernel: Vec<u32>,
+    k: usize,
+    /// Edges of member i: `edges[offsets[i]..offsets[i + 1]]`, (neighbour, hop cost), by neighbour.
+    offsets: Vec<usize>,
+    edges: Vec<(u32, f32)>,
+}
+
+/// A k-d tree over members' coordinates, in 12 dimensions or in 10 (one joint left out).
+enum MemberTree {
+    Full(ImmutableKdTree<f32, u32, CHORDAL, 32>),
+    Reduced(ImmutableKdTree<f32, u32, { CHORDAL - 2 }, 32>),
+}
+
+impl MemberGraph {
+    fn new(map: &KernelMap) -> Option<MemberGraph> {
+        let n = map.members.len();
+        if n < 2 {
+            return None;
+        }
+        let metric = MotorMetric::learn(map);
+        let kernel = member_kernels(map);
+        let k = MEMBER_NEIGHBOURS.min(n - 1);
+        let nearest = all_nearest(map, &metric, k);
+        // Symmetric adjacency: i ~ j if either is among the other's k nearest.
+        let mut degree = vec![0usize; n + 1];
+        for (i, row) in nearest.chunks(k).enumerate() {
+            for &j in row.iter().filter(|&&j| j != u32::MAX) {
+                degree[i] += 1;
+                degree[j as usize] += 1;
+            }
+        }
+        let mut offsets = vec![0usize; n + 1];
+        for i in 0..n {
+            offsets[i + 1] = offsets[i] + degree[i];
+        }
+        let mut fill = offsets.clone();
+        let mut edges = vec![(u32::MAX, 0f32); offsets[n]];
+        for (i, row) in nearest.chunks(k).enumerate() {
+            for &j in row.iter().filter(|&&j| j != u32::MAX) {
+                edges[fill[i]] = (j, 0.0);
+                fill[i] += 1;
+                edges[fill[j as usize]] = (i as u32, 0.0);
+                fill[j as usize] += 1;
+            }
+        }
+        let mut graph = MemberGraph { metric, kernel, k, offsets: vec![0; n + 1], edges: Vec::with_capacity(edges.len()) };
+        for i in 0..n {
+            let list = &mut edges[offsets[i]..offsets[i + 1]];
+            list.sort_unstable_by_key(|e| e.0);
+            let mut last = u32::MAX;
+            for &(j, _) in list.iter() {
+                if j != last {
+                    let cost = graph.hop_cost(map, i, j as usize);
+                    graph.edges.push((j, cost));
+                    last = j;
+                }
+            }
+            graph.offsets[i + 1] = graph.edges.len();
+        }
+        Some(graph)
+    }
+
+    fn edges(&self, i: usize) -> &[(u32, f32)] {
+        &self.edges[self.offsets[i]..self.offsets[i + 1]]
+    }
+
+    /// The cost of the hop between members `u` and `v` (see the module doc).
+    fn hop_cost(&self, map: &KernelMap, u: usize, v: usize) -> f32 {
+        let motor = self.metric.distance(&map.members[u], &map.members[v]);
+        let sensation2 = sensation_distance2(map.target(self.kernel[u] as usize), map.target(self.kernel[v] as usize));
+        let scale = HOP_SCALE * self.metric.neighbour_distance;
+        let h2 = ((motor * motor + sensation2) / (scale * scale)) as f64;
+        // Capped so that a path of such hops still sums to a finite cost.
+        (h2 * h2 * h2).min(MAX_HOP_COST) as f32 + HOP_PENALTY
+    }
+
+    /// The cost of the cheapest chain from every member to a member of set `goal` (∞ where none),
+    /// and each member's next member on it (u32::MAX at the goal or where none).
+    fn cost_to_go(&self, map: &KernelMap, goal: usize) -> (Vec<f32>, Vec<u32>) {
+        let n = self.kernel.len();
+        let mut dist = vec![f32::INFINITY; n];
+        let mut next = vec![u32::MAX; n];
+        let mut heap = BinaryHeap::new();
+        for i in map.set_offsets[goal]..map.set_offsets[goal + 1] {
+            dist[i] = 0.0;
+            heap.push(Reverse((OrdF32(0.0), i as u32)));
+        }
+        while let Some(Reverse((OrdF32(d), u))) = heap.pop() {
+            let u = u as usize;
+            if d > dist[u] {
+                continue;
+            }
+            for &(v, cost) in self.edges(u) {
+                let nd = d + cost;
+                if nd < dist[v as usize] {
+                    dist[v as usize] = nd;
+                    next[v as usize] = u as u32;
+                    heap.push(Reverse((OrdF32(nd), v)));
+                }
+            }
+        }
+        (dist, next)
+    }
+
+    /// The chain from `from` that follows `next` to the goal.
+    fn follow(from: usize, next: &[u32]) -> Vec<usize> {
+        let mut chain = vec![from];
+        while let Some(&at) = chain.last() {
+            match next[at] {
+                u32::MAX => break,
+                v if chain.len() <= next.len() => chain.push(v as usize),
+                _ => break,
+            }
+        }
+        chain
+    }
+
+    /// The cheapest chain from member `from` to a member of set `goal` avoiding the hops in
+    /// `banned`: A* guided by `to_go`, the cost to go computed without them (a lower bound).
+    fn replan(&self, from: usize, goal: usize, to_go: &[f32], banned: &HashSet<(u32, u32)>) -> Option<Vec<usize>> {
+        let n = self.kernel.len();
+        let mut g = vec![f32::INFINITY; n];
+        let mut parent = vec![u32::MAX; n];
+        let mut heap = BinaryHeap::new();
+        g[from] = 0.0;
+        heap.push(Reverse((OrdF32(to_go[from]), from as u32)));
+        let mut end = None;
+        while let Some(Reverse((OrdF32(f), u))) = heap.pop() {
+            let u = u as usize;
+            if f > g[u] + to_go[u] {
+                continue;
+            }
+            if self.kernel[u] as usize == goal {
+                end = Some(u);
+                break;
+            }
+            for &(v, cost) in self.edges(u) {
+                let vi = v as usize;
+                if !to_go[vi].is_finite() || banned.contains(&(u as u32, v)) {
+                    continue;
+                }
+                let ng = g[u] + cost;
+                if ng < g[vi] {
+                    g[vi] = ng;
+                    parent[vi] = u as u32;
+                    heap.push(Reverse((OrdF32(ng + to_go[vi]), v)));
+                }
+            }
+        }
+        let mut chain = vec![end?];
+        while let Some(&at) = chain.last() {
+            match parent[at] {
+                u32::MAX => break,
+                p => chain.push(p as usize),
+            }
+        }
+        chain.reverse();
+        Some(chain)
+    }
+}
+
+/// The `k` nearest other members of every member under `metric` (u32::MAX where fewer), row by
+/// row, the rows split over the available cores. A joint whose weight is under a tenth of the
+/// largest is left out of the search (the distances it would add are that small).
+fn all_nearest(map: &KernelMap, metric: &MotorMetric, k: usize) -> Vec<u32> {
+    let n = map.members.len();
+    let (least, weakest) = metric.weights.iter().enumerate().fold((0, f32::INFINITY), |b, (p, &w)| if w < b.1 { (p, w) } else { b });
+    let largest = metric.weights.iter().copied().fold(0f32, f32::max);
+    let points: Vec<[f32; CHORDAL]> = map.members.iter().map(|q| metric.coords(q)).collect();
+    let tree = if weakest < 0.1 * largest {
+        let reduced: Vec<[f32; CHORDAL - 2]> = points.iter().map(|p| drop_joint(p, least)).collect();
+        MemberTree::Reduced(ImmutableKdTree::new_from_slice(&reduced))
+    } else {
+        MemberTree::Full(ImmutableKdTree::new_from_slice(&points))
+    };
+    let mut out = vec![u32::MAX; n * k];
+    let query = |i: usize, row: &mut [u32]| {
+        let found = match &tree {
+            MemberTree::Full(t) => t.nearest_n::<SquaredEuclidean>(&points[i], neighbours_wanted(k + 1)),
+            MemberTree::Reduced(t) => t.nearest_n::<SquaredEuclidean>(&drop_joint(&points[i], least), neighbours_wanted(k + 1)),
+        };
+        for (slot, nb) in row.iter_mut().zip(found.iter().filter(|nb| nb.item as usize != i)) {
+            *slot = nb.item;
+        }
+    };
+    let threads = std::thread::available_parallelism().map_or(1, |t| t.get());
+    crate::metric::parallel_rows(k, threads, &mut out, query);
+    out
+}
+
+/// The coordinates without joint `p`'s two.
+fn drop_joint(point: &[f32; CHORDAL], p: usize) -> [f32; CHORDAL - 2] {
+    let mut out = [0f32; CHORDAL - 2];
+    let mut at = 0;
+    for (d, &x) in point.iter().enumerate() {
+        if d / 2 != p {
+            out[at] = x;
+            at += 1;
+        }
+    }
+    out
+}
+
+/// What planning needs for one version of the map, built once: the learned metric and the
+/// member graph (member-path), or the k-NN graphs of kernel sets for every k tried (published).
+#[derive(Debug)]
+pub struct Index<'a> {
+    map: Cow<'a, KernelMap>,
+    rho: Cow<'a, SquareMatrix>,
+    spec: PlanSpec,
+    /// Published: (k, the k-NN graph of kernel sets under rho).
+    set_graphs: Vec<(usize, Vec<Vec<(u32, f32)>>)>,
+    /// Member-path: None when the map has fewer than two members.
+    members: Option<MemberGraph>,
+}
+
+impl<'a> Index<'a> {
+    /// Builds what `spec.variant` needs, borrowing the map and rho.
+    pub fn new(map: &'a KernelMap, rho: &'a SquareMatrix, spec: &PlanSpec) -> Index<'a> {
+        Index::build(Cow::Borrowed(map), Cow::Borrowed(rho), spec)
+    }
+
+    /// Builds what `spec.variant` needs, owning the map and rho (an index that can move to
+    /// another thread or outlive them).
+    pub fn owned(map: KernelMap, rho: SquareMatrix, spec: &PlanSpec) -> Index<'static> {
+        Index::build(Cow::Owned(map), Cow::Owned(rho), spec)
+    }
+
+    fn build(map: Cow<'a, KernelMap>, rho: Cow<'a, SquareMatrix>, spec: &PlanSpec) -> Index<'a> {
+        let mut index = Index { map, rho, spec: *spec, set_graphs: Vec::new(), members: None };
+        match spec.variant {
+            PlanVariant::MemberPath => index.members = MemberGraph::new(&index.map),
+            PlanVariant::Published => {
+                let sizes: Vec<usize> = (0..index.map.len()).map(|i| index.map.set_size(i)).collect();
+                index.set_graphs = k_candidates(spec.neighbors).into_iter().map(|k| (k, knn_graph(&index.rho, k, &sizes))).collect();
+            }
+        }
+        index
+    }
+
+    /// The map planned on.
+    pub fn map(&self) -> &KernelMap {
+        &self.map
+    }
+
+    /// The motor metric learned for the member-path variant (None for the published variant).
+    pub fn motor_metric(&self) -> Option<MotorMetric> {
+        self.members.as_ref().map(|g| g.metric)
+    }
+
+    /// Plans from kernel set `start` to kernel set `goal`. Published: the start member and k are
+    /// chosen to minimise the largest jump between kernel sets (up to `starts` members of the
+    /// start set tried). Member-path: the cheapest chain from any member of the start set to any
+    /// member of the goal set (`starts` is not used).
+    pub fn plan(&self, start: usize, goal: usize, starts: usize) -> Result<Plan, PlanError> {
+        let map = &*self.map;
+        for s in [start, goal] {
+            if s >= map.len() || map.set_size(s) == 0 {
+                return Err(PlanError::BadSet(s));
+            }
+        }
+        match self.spec.variant {
+            PlanVariant::MemberPath => {
+                let no_route = PlanError::NoRoute { start, goal, k: MEMBER_NEIGHBOURS };
+                let graph = self.members.as_ref().ok_or(no_route.clone())?;
+                let (to_go, next) = graph.cost_to_go(map, goal);
+                let first = (map.set_offsets[start]..map.set_offsets[start + 1]).filter(|&i| to_go[i].is_finite()).min_by(|&a, &b| to_go[a].total_cmp(&to_go[b]));
+                let chain = MemberGraph::follow(first.ok_or(no_route)?, &next);
+                Ok(self.chain_plan(graph, &chain))
+            }
+            PlanVariant::Published => self.published(start, goal, starts),
+        }
+    }
+
+    fn published(&self, start: usize, goal: usize, starts: usize) -> Result<Plan, PlanError> {
+        let map = &*self.map;
+        let start_members: Vec<Motor> = {
+            let set = map.set(start);
+            let stride = set.len().div_ceil(starts.max(1)).max(1);
+            set.iter().step_by(stride).map(to_f64).collect()
+        };
+        let mut best: Option<Plan> = None;
+        for (k, adjacency) in &self.set_graphs {
+            let Some(route) = route(adjacency, start, goal) else { continue };
+            let route_rho = self.route_rho(&route);
+            for &q0 in &start_members {
+                let (commands, max_set_jump) = published_commands(map, &route, q0, self.spec.interpolation);
+                let max_jump = largest_jump(&commands);
+                let candidate = Plan { route: route.clone(), route_rho, neighbors: *k, commands, max_jump, max_set_jump };
+                let better = match &best {
+                    None => true,
+                    Some(b) => (candidate.max_set_jump, candidate.commands.len()) < (b.max_set_jump, b.commands.len()),
+                };
+                if better {
+                    best = Some(candidate);
+                }
+            }
+        }
+        best.ok_or(PlanError::NoRoute { start, goal, k: self.spec.neighbors })
+    }
+
+    fn route_rho(&self, route: &[usize]) -> f64 {
+        route.windows(2).map(|w| self.rho.get(w[0], w[1]) as f64).sum()
+    }
+
+    /// The plan of a chain of members: I configurations interpolated between successive ones.
+    fn chain_plan(&self, graph: &MemberGraph, chain: &[usize]) -> Plan {
+        let map = &*self.map;
+        let motor = |i: usize| to_f64(&map.members[i]);
+        let kernel = |i: usize| graph.kernel[i] as usize;
+        let mut commands = Vec::with_capacity(1 + chain.len().saturating_sub(1) * (self.spec.interpolation + 1));
+        let mut route = Vec::new();
+        if let Some(&first) = chain.first() {
+            commands.push(Command { q: motor(first), kernel: kernel(first) });
+            route.push(kernel(first));
+        }
+        let mut max_set_jump = 0f64;
+        for w in chain.windows(2) {
+            max_set_jump = max_set_jump.max(distance(&motor(w[0]), &motor(w[1])));
+            interpolate(&motor(w[0]), &motor(w[1]), self.spec.interpolation, kernel(w[1]), &mut commands);
+            if route.last() != Some(&kernel(w[1])) {
+                route.push(kernel(w[1]));
+            }
+        }
+        let route_rho = self.route_rho(&route);
+        let max_jump = largest_jump(&commands);
+        Plan { route, route_rho, neighbors: graph.k, commands, max_jump, max_set_jump }
+    }
+
+    /// The members a member-path plan of this index goes through, or None if `plan` is not one.
+    fn chain_of(&self, plan: &Plan) -> Option<Vec<usize>> {
+        let stride = self.spec.interpolation + 1;
+        if plan.commands.is_empty() || (plan.commands.len() - 1) % stride != 0 {
+            return None;
+        }
+        let map = &*self.map;
+        plan.commands
+            .iter()
+            .step_by(stride)
+            .map(|c| {
+                let set = c.kernel;
+                (set < map.len()).then_some(())?;
+                let offset = map.set_offsets[set];
+                map.set(set).iter().position(|m| to_f64(m) == c.q).map(|i| offset + i)
+            })
+            .collect()
+    }
+
+    /// Executes `plan` (made by this index, towards kernel set `goal`) in `world`.
+    ///
+    /// Member-path plans run closed loop: after every command the sensation is read; when it is
+    /// the zero vector (contact lost), the next commands move the arm back the way it came to the
+    /// member the hop started from (at most [`RETREAT_STRIDE`] interpolation steps each), that
+    /// hop is struck from the member graph and the route is replanned from there. After
+    /// [`MAX_RECOVERIES`] recoveries the current route is followed to its end open loop; if no
+    /// route remains, the move stops at that member. Published plans (and plans this index did
+    /// not make) run open loop, as [`execute`].
+    pub fn execute(&self, plan: &Plan, goal: usize, world: &mut dyn World) -> Monitored {
+        let map = &*self.map;
+        let graph = self.members.as_ref().filter(|_| self.spec.variant == PlanVariant::MemberPath && goal < map.len());
+        let Some((graph, mut chain, first)) = graph.and_then(|g| {
+            let chain = self.chain_of(plan)?;
+            let first = *chain.first()?;
+            Some((g, chain, first))
+        }) else {
+            return Monitored { executed: plan.clone(), execution: execute(plan, map, goal, world), recoveries: 0, retreat_commands: 0 };
+        };
+        let steps = self.spec.interpolation + 1;
+        let motor = |i: usize| to_f64(&map.members[i]);
+        let kernel = |i: usize| graph.kernel[i] as usize;
+        let mut observer = Observer::new(map, goal);
+        let mut banned = HashSet::new();
+        let mut recoveries = 0;
+        let mut retreat_commands = 0;
+        let mut to_go: Option<Vec<f32>> = None;
+        let mut max_set_jump = 0f64;
+        observer.send(world, Command { q: motor(first), kernel: kernel(first) });
+        let mut hop = 0;
+        'route: while hop + 1 < chain.len() {
+            let (from, to) = (chain[hop], chain[hop + 1]);
+            max_set_jump = max_set_jump.max(distance(&motor(from), &motor(to)));
+            for s in 1..=steps {
+                let contact = observer.send(world, Command { q: interpolated(&motor(from), &motor(to), s, steps), kernel: kernel(to) });
+                if contact || recoveries >= MAX_RECOVERIES {
+                    continue;
+                }
+                recoveries += 1;
+                banned.insert((from as u32, to as u32));
+                banned.insert((to as u32, from as u32));
+                // Back the way it came (configurations just felt in contact), at most
+                // RETREAT_STRIDE interpolation steps per command, to the hop's first member.
+                let mut back = s;
+                while back > 0 {
+                    back = back.saturating_sub(RETREAT_STRIDE);
+                    let q = if back == 0 { motor(from) } else { interpolated(&motor(from), &motor(to), back, steps) };
+                    observer.send(world, Command { q, kernel: kernel(from) });
+                    retreat_commands += 1;
+                }
+                let to_go = to_go.get_or_insert_with(|| graph.cost_to_go(map, goal).0);
+                match graph.replan(from, goal, to_go, &banned) {
+                    Some(replanned) => {
+                        chain = replanned;
+                        hop = 0;
+                        continue 'route;
+                    }
+                    None => break 'route,
+                }
+            }
+            hop += 1;
+        }
+        let commands = std::mem::take(&mut observer.commands);
+        let mut route: Vec<usize> = Vec::new();
+        for c in &commands {
+            if route.last() != Some(&c.kernel) {
+                route.push(c.kernel);
+            }
+        }
+        let executed = Plan { route_rho: self.route_rho(&route), route, neighbors: graph.k, max_jump: largest_jump(&commands), max_set_jump, commands };
+        Monitored { executed, execution: observer.finish(), recoveries, retreat_commands }
+    }
+}
+
+/// Plans from kernel set `start` to kernel set `goal` (see [`Index::plan`]), building the
+/// [`Index`] for this one call.
 pub fn plan(map: &KernelMap, rho: &SquareMatrix, start: usize, goal: usize, spec: &PlanSpec, starts: usize) -> Result<Plan, PlanError> {
     for s in [start, goal] {
         if s >= map.len() || map.set_size(s) == 0 {
             return Err(PlanError::BadSet(s));
         }
     }
-    let sizes: Vec<usize> = (0..map.len()).map(|i| map.set_size(i)).collect();
-    let start_members: Vec<Motor> = {
-        let set = map.set(start);
-        let stride = set.len().div_ceil(starts.max(1)).max(1);
-        set.iter().step_by(stride).map(to_f64).collect()
-    };
-    if spec.variant == PlanVariant::MemberPath {
-        let mut p = member_path(map, start, goal, spec.interpolation).ok_or(PlanError::NoRoute { start, goal, k: MEMBER_NEIGHBOURS })?;
-        p.route_rho = p.route.windows(2).map(|w| rho.get(w[0], w[1]) as f64).sum();
-        return Ok(p);
-    }
-    let mut best: Option<Plan> = None;
-    for k in k_candidates(spec.neighbors) {
-        let adjacency = knn_graph(rho, k, &sizes);
-        let Some(route) = route(&adjacency, start, goal) else { continue };
-        let route_rho: f64 = route.windows(2).map(|w| rho.get(w[0], w[1]) as f64).sum();
-        for &q0 in &start_members {
-            let (commands, max_set_jump) = published_commands(map, &route, q0, spec.interpolation);
-            let max_jump = commands.windows(2).map(|w| distance(&w[0].q, &w[1].q)).fold(0.0, f64::max);
-            let candidate = Plan { route: route.clone(), route_rho, neighbors: k, commands, max_jump, max_set_jump };
-            let better = match &best {
-                None => true,
-                Some(b) => (candidate.max_set_jump, candidate.commands.len()) < (b.max_set_jump, b.commands.len()),
-            };
-            if better {
-                best = Some(candidate);
-            }
-        }
-    }
-    best.ok_or(PlanError::NoRoute { start, goal, k: spec.neighbors })
+    Index::new(map, rho, spec).plan(start, goal, starts)
 }
 
 /// What execution observed, command by command.
@@ -316,28 +874,73 @@ pub struct Execution {
     pub reached: bool,
 }
 
-/// Executes every command of `plan` in `world` and watches the sensations.
-pub fn execute(plan: &Plan, map: &KernelMap, goal: usize, world: &mut dyn World) -> Execution {
-    let goal_sensation = map.target(goal);
-    let mut ex = Execution {
-        sensations: Vec::with_capacity(plan.commands.len()),
-        contact: Vec::with_capacity(plan.commands.len()),
-        goal_distance: Vec::with_capacity(plan.commands.len()),
-        contact_fraction: 0.0,
-        final_sensation_distance: f64::INFINITY,
-        reached: false,
-    };
-    for c in &plan.commands {
-        let s = world.execute(&c.q);
-        ex.contact.push(s.iter().any(|&v| v != 0.0));
-        ex.goal_distance.push((sensation_distance2(&s, goal_sensation) as f64).sqrt());
-        ex.sensations.push(s);
+/// A move executed under monitoring ([`Index::execute`]): every command actually sent and what
+/// was observed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Monitored {
+    /// The move as executed: `commands` holds every command sent, in order — the commands that
+    /// found no contact and the moves back included —, `route` the kernel sets they went through.
+    pub executed: Plan,
+    /// The sensations of `executed.commands`, one for one.
+    pub execution: Execution,
+    /// Contact losses recovered from (each: a move back to the member the hop started from and a
+    /// replanned route).
+    pub recoveries: usize,
+    /// Commands of those moves back (in `executed.commands`, counted like any other).
+    pub retreat_commands: usize,
+}
+
+/// Sends commands and keeps what came back.
+struct Observer<'m> {
+    map: &'m KernelMap,
+    /// None if the goal is not a kernel set of the map (then nothing is ever reached).
+    goal_sensation: Option<&'m [f32]>,
+    commands: Vec<Command>,
+    execution: Execution,
+}
+
+impl<'m> Observer<'m> {
+    fn new(map: &'m KernelMap, goal: usize) -> Observer<'m> {
+        let execution = Execution {
+            sensations: Vec::new(),
+            contact: Vec::new(),
+            goal_distance: Vec::new(),
+            contact_fraction: 0.0,
+            final_sensation_distance: f64::INFINITY,
+            reached: false,
+        };
+        let goal_sensation = (goal < map.len()).then(|| map.target(goal));
+        Observer { map, goal_sensation, commands: Vec::new(), execution }
     }
-    let n = ex.contact.len().max(1);
-    ex.contact_fraction = ex.contact.iter().filter(|&&c| c).count() as f64 / n as f64;
-    ex.final_sensation_distance = ex.goal_distance.last().copied().unwrap_or(f64::INFINITY);
-    ex.reached = ex.final_sensation_distance <= map.delta / 2.0;
-    ex
+
+    /// Executes `c`; true if the sensation shows contact.
+    fn send(&mut self, world: &mut dyn World, c: Command) -> bool {
+        let s = world.execute(&c.q);
+        let contact = s.iter().any(|&v| v != 0.0);
+        self.execution.contact.push(contact);
+        self.execution.goal_distance.push(self.goal_sensation.map_or(f64::INFINITY, |g| (sensation_distance2(&s, g) as f64).sqrt()));
+        self.execution.sensations.push(s);
+        self.commands.push(c);
+        contact
+    }
+
+    fn finish(mut self) -> Execution {
+        let ex = &mut self.execution;
+        let n = ex.contact.len().max(1);
+        ex.contact_fraction = ex.contact.iter().filter(|&&c| c).count() as f64 / n as f64;
+        ex.final_sensation_distance = ex.goal_distance.last().copied().unwrap_or(f64::INFINITY);
+        ex.reached = ex.final_sensation_distance <= self.map.delta / 2.0;
+        self.execution
+    }
+}
+
+/// Executes every command of `plan` in `world`, open loop, and watches the sensations.
+pub fn execute(plan: &Plan, map: &KernelMap, goal: usize, world: &mut dyn World) -> Execution {
+    let mut observer = Observer::new(map, goal);
+    for c in &plan.commands {
+        observer.send(world, *c);
+    }
+    observer.finish()
 }
 
 #[cfg(test)]
@@ -363,6 +966,27 @@ mod tests {
                 vec![0.0, 0.0]
             }
         }
+    }
+
+    /// `Line`, except that the first `losses` commands strictly between q1 = 0.45 and 0.55 that
+    /// are not members find no contact; records every command it receives.
+    struct Gap {
+        losses: usize,
+        received: Vec<Motor>,
+    }
+    impl World for Gap {
+        fn execute(&mut self, q: &Motor) -> Vec<f32> {
+            self.received.push(*q);
+            if self.losses > 0 && q[0] > 0.45 && q[0] < 0.55 {
+                self.losses -= 1;
+                return vec![0.0, 0.0];
+            }
+            Line.execute(q)
+        }
+    }
+
+    fn spec(variant: PlanVariant, interpolation: usize) -> PlanSpec {
+        PlanSpec { neighbors: 2, interpolation, variant }
     }
 
     #[test]
@@ -402,7 +1026,146 @@ mod tests {
     fn bad_sets_are_refused() {
         let map = chain_map();
         let rho = crate::metric::compute(&map, None, 1).rho;
-        let spec = PlanSpec { neighbors: 2, interpolation: 1, variant: PlanVariant::Published };
-        assert_eq!(plan(&map, &rho, 0, 9, &spec, 1), Err(PlanError::BadSet(9)));
+        for variant in [PlanVariant::Published, PlanVariant::MemberPath] {
+            assert_eq!(plan(&map, &rho, 0, 9, &spec(variant, 1), 1), Err(PlanError::BadSet(9)));
+            assert_eq!(Index::new(&map, &rho, &spec(variant, 1)).plan(7, 0, 1), Err(PlanError::BadSet(7)));
+        }
+    }
+
+    #[test]
+    fn an_index_plans_as_plan_does_and_can_own_its_map() {
+        let map = chain_map();
+        let rho = crate::metric::compute(&map, None, 1).rho;
+        for variant in [PlanVariant::Published, PlanVariant::MemberPath] {
+            let owned = Index::owned(map.clone(), rho.clone(), &spec(variant, 3));
+            for (s, g) in [(0, 5), (5, 0), (2, 2), (1, 4)] {
+                assert_eq!(owned.plan(s, g, 3), plan(&map, &rho, s, g, &spec(variant, 3), 3), "{variant:?} {s} -> {g}");
+            }
+        }
+        // Start and goal in one set: a single command, a member of it.
+        let p = plan(&map, &rho, 2, 2, &spec(PlanVariant::MemberPath, 3), 3).unwrap();
+        assert_eq!((p.commands.len(), p.route.clone()), (1, vec![2]));
+    }
+
+    /// Members with random joints; the sensation depends on q1 and q2 only.
+    fn two_joint_map(n: usize) -> KernelMap {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut sets = Vec::new();
+        let mut targets = Vec::new();
+        for _ in 0..n {
+            let q: [f32; JOINTS] = std::array::from_fn(|p| if p < 2 { (uniform() - 0.5) as f32 } else { ((uniform() * 2.0 - 1.0) * std::f64::consts::PI) as f32 });
+            targets.extend([2.0 * q[0], q[1], 0.5 * (q[0] + q[1])]);
+            sets.push(vec![q]);
+        }
+        KernelMap::from_sets(3, 0.01, targets, sets.iter().map(|s| s[0]).collect(), &sets)
+    }
+
+    #[test]
+    fn the_learned_metric_ignores_joints_the_touch_does_not_depend_on() {
+        let metric = MotorMetric::learn(&two_joint_map(600));
+        let w = metric.weights;
+        let relevant = w[0].min(w[1]);
+        assert!(w[2..].iter().all(|&x| x < 0.15 * relevant), "{w:?}");
+        // |∂s/∂q1| = √(4 + 0.25) > |∂s/∂q2| = √(1 + 0.25).
+        assert!(w[0] > 1.2 * w[1], "{w:?}");
+        assert!(metric.neighbour_distance > 0.0 && metric.neighbour_distance.is_finite());
+        // Too small a map to learn from: every joint alike.
+        assert_eq!(MotorMetric::learn(&two_joint_map(2)), MotorMetric::uniform());
+    }
+
+    #[test]
+    fn two_short_hops_cost_less_than_one_long() {
+        let map = chain_map();
+        let graph = MemberGraph::new(&map).unwrap();
+        // Members 0, 3, 6: the first members of sets 0, 1, 2, evenly spaced along q1.
+        let (long, short) = (graph.hop_cost(&map, 0, 6), graph.hop_cost(&map, 0, 3) + graph.hop_cost(&map, 3, 6));
+        assert!(long > short, "{long} vs {short}");
+        assert!(graph.hop_cost(&map, 0, 0) >= HOP_PENALTY);
+        // The graph is symmetric.
+        for i in 0..map.members.len() {
+            for &(j, c) in graph.edges(i) {
+                assert!(graph.edges(j as usize).iter().any(|&(back, cb)| back as usize == i && cb == c));
+            }
+        }
+    }
+
+    #[test]
+    fn a_lost_contact_is_recovered_from_and_every_command_is_returned() {
+        let map = chain_map();
+        let rho = crate::metric::compute(&map, None, 1).rho;
+        let index = Index::new(&map, &rho, &spec(PlanVariant::MemberPath, 3));
+        let p = index.plan(0, 5, 1).unwrap();
+        let mut world = Gap { losses: 1, received: Vec::new() };
+        let run = index.execute(&p, 5, &mut world);
+        let sent: Vec<Motor> = run.executed.commands.iter().map(|c| c.q).collect();
+        assert_eq!(sent, world.received);
+        assert_eq!(run.execution.contact.len(), sent.len());
+        assert_eq!(run.execution.contact.iter().filter(|&&c| !c).count(), 1);
+        assert_eq!(run.recoveries, 1);
+        assert!(run.retreat_commands >= 1);
+        // The command after the loss moves back towards the hop's first member, and the move ends on it.
+        let lost = run.execution.contact.iter().position(|&c| !c).unwrap();
+        let back = lost + run.retreat_commands;
+        assert!(map.members.contains(&sent[back].map(|v| v as f32)), "{:?}", sent[back]);
+        assert!(distance(&sent[lost + 1], &sent[back]) < distance(&sent[lost], &sent[back]));
+        assert!(run.execution.reached);
+        assert_eq!(run.executed.route.last(), Some(&5));
+        assert!(sent.len() > p.commands.len());
+    }
+
+    #[test]
+    fn without_losses_the_closed_loop_runs_the_plan_as_planned() {
+        let map = chain_map();
+        let rho = crate::metric::compute(&map, None, 1).rho;
+        for variant in [PlanVariant::Published, PlanVariant::MemberPath] {
+            let index = Index::new(&map, &rho, &spec(variant, 3));
+            let p = index.plan(0, 5, 3).unwrap();
+            let run = index.execute(&p, 5, &mut Line);
+            assert_eq!(run.executed.commands, p.commands, "{variant:?}");
+            assert_eq!(run.execution, execute(&p, &map, 5, &mut Line));
+            assert_eq!(run.recoveries, 0);
+        }
+    }
+
+    #[test]
+    fn recoveries_are_bounded() {
+        // Contact only at the members themselves: every hop loses it at its first step.
+        struct MembersOnly(KernelMap);
+        impl World for MembersOnly {
+            fn execute(&mut self, q: &Motor) -> Vec<f32> {
+                if self.0.members.contains(&q.map(|v| v as f32)) {
+                    Line.execute(q)
+                } else {
+                    vec![0.0, 0.0]
+                }
+            }
+        }
+        let map = chain_map();
+        let rho = crate::metric::compute(&map, None, 1).rho;
+        let index = Index::new(&map, &rho, &spec(PlanVariant::MemberPath, 3));
+        let p = index.plan(0, 5, 1).unwrap();
+        let run = index.execute(&p, 5, &mut MembersOnly(map.clone()));
+        assert!(run.recoveries <= MAX_RECOVERIES);
+        assert_eq!(run.execution.contact.len(), run.executed.commands.len());
+        // Either the graph ran out of hops (the move stops on a member) or the recoveries did
+        // (the rest runs open loop, to a member of the goal set).
+        let last = run.executed.commands.last().unwrap();
+        assert!(map.members.contains(&last.q.map(|v| v as f32)));
+        if run.recoveries == MAX_RECOVERIES {
+            assert!(run.execution.reached);
+        }
+    }
+
+    #[test]
+    fn linear_solves() {
+        assert_eq!(solve_linear([[2.0, 1.0], [1.0, 3.0]], [3.0, 5.0]).map(|x| x.map(|v| (v * 1e9).round() / 1e9)), Some([0.8, 1.4]));
+        assert_eq!(solve_linear([[1.0, 2.0], [2.0, 4.0]], [1.0, 2.0]), None);
+        assert_eq!(solve_linear([[0.0; 2]; 2], [1.0, 2.0]), None);
     }
 }

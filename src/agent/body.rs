@@ -47,25 +47,7 @@ impl Default for BodyOptions {
     }
 }
 
-/// sin μ and cos μ by their series (|μ| ≤ 0.5: errors below 1e-10, so 63 steps move a fingertip by
-/// far less than the near-skin margin). The same series as the
-/// in-process exploration's (which keeps it private).
-#[inline(always)]
-fn small_sin_cos(mu: f64) -> (f64, f64) {
-    const S3: f64 = -1.0 / 6.0;
-    const S5: f64 = 1.0 / 120.0;
-    const S7: f64 = -1.0 / 5040.0;
-    const S9: f64 = 1.0 / 362_880.0;
-    const C2: f64 = -1.0 / 2.0;
-    const C4: f64 = 1.0 / 24.0;
-    const C6: f64 = -1.0 / 720.0;
-    const C8: f64 = 1.0 / 40_320.0;
-    const C10: f64 = -1.0 / 3_628_800.0;
-    let m2 = mu * mu;
-    let sin = mu * (1.0 + m2 * (S3 + m2 * (S5 + m2 * (S7 + m2 * S9))));
-    let cos = 1.0 + m2 * (C2 + m2 * (C4 + m2 * (C6 + m2 * (C8 + m2 * C10))));
-    (sin, cos)
-}
+use crate::explore::small_sin_cos;
 
 /// What one command batch produced.
 #[derive(Debug, Clone, Default, PartialEq)]
