@@ -254,9 +254,11 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
             }
             Phase::WaitPlanner => {
                 let Some((map, _, _)) = final_map.as_ref() else { break };
+                // The planner has the final map, and (within 20 s) its planning index for it.
                 let synced = counter(planner_status.as_ref(), "map_synced") == 1
                     && counter(planner_status.as_ref(), "map_kernel_sets") == map.len() as u64
-                    && counter(planner_status.as_ref(), "map_members") == map.members.len() as u64;
+                    && counter(planner_status.as_ref(), "map_members") == map.members.len() as u64
+                    && (counter(planner_status.as_ref(), "index_current") == 1 || explore_done_at.is_some_and(|t| t.elapsed() > Duration::from_secs(20)));
                 if synced && map.len() >= 2 && truth.is_none() {
                     let t = service::subscriber(&truth_factory, names::TRUTH, qos::TRUTH)?;
                     let _ = t.has_samples();

@@ -4,7 +4,7 @@
 //! - [`body`] (`sm-body`): the world. Executes every motor command batch it receives and
 //!   publishes sample batches (contacts + count) and, separately, truth.
 //! - [`babble`]: motor babbling (Eq. 9), issued by the planner process in explore mode.
-//! - [`plan_index`]: the planner's cached planning graphs (the plans of `plan::plan`, faster).
+//! - [`plan_index`]: the planner's planning index (`plan::Index` tagged with its map version).
 //! - [`mapper`] (`sm-mapper`): the online mapper behind a credit-controlled sample stream; the
 //!   map-change feed, snapshots to late joiners, snapshots on disk, restart from them.
 //! - [`planner`] (`sm-planner`): a copy of the map from the feed ([`replica`]), goals, Algorithm 2,

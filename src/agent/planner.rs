@@ -2,8 +2,8 @@
 //! the walk generated ahead on a thread of its own); it keeps its own copy of the map from the
 //! mapper's change feed ([`MapFollower`]); on a goal (a kernel-set id or a target sensation, from
 //! the run script's evaluation side or from `sm-goal`) it plans with Algorithm 2 on the current map
-//! — which may still be growing — through a planning index (`plan_index::PlanIndex`, the same plans
-//! as `plan::plan`, with the graphs built once per map version, in the background once the map has
+//! — which may still be growing — through a planning index (`plan::Index`, the same plans as
+//! `plan::plan` with the graphs built once per map version, in the background once the map has
 //! settled), streams the commands to the body, watches the resulting sensations (`plan::execute`
 //! over the sensations the body sent back) and publishes the result. It never reads truth.
 //!
@@ -304,7 +304,7 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
                         diverged_since = None;
                     }
                     let Some(ix) = index.as_ref() else { continue };
-                    let map = ix.map.clone();
+                    let map = ix.map().clone();
                     let start = match g.start_set {
                         goal::FROM_CURRENT => last_commanded.and_then(|q| nearest_set(&map, &q)),
                         s => Some(s as usize),
