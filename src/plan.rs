@@ -30,7 +30,9 @@
 //!      felt in contact, at most [`RETREAT_STRIDE`] interpolation steps per command), the hop is
 //!      struck from the graph and the route is replanned from there by A* (the cost to go
 //!      without the struck hops is an exact lower bound, so replanning touches few members). At
-//!      most [`MAX_RECOVERIES`] times; after that, the rest of the route runs open loop. Every
+//!      most [`MAX_RECOVERIES_WITHOUT_PROGRESS`] times before the move gets closer to the goal
+//!      than it has been (where every way through a sparse stretch of the map loses contact,
+//!      crossing on the best one costs less than trying them all), [`MAX_RECOVERIES`] in all. Every
 //!      command sent — the one that found no contact and the moves back included — is returned
 //!      and counted.
 //!
@@ -92,6 +94,9 @@ pub enum PlanError {
     #[error("no route from kernel set {start} to kernel set {goal} in any k-NN graph up to k = {k}")]
     NoRoute { start: usize, goal: usize, k: usize },
 }
+
+/// Adjacency lists: (neighbour, edge weight) for each node.
+type Adjacency = Vec<Vec<(u32, f32)>>;
 
 /// The undirected k-NN graph of kernel sets under rho, as adjacency lists (empty sets excluded).
 pub fn knn_graph(rho: &SquareMatrix, k: usize, sizes: &[usize]) -> Vec<Vec<(u32, f32)>> {
@@ -234,6 +239,12 @@ pub const MEMBER_NEIGHBOURS: usize = 8;
 /// The most contact losses [`Index::execute`] recovers from in one move; after that the rest of
 /// the route is executed open loop.
 pub const MAX_RECOVERIES: usize = 24;
+
+/// The most contact losses [`Index::execute`] recovers from before the move reaches a member
+/// closer to the goal (by the cost to go) than any since the first loss; further losses on the
+/// way there are gone through. Where every way through a sparse stretch of the map loses contact,
+/// trying them all costs more than crossing on the best one.
+pub const MAX_RECOVERIES_WITHOUT_PROGRESS: usize = 3;
 
 /// On a move back after a contact loss, the most interpolation steps one command covers (so that
 /// the move back is no coarser than three steps of the hop).
@@ -408,14 +419,13 @@ fn solve_linear<const N: usize>(mut m: [[f64; N]; N], mut rhs: [f64; N]) -> Opti
         }
         m.swap(c, pivot);
         rhs.swap(c, pivot);
-        for r in 0..N {
-            if r != c {
-                let f = m[r][c] / m[c][c];
-                for k in c..N {
-                    m[r][k] -= f * m[c][k];
-                }
-                rhs[r] -= f * rhs[c];
+        let (pivot_row, pivot_rhs) = (m[c], rhs[c]);
+        for r in (0..N).filter(|&r| r != c) {
+            let f = m[r][c] / pivot_row[c];
+            for (x, &p) in m[r][c..].iter_mut().zip(&pivot_row[c..]) {
+                *x -= f * p;
             }
+            rhs[r] -= f * pivot_rhs;
         }
     }
     let x: [f64; N] = std::array::from_fn(|c| rhs[c] / m[c][c]);
@@ -510,11 +520,9 @@ impl MemberGraph {
         let n = self.kernel.len();
         let mut dist = vec![f32::INFINITY; n];
         let mut next = vec![u32::MAX; n];
-        let mut heap = BinaryHeap::new();
-        for i in map.set_offsets[goal]..map.set_offsets[goal + 1] {
-            dist[i] = 0.0;
-            heap.push(Reverse((OrdF32(0.0), i as u32)));
-        }
+        let goal_members = map.set_offsets[goal]..map.set_offsets[goal + 1];
+        dist[goal_members.clone()].fill(0.0);
+        let mut heap: BinaryHeap<_> = goal_members.map(|i| Reverse((OrdF32(0.0), i as u32))).collect();
         while let Some(Reverse((OrdF32(d), u))) = heap.pop() {
             let u = u as usize;
             if d > dist[u] {
@@ -639,7 +647,7 @@ pub struct Index<'a> {
     rho: Cow<'a, SquareMatrix>,
     spec: PlanSpec,
     /// Published: (k, the k-NN graph of kernel sets under rho).
-    set_graphs: Vec<(usize, Vec<Vec<(u32, f32)>>)>,
+    set_graphs: Vec<(usize, Adjacency)>,
     /// Member-path: None when the map has fewer than two members.
     members: Option<MemberGraph>,
 }
@@ -782,8 +790,9 @@ impl<'a> Index<'a> {
     /// the zero vector (contact lost), the next commands move the arm back the way it came to the
     /// member the hop started from (at most [`RETREAT_STRIDE`] interpolation steps each), that
     /// hop is struck from the member graph and the route is replanned from there. After
-    /// [`MAX_RECOVERIES`] recoveries the current route is followed to its end open loop; if no
-    /// route remains, the move stops at that member. Published plans (and plans this index did
+    /// [`MAX_RECOVERIES_WITHOUT_PROGRESS`] recoveries without getting closer to the goal, losses
+    /// are gone through until it does; after [`MAX_RECOVERIES`] in all, the current route is
+    /// followed to its end open loop; if no route remains, the move stops at that member. Published plans (and plans this index did
     /// not make) run open loop, as [`execute`].
     pub fn execute(&self, plan: &Plan, goal: usize, world: &mut dyn World) -> Monitored {
         let map = &*self.map;
@@ -804,6 +813,7 @@ impl<'a> Index<'a> {
         let mut retreat_commands = 0;
         let mut to_go: Option<Vec<f32>> = None;
         let mut max_set_jump = 0f64;
+        let (mut without_progress, mut closest) = (0usize, f32::INFINITY);
         observer.send(world, Command { q: motor(first), kernel: kernel(first) });
         let mut hop = 0;
         'route: while hop + 1 < chain.len() {
@@ -811,10 +821,11 @@ impl<'a> Index<'a> {
             max_set_jump = max_set_jump.max(distance(&motor(from), &motor(to)));
             for s in 1..=steps {
                 let contact = observer.send(world, Command { q: interpolated(&motor(from), &motor(to), s, steps), kernel: kernel(to) });
-                if contact || recoveries >= MAX_RECOVERIES {
+                if contact || recoveries >= MAX_RECOVERIES || without_progress >= MAX_RECOVERIES_WITHOUT_PROGRESS {
                     continue;
                 }
                 recoveries += 1;
+                without_progress += 1;
                 banned.insert((from as u32, to as u32));
                 banned.insert((to as u32, from as u32));
                 // Back the way it came (configurations just felt in contact), at most
@@ -827,6 +838,7 @@ impl<'a> Index<'a> {
                     retreat_commands += 1;
                 }
                 let to_go = to_go.get_or_insert_with(|| graph.cost_to_go(map, goal).0);
+                closest = closest.min(to_go[from]);
                 match graph.replan(from, goal, to_go, &banned) {
                     Some(replanned) => {
                         chain = replanned;
@@ -835,6 +847,12 @@ impl<'a> Index<'a> {
                     }
                     None => break 'route,
                 }
+            }
+            // Progress: a member closer to the goal (by the cost to go) than any reached since the
+            // first loss.
+            if to_go.as_ref().is_some_and(|t| t[to] < closest) {
+                closest = to_go.as_ref().map_or(closest, |t| t[to]);
+                without_progress = 0;
             }
             hop += 1;
         }
@@ -1153,13 +1171,13 @@ mod tests {
         let run = index.execute(&p, 5, &mut MembersOnly(map.clone()));
         assert!(run.recoveries <= MAX_RECOVERIES);
         assert_eq!(run.execution.contact.len(), run.executed.commands.len());
-        // Either the graph ran out of hops (the move stops on a member) or the recoveries did
-        // (the rest runs open loop, to a member of the goal set).
+        // After MAX_RECOVERIES_WITHOUT_PROGRESS losses in a row the next hop is gone through
+        // (whole hops out of contact) and the move gets on to the goal.
+        assert!(run.recoveries >= MAX_RECOVERIES_WITHOUT_PROGRESS);
+        assert!(run.execution.contact.windows(3).any(|w| w.iter().all(|&c| !c)));
+        assert!(run.execution.reached);
         let last = run.executed.commands.last().unwrap();
-        assert!(map.members.contains(&last.q.map(|v| v as f32)));
-        if run.recoveries == MAX_RECOVERIES {
-            assert!(run.execution.reached);
-        }
+        assert!(map.set(5).contains(&last.q.map(|v| v as f32)));
     }
 
     #[test]

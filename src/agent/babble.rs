@@ -81,35 +81,6 @@ impl Babbler {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn batches_cover_every_walk_in_order() {
-        let mut config = Config::default();
-        config.explore.walks = 3;
-        config.explore.steps = 1000;
-        let mut b = Babbler::new(&config, 300, &[1500]);
-        let mut got: Vec<(BatchInfo, Vec<Motor>)> = Vec::new();
-        while let Some(info) = b.begin() {
-            let qs: Vec<Motor> = (0..info.count).map(|_| b.next_q()).collect();
-            b.end(&info);
-            got.push((info, qs));
-        }
-        assert_eq!(got.len(), 12);
-        assert_eq!(got[3].0, BatchInfo { walk: 0, first_step: 900, count: 100 });
-        assert_eq!(got[5].0, BatchInfo { walk: 1, first_step: 300, count: 200 });
-        assert_eq!(got[6].0, BatchInfo { walk: 1, first_step: 500, count: 300 });
-        for w in 0..3 {
-            let expected: Vec<Motor> = Walk::new(config.seed, w, &config.explore).collect();
-            let mine: Vec<Motor> = got.iter().filter(|(i, _)| i.walk == w).flat_map(|(_, q)| q.clone()).collect();
-            assert_eq!(mine, expected);
-        }
-        assert_eq!(b.issued, 3000);
-    }
-}
-
 /// Babbling on a thread of its own: the walk is generated ahead into a bounded queue of batches
 /// (at most `ahead` batches, recycled), so the process's main loop only copies a ready batch into
 /// shared memory; generating (6 normal draws per step) and executing then run on different cores.
@@ -203,5 +174,54 @@ impl Drop for BabbleThread {
         if let Some(h) = self.handle.take() {
             let _ = h.join();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn batches_cover_every_walk_in_order() {
+        let mut config = Config::default();
+        config.explore.walks = 3;
+        config.explore.steps = 1000;
+        let mut b = Babbler::new(&config, 300, &[1500]);
+        let mut got: Vec<(BatchInfo, Vec<Motor>)> = Vec::new();
+        while let Some(info) = b.begin() {
+            let qs: Vec<Motor> = (0..info.count).map(|_| b.next_q()).collect();
+            b.end(&info);
+            got.push((info, qs));
+        }
+        assert_eq!(got.len(), 12);
+        assert_eq!(got[3].0, BatchInfo { walk: 0, first_step: 900, count: 100 });
+        assert_eq!(got[5].0, BatchInfo { walk: 1, first_step: 300, count: 200 });
+        assert_eq!(got[6].0, BatchInfo { walk: 1, first_step: 500, count: 300 });
+        for w in 0..3 {
+            let expected: Vec<Motor> = Walk::new(config.seed, w, &config.explore).collect();
+            let mine: Vec<Motor> = got.iter().filter(|(i, _)| i.walk == w).flat_map(|(_, q)| q.clone()).collect();
+            assert_eq!(mine, expected);
+        }
+        assert_eq!(b.issued, 3000);
+    }
+
+    #[test]
+    fn the_thread_hands_out_the_same_batches_in_order() {
+        let mut config = Config::default();
+        config.explore.walks = 3;
+        config.explore.steps = 5000;
+        let mut plain = Babbler::new(&config, 700, &[2000]);
+        let mut t = BabbleThread::spawn(&config, 700, &[2000], 2).unwrap();
+        while let Some(info) = plain.begin() {
+            let expected: Vec<Motor> = (0..info.count).map(|_| plain.next_q()).collect();
+            plain.end(&info);
+            let (got_info, got) = t.next_timeout(std::time::Duration::from_secs(5)).expect("a batch");
+            assert_eq!(got_info, info);
+            assert_eq!(got.iter().map(|c| c.q).collect::<Vec<_>>(), expected);
+            t.issued(info.count);
+            t.recycle(got);
+        }
+        assert!(t.done());
+        assert!(t.next_timeout(std::time::Duration::from_millis(200)).is_none());
     }
 }

@@ -13,11 +13,15 @@ pub struct PlanIndex {
     index: plan::Index<'static>,
     /// The replica version this index was built from.
     pub version: u64,
+    /// How long building it took, ns.
+    pub build_ns: u64,
 }
 
 impl PlanIndex {
     pub fn build(map: KernelMap, rho: SquareMatrix, spec: &PlanSpec, version: u64) -> PlanIndex {
-        PlanIndex { index: plan::Index::owned(map, rho, spec), version }
+        let t = std::time::Instant::now();
+        let index = plan::Index::owned(map, rho, spec);
+        PlanIndex { index, version, build_ns: t.elapsed().as_nanos() as u64 }
     }
 
     pub fn map(&self) -> &KernelMap {

@@ -223,6 +223,7 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
             if let Ok(built) = rx.try_recv() {
                 building = None;
                 c.index_builds += 1;
+                c.last_index_build_ns = built.build_ns;
                 diverged_since = (built.version != version).then(Instant::now);
                 index = Some(built);
             }
@@ -297,10 +298,10 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
                             Some(rx) => rx.recv().ok().filter(|i: &PlanIndex| i.version == version),
                             None => None,
                         };
-                        let t = Instant::now();
-                        index = Some(built.unwrap_or_else(|| PlanIndex::build(replica.to_kernel_map(), replica.rho(), &config.plan, version)));
+                        let built = built.unwrap_or_else(|| PlanIndex::build(replica.to_kernel_map(), replica.rho(), &config.plan, version));
                         c.index_builds += 1;
-                        c.last_index_build_ns = t.elapsed().as_nanos() as u64;
+                        c.last_index_build_ns = built.build_ns;
+                        index = Some(built);
                         diverged_since = None;
                     }
                     let Some(ix) = index.as_ref() else { continue };
