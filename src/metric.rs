@@ -601,6 +601,34 @@ mod tests {
     }
 
     #[test]
+    fn nearest_members_equals_a_plain_scan_ties_to_the_lowest_index() {
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(5);
+        for (queries, members) in [(1usize, 1usize), (3, 7), (4, 8), (5, 9), (9, 41), (13, 64)] {
+            let rows: Vec<[f32; CHORDAL]> = (0..members).map(|_| chordal(&std::array::from_fn(|_| rng.random_range(-3.1f32..3.1)))).collect();
+            // A duplicate, for the tie.
+            let mut rows = rows;
+            if members > 2 {
+                rows[members - 1] = rows[1];
+            }
+            let b = SetColumns::new(rows.clone());
+            let mut qs: Vec<[f32; CHORDAL]> = (0..queries).map(|_| chordal(&std::array::from_fn(|_| rng.random_range(-3.1f32..3.1)))).collect();
+            qs[0] = rows[members.min(2) - 1];
+            let mut out = vec![(0.0, 0); queries];
+            nearest_members(&qs, &b, &mut out);
+            for (q, o) in qs.iter().zip(&out) {
+                let mut expected = (f32::INFINITY, u32::MAX);
+                for (i, r) in rows.iter().enumerate() {
+                    let d2 = chordal_distance2(q, r);
+                    if d2 < expected.0 {
+                        expected = (d2, i as u32);
+                    }
+                }
+                assert_eq!(*o, expected, "{queries} queries, {members} members");
+            }
+        }
+    }
+
+    #[test]
     fn rho_equals_brute_force_and_is_symmetric() {
         for seed in 0..4 {
             let map = random_map(60, seed);
