@@ -263,6 +263,15 @@ fn nearest_members_body(queries: &[[f32; CHORDAL]], b: &SetColumns, out: &mut [(
                     acc[l] += d * d;
                 }
             }
+            // Most chunks hold nothing nearer than the best so far: one vector comparison
+            // says so, and only the others are reduced lane by lane.
+            let mut nearer = false;
+            for l in 0..LANES {
+                nearer |= acc[l] < o.0;
+            }
+            if !nearer {
+                continue;
+            }
             let mut lane_best = (acc[0], 0usize);
             for l in 1..LANES {
                 if acc[l] < lane_best.0 {

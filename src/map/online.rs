@@ -7,7 +7,11 @@
 //!   once, and the gathered contacts are then replayed as members. A numeric δ starts online at
 //!   once: a contact farther than δ from every target becomes a target (up to N).
 //! - Membership: within δ/2 of the nearest target (a kiddo k-d tree over the targets, grown
-//!   in place).
+//!   in place). Once all N targets are chosen (with δ = "auto", right after calibration), the
+//!   only question left is which target, if any, lies within δ/2; [`ProjectedTargets`] answers
+//!   it exactly and several times faster: the targets' principal axes are a contraction, so a
+//!   window on the first axis and a bound on the first four prune all but a few targets before
+//!   the full distance is taken.
 //! - rho is kept exact for the members kept: a new member of set i is compared with every other
 //!   set's members (the vectorised kernel of `metric`), and only the entries it lowers change.
 //!   Past `map.member_cap`, "keep-first" drops new members and "reservoir" keeps a uniform sample
@@ -146,6 +150,100 @@ impl TargetIndex {
     }
 }
 
+/// Axes of the projection of [`ProjectedTargets`].
+const PROJECTED_AXES: usize = 4;
+
+/// The targets projected on their first principal axes, sorted along the first: a query within
+/// radius r only looks at targets within r on every axis of the projection (an orthonormal
+/// projection never lengthens a distance), then takes the full distance of those.
+#[derive(Debug, Clone)]
+struct ProjectedTargets {
+    fields: usize,
+    mean: Vec<f32>,
+    /// PROJECTED_AXES rows of `fields` values, orthonormal.
+    axes: Vec<f32>,
+    /// Target ids sorted by their first coordinate, with their coordinates.
+    order: Vec<u32>,
+    first: Vec<f32>,
+    coords: Vec<[f32; PROJECTED_AXES]>,
+}
+
+impl ProjectedTargets {
+    fn new(targets: &[f32], fields: usize) -> ProjectedTargets {
+        let n = targets.len() / fields;
+        let mut mean = vec![0f64; fields];
+        for t in targets.chunks_exact(fields) {
+            for (m, &v) in mean.iter_mut().zip(t) {
+                *m += v as f64 / n as f64;
+            }
+        }
+        let mut cov = nalgebra::DMatrix::<f64>::zeros(fields, fields);
+        for t in targets.chunks_exact(fields) {
+            for a in 0..fields {
+                for b in 0..fields {
+                    cov[(a, b)] += (t[a] as f64 - mean[a]) * (t[b] as f64 - mean[b]);
+                }
+            }
+        }
+        let eig = nalgebra::SymmetricEigen::new(cov);
+        let mut by_value: Vec<usize> = (0..fields).collect();
+        by_value.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+        let mut axes = vec![0f32; PROJECTED_AXES * fields];
+        for (k, &e) in by_value.iter().take(PROJECTED_AXES).enumerate() {
+            for f in 0..fields {
+                axes[k * fields + f] = eig.eigenvectors[(f, e)] as f32;
+            }
+        }
+        let mean: Vec<f32> = mean.iter().map(|&m| m as f32).collect();
+        let mut p = ProjectedTargets { fields, mean, axes, order: Vec::new(), first: Vec::new(), coords: Vec::new() };
+        let projected: Vec<[f32; PROJECTED_AXES]> = targets.chunks_exact(fields).map(|t| p.project(t)).collect();
+        let mut order: Vec<u32> = (0..n as u32).collect();
+        order.sort_by(|&a, &b| projected[a as usize][0].total_cmp(&projected[b as usize][0]).then(a.cmp(&b)));
+        p.first = order.iter().map(|&i| projected[i as usize][0]).collect();
+        p.coords = order.iter().map(|&i| projected[i as usize]).collect();
+        p.order = order;
+        p
+    }
+
+    fn project(&self, s: &[f32]) -> [f32; PROJECTED_AXES] {
+        std::array::from_fn(|k| {
+            let axis = &self.axes[k * self.fields..(k + 1) * self.fields];
+            axis.iter().zip(s).zip(&self.mean).map(|((a, v), m)| a * (v - m)).sum()
+        })
+    }
+
+    /// The nearest target within `radius` of `s` (id, squared distance), if any. The squared
+    /// distance is summed as kiddo sums it, so decisions match the k-d tree's.
+    fn within(&self, s: &[f32], targets: &[f32], radius: f64) -> Option<(usize, f32)> {
+        let p = self.project(s);
+        // Slack for rounding in the projection (it can only make the window wider).
+        let r = (radius * (1.0 + 1e-3) + 1e-6) as f32;
+        let r2 = r * r;
+        let start = self.first.partition_point(|&v| v < p[0] - r);
+        let mut best: Option<(usize, f32)> = None;
+        for (k, c) in self.coords[start..].iter().enumerate() {
+            if c[0] > p[0] + r {
+                break;
+            }
+            let mut partial = 0f32;
+            for a in 0..PROJECTED_AXES {
+                let d = c[a] - p[a];
+                partial += d * d;
+            }
+            if partial > r2 {
+                continue;
+            }
+            let id = self.order[start + k] as usize;
+            let t = &targets[id * self.fields..(id + 1) * self.fields];
+            let d2 = t.iter().zip(s).map(|(a, b)| (b - a) * (b - a)).fold(0f32, |acc, v| acc + v);
+            if best.is_none_or(|(bid, bd)| d2 < bd || (d2 == bd && id < bid)) {
+                best = Some((id, d2));
+            }
+        }
+        best.filter(|&(_, d2)| (d2 as f64).sqrt() <= radius)
+    }
+}
+
 /// A kernel set as the online mapper keeps it.
 #[derive(Debug, Clone, Default)]
 struct OnlineSet {
@@ -175,6 +273,8 @@ pub struct OnlineMapper {
     targets: Vec<f32>,
     target_motor: Vec<[f32; JOINTS]>,
     index: TargetIndex,
+    /// Built once the N targets are all chosen.
+    projected: Option<ProjectedTargets>,
     sets: Vec<OnlineSet>,
     /// rho between sets, N_max × N_max (rows beyond the current targets unused).
     rho: SquareMatrix,
@@ -218,6 +318,7 @@ impl OnlineMapper {
             targets: Vec::new(),
             target_motor: Vec::new(),
             index: TargetIndex::new(fields),
+            projected: None,
             sets: Vec::new(),
             rho: SquareMatrix { n: 0, values: Vec::new() },
             closest: Vec::new(),
@@ -333,6 +434,13 @@ impl OnlineMapper {
             }
             return;
         };
+        if let Some(projected) = &self.projected {
+            match projected.within(s, &self.targets, delta / 2.0) {
+                Some((set, _)) => self.add_member(set, q),
+                None => self.stats.outside_sets += 1,
+            }
+            return;
+        }
         let nearest = self.index.nearest(s);
         match nearest {
             Some((_, d2)) if (d2 as f64).sqrt() <= delta / 2.0 => {
@@ -375,6 +483,9 @@ impl OnlineMapper {
         self.target_motor.push(q);
         self.index.add(s, id as u64);
         self.sets.push(OnlineSet::default());
+        if self.target_motor.len() == self.cap_targets {
+            self.projected = Some(ProjectedTargets::new(&self.targets, self.fields));
+        }
         // Grow rho's storage to the cap at once (N_max², about 4 MB for N = 1000).
         if self.rho.n == 0 {
             let n = self.cap_targets;
@@ -713,6 +824,33 @@ mod tests {
 
     fn contacts(config: &Config) -> Contacts {
         crate::explore::explore(&Body::new(config), config.seed, &config.explore, 2, &AtomicU64::new(0))
+    }
+
+    /// The projected lookup finds exactly the target a scan of all targets finds within the
+    /// radius (δ/2 for membership, and wider radii that hold several targets).
+    #[test]
+    fn projected_lookup_equals_a_scan_of_every_target() {
+        for sets in [vec!["explore.walks=4", "explore.steps=50000", "map.targets=150", "map.calibration_contacts=600"], vec!["explore.walks=8", "explore.steps=100000", "end_effector.fingertips=2", "map.targets=30", "map.calibration_contacts=100"]] {
+            let config = scenario(&sets);
+            let c = contacts(&config);
+            let mut m = OnlineMapper::new(&config).unwrap();
+            m.ingest_contacts(&c, 500).unwrap();
+            let projected = m.projected.clone().expect("all targets chosen");
+            let delta = m.delta().unwrap();
+            let mut members = 0;
+            for radius in [delta / 2.0, delta, 3.0 * delta] {
+                for k in 0..c.len() {
+                    let s = c.sensation_of(k);
+                    let scan = (0..m.len())
+                        .map(|t| (t, sensation_distance2(&m.targets[t * m.fields..(t + 1) * m.fields], s)))
+                        .filter(|&(_, d2)| (d2 as f64).sqrt() <= radius)
+                        .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+                    assert_eq!(projected.within(s, &m.targets, radius), scan, "{sets:?} contact {k} radius {radius}");
+                    members += usize::from(radius == delta / 2.0 && scan.is_some());
+                }
+            }
+            assert!(members > c.len() / 10, "{sets:?}: {members} of {} within δ/2", c.len());
+        }
     }
 
     #[test]
