@@ -226,28 +226,18 @@ pub fn farthest_targets(body: &Body, map: &KernelMap) -> (usize, usize) {
 /// A plan executed through the body, with the truth of every command (for evaluation).
 #[derive(Debug, Clone)]
 pub struct PlanRun {
+    /// The move as executed: every command sent to the body, in order (for the member-path
+    /// variant, the moves back after a lost contact included).
     pub plan: Plan,
+    /// The sensations of `plan.commands`, one for one.
     pub execution: Execution,
     pub tips: Vec<Tips>,
     pub metrics: PlanMetrics,
 }
 
-/// Plans from kernel set `start` to `goal` and executes the plan through the body. The planner
-/// sees the members rho was computed over (at most `map.rho_members` per set).
-pub fn plan_and_execute(config: &Config, body: &Body, map: &KernelMap, metric: &Metric, start: usize, goal: usize) -> Result<PlanRun, plan::PlanError> {
-    let capped;
-    let map = match config.map.rho_members {
-        Some(cap) if (0..map.len()).any(|i| map.set_size(i) > cap) => {
-            capped = map.spread_capped(cap);
-            &capped
-        }
-        _ => map,
-    };
-    let plan = plan::plan(map, &metric.rho, start, goal, &config.plan, 16)?;
-    let execution = plan::execute(&plan, map, goal, &mut BodyWorld { body });
-    let tips: Vec<Tips> = plan.commands.iter().map(|c| body.tips(&c.q)).collect();
-    let max_step_mm = tips
-        .windows(2)
+/// The largest fingertip step (mm) between consecutive configurations (two tips: the larger).
+pub fn largest_step_mm(tips: &[Tips]) -> f64 {
+    tips.windows(2)
         .map(|w| {
             w[0].tips()
                 .iter()
@@ -255,7 +245,35 @@ pub fn plan_and_execute(config: &Config, body: &Body, map: &KernelMap, metric: &
                 .map(|(a, b)| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt())
                 .fold(0.0, f64::max)
         })
-        .fold(0.0, f64::max);
+        .fold(0.0, f64::max)
+}
+
+/// The map the planner sees: the members rho was computed over (at most `map.rho_members` per
+/// set), or the map itself when no set is over the cap.
+pub fn planning_map<'m>(config: &Config, map: &'m KernelMap) -> std::borrow::Cow<'m, KernelMap> {
+    match config.map.rho_members {
+        Some(cap) if (0..map.len()).any(|i| map.set_size(i) > cap) => std::borrow::Cow::Owned(map.spread_capped(cap)),
+        _ => std::borrow::Cow::Borrowed(map),
+    }
+}
+
+/// Plans from kernel set `start` to `goal` and executes the plan through the body. The planner
+/// sees the members rho was computed over (at most `map.rho_members` per set).
+pub fn plan_and_execute(config: &Config, body: &Body, map: &KernelMap, metric: &Metric, start: usize, goal: usize) -> Result<PlanRun, plan::PlanError> {
+    let map = planning_map(config, map);
+    let index = plan::Index::new(&map, &metric.rho, &config.plan);
+    plan_and_execute_with(config, body, &index, start, goal)
+}
+
+/// Plans from kernel set `start` to `goal` with a planning index built once (see
+/// [`plan::Index`]) and executes the plan through the body with [`plan::Index::execute`]: closed
+/// loop for the member-path variant (retreat and replan on a lost contact), open loop for the
+/// published one. Everything reported describes the commands actually executed.
+pub fn plan_and_execute_with(config: &Config, body: &Body, index: &plan::Index, start: usize, goal: usize) -> Result<PlanRun, plan::PlanError> {
+    let planned = index.plan(start, goal, 16)?;
+    let monitored = index.execute(&planned, goal, &mut BodyWorld { body });
+    let (plan, execution) = (monitored.executed, monitored.execution);
+    let tips: Vec<Tips> = plan.commands.iter().map(|c| body.tips(&c.q)).collect();
     let metrics = PlanMetrics {
         variant: match config.plan.variant {
             crate::config::PlanVariant::Published => "published",
@@ -266,13 +284,16 @@ pub fn plan_and_execute(config: &Config, body: &Body, map: &KernelMap, metric: &
         goal_kernel: goal,
         neighbors: plan.neighbors,
         steps: plan.commands.len(),
+        planned_steps: planned.commands.len(),
         kernel_path_length: plan.route.len(),
         kernel_path_rho: plan.route_rho,
         contact_fraction: execution.contact_fraction,
-        max_step_mm,
+        max_step_mm: largest_step_mm(&tips),
         max_motor_jump: plan.max_jump,
         final_sensation_distance: execution.final_sensation_distance,
         reached: execution.reached,
+        recoveries: monitored.recoveries,
+        retreat_commands: monitored.retreat_commands,
     };
     Ok(PlanRun { plan, execution, tips, metrics })
 }
@@ -590,4 +611,55 @@ pub fn write_figures(config: &Config, body: &Body, out: &Path, map: &KernelMap, 
         figures::planned_trajectory(&out.join("plan.png"), &title, &tips, &p.execution.contact, &targets, &p.execution.goal_distance, &outline)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::PlanVariant;
+
+    /// A small map of `scenario` (~150 kernel sets) and its rho.
+    fn small(scenario: &str, variant: &str) -> (Config, Body, KernelMap, Metric) {
+        let sets: Vec<String> = ["explore.walks=4", "explore.steps=50000", "map.targets=150", "map.rho_members=8", &format!("plan.variant=\"{variant}\"")].iter().map(|s| s.to_string()).collect();
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config").join(scenario);
+        let config = Config::load(&path, &sets).unwrap();
+        let body = Body::new(&config);
+        let contacts = explore::explore(&body, config.seed, &config.explore, 2, &AtomicU64::new(0));
+        let map = map::build_kernel_sets(&contacts, config.map.targets, config.map.delta);
+        let metric = metric::compute(&map, config.map.rho_members, 2);
+        (config, body, map, metric)
+    }
+
+    /// What is reported describes the commands executed, the moves back included: each
+    /// command's contact is what the body feels there, and the measures are computed over them.
+    #[test]
+    fn the_reported_move_is_the_executed_one() {
+        for scenario in ["sphere-one-finger.toml", "cube-one-finger.toml"] {
+            for variant in ["member-path", "published"] {
+                let (config, body, map, metric) = small(scenario, variant);
+                let (start, goal) = farthest_targets(&body, &map);
+                let run = plan_and_execute(&config, &body, &map, &metric, start, goal).unwrap();
+                let m = &run.metrics;
+                let n = run.plan.commands.len();
+                assert_eq!((m.steps, run.execution.contact.len(), run.tips.len()), (n, n, n), "{scenario} {variant}");
+                for (c, &contact) in run.plan.commands.iter().zip(&run.execution.contact) {
+                    let mut s = vec![0f32; body.fields()];
+                    assert_eq!(body.sense(&c.q, &mut s), contact);
+                }
+                let touching = run.execution.contact.iter().filter(|&&c| c).count();
+                assert_eq!(m.contact_fraction, touching as f64 / n as f64);
+                assert_eq!(m.max_step_mm, largest_step_mm(&run.tips));
+                assert_eq!(m.reached, run.execution.reached);
+                if config.plan.variant == PlanVariant::Published {
+                    assert_eq!((m.recoveries, m.retreat_commands, m.planned_steps), (0, 0, n), "{scenario}: the published variant runs open loop");
+                } else if m.recoveries == 0 {
+                    assert_eq!((m.retreat_commands, m.planned_steps), (0, n), "{scenario}");
+                } else {
+                    // Each recovery follows a command without contact and moves back at least once.
+                    assert!(m.retreat_commands >= m.recoveries && m.retreat_commands < n, "{scenario} {m:?}");
+                    assert!(run.execution.contact.iter().filter(|&&c| !c).count() >= m.recoveries, "{scenario}");
+                }
+            }
+        }
+    }
 }

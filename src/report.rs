@@ -69,8 +69,10 @@ pub struct PlanMetrics {
     pub start_kernel: usize,
     pub goal_kernel: usize,
     pub neighbors: usize,
-    /// Executed commands.
+    /// Executed commands (closed loop: the moves back after a lost contact included).
     pub steps: usize,
+    /// Commands of the plan as first made (before any replanning).
+    pub planned_steps: usize,
     /// Kernel sets on the route, start and goal included.
     pub kernel_path_length: usize,
     /// Sum of rho along the route.
@@ -80,6 +82,11 @@ pub struct PlanMetrics {
     pub max_motor_jump: f64,
     pub final_sensation_distance: f64,
     pub reached: bool,
+    /// Contact losses recovered from during execution (a move back and a replanned route each;
+    /// 0 when executed open loop).
+    pub recoveries: usize,
+    /// Commands of those moves back (counted in `steps`).
+    pub retreat_commands: usize,
 }
 
 /// metrics.json.

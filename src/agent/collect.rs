@@ -484,10 +484,7 @@ fn plan_run_of(config: &Config, body: &Body, h: &PlanResultHeader, steps: &[Plan
             None => body.tips(&s.q),
         })
         .collect();
-    let max_step_mm = tips
-        .windows(2)
-        .map(|w| w[0].tips().iter().zip(w[1].tips()).map(|(a, b)| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()).fold(0.0, f64::max))
-        .fold(0.0, f64::max);
+    let max_step_mm = crate::pipeline::largest_step_mm(&tips);
     let metrics = PlanMetrics {
         variant: match config.plan.variant {
             PlanVariant::Published => "published",
@@ -498,6 +495,7 @@ fn plan_run_of(config: &Config, body: &Body, h: &PlanResultHeader, steps: &[Plan
         goal_kernel: h.goal_set as usize,
         neighbors: h.neighbors as usize,
         steps: steps.len(),
+        planned_steps: steps.len(),
         kernel_path_length: plan.route.len(),
         kernel_path_rho: h.route_rho,
         contact_fraction: h.contact_fraction,
@@ -505,6 +503,8 @@ fn plan_run_of(config: &Config, body: &Body, h: &PlanResultHeader, steps: &[Plan
         max_motor_jump: h.max_motor_jump,
         final_sensation_distance: h.final_sensation_distance,
         reached: h.status == plan_status::REACHED,
+        recoveries: 0,
+        retreat_commands: 0,
     };
     let _ = JOINTS;
     PlanRun { plan, execution, tips, metrics }
