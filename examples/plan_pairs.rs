@@ -47,11 +47,13 @@ struct Move {
     step_mm: f64,
     reached: bool,
     recoveries: usize,
+    /// Commands without contact.
+    lost: usize,
 }
 
 fn measure(body: &Body, executed: &Plan, execution: &plan::Execution, recoveries: usize) -> Move {
     let tips: Vec<_> = executed.commands.iter().map(|c| body.tips(&c.q)).collect();
-    Move { commands: executed.commands.len(), contact: execution.contact_fraction, step_mm: pipeline::largest_step_mm(&tips), reached: execution.reached, recoveries }
+    Move { commands: executed.commands.len(), contact: execution.contact_fraction, step_mm: pipeline::largest_step_mm(&tips), reached: execution.reached, recoveries, lost: execution.contact.iter().filter(|&&c| !c).count() }
 }
 
 fn summary(name: &str, moves: &[Move]) {
@@ -60,7 +62,7 @@ fn summary(name: &str, moves: &[Move]) {
     let worst = moves.iter().map(|m| m.contact).fold(f64::INFINITY, f64::min);
     let largest = moves.iter().map(|m| m.step_mm).fold(0.0, f64::max);
     println!(
-        "{name:<12} pairs {:>3}  contact mean {:>5.1}%  worst {:>5.1}%  >=95%: {:>3}  reached {:>3}  commands mean {:>5.0}  largest step mean {:.2} mm (max {:.2})  recoveries mean {:.1}",
+        "{name:<12} pairs {:>3}  contact mean {:>5.1}%  worst {:>5.1}%  >=95%: {:>3}  reached {:>3}  commands mean {:>5.0}  largest step mean {:.2} mm (max {:.2})  out of contact mean {:.1}  recoveries mean {:.1}",
         moves.len(),
         100.0 * mean(&|m| m.contact),
         100.0 * worst,
@@ -69,6 +71,7 @@ fn summary(name: &str, moves: &[Move]) {
         mean(&|m| m.commands as f64),
         mean(&|m| m.step_mm),
         largest,
+        mean(&|m| m.lost as f64),
         mean(&|m| m.recoveries as f64),
     );
 }

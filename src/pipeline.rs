@@ -288,6 +288,7 @@ pub fn plan_and_execute_with(config: &Config, body: &Body, index: &plan::Index, 
         kernel_path_length: plan.route.len(),
         kernel_path_rho: plan.route_rho,
         contact_fraction: execution.contact_fraction,
+        commands_out_of_contact: execution.contact.iter().filter(|&&c| !c).count(),
         max_step_mm: largest_step_mm(&tips),
         max_motor_jump: plan.max_jump,
         final_sensation_distance: execution.final_sensation_distance,
@@ -648,6 +649,7 @@ mod tests {
                 }
                 let touching = run.execution.contact.iter().filter(|&&c| c).count();
                 assert_eq!(m.contact_fraction, touching as f64 / n as f64);
+                assert_eq!(m.commands_out_of_contact, n - touching);
                 assert_eq!(m.max_step_mm, largest_step_mm(&run.tips));
                 assert_eq!(m.reached, run.execution.reached);
                 if config.plan.variant == PlanVariant::Published {

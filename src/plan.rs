@@ -246,9 +246,11 @@ pub const MAX_RECOVERIES: usize = 24;
 /// trying them all costs more than crossing on the best one.
 pub const MAX_RECOVERIES_WITHOUT_PROGRESS: usize = 3;
 
-/// On a move back after a contact loss, the most interpolation steps one command covers (so that
-/// the move back is no coarser than three steps of the hop).
-pub const RETREAT_STRIDE: usize = 3;
+/// On a move back after a contact loss, the most interpolation steps one command covers. One: the
+/// move back steps through the configurations just felt in contact, no coarser than the hop (with
+/// three, the largest fingertip step of a closed-loop move grew from ~2.5 to ~5.5 mm on average
+/// over 41 cube moves, up to 9 mm, for ~3% fewer commands).
+pub const RETREAT_STRIDE: usize = 1;
 
 /// Places (members spread over the map) where [`MotorMetric::learn`] fits a local model.
 const LEARN_SAMPLES: usize = 256;

@@ -78,6 +78,9 @@ pub struct PlanMetrics {
     /// Sum of rho along the route.
     pub kernel_path_rho: f64,
     pub contact_fraction: f64,
+    /// Executed commands whose sensation showed no contact (`steps` × (1 − `contact_fraction`)):
+    /// unlike the fraction, moves back after a loss (felt in contact) do not dilute it.
+    pub commands_out_of_contact: usize,
     pub max_step_mm: f64,
     pub max_motor_jump: f64,
     pub final_sensation_distance: f64,

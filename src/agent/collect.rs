@@ -499,6 +499,7 @@ fn plan_run_of(config: &Config, body: &Body, h: &PlanResultHeader, steps: &[Plan
         kernel_path_length: plan.route.len(),
         kernel_path_rho: h.route_rho,
         contact_fraction: h.contact_fraction,
+        commands_out_of_contact: steps.iter().filter(|s| s.contact == 0).count(),
         max_step_mm,
         max_motor_jump: h.max_motor_jump,
         final_sensation_distance: h.final_sensation_distance,
