@@ -519,6 +519,15 @@ impl MemberGraph {
     /// The cost of the cheapest chain from every member to a member of set `goal` (∞ where none),
     /// and each member's next member on it (u32::MAX at the goal or where none).
     fn cost_to_go(&self, map: &KernelMap, goal: usize) -> (Vec<f32>, Vec<u32>) {
+        let (dist, next, _) = self.cost_to_go_until(map, goal, None);
+        (dist, next)
+    }
+
+    /// As [`MemberGraph::cost_to_go`], but with `until = Some(set)` it stops as soon as the
+    /// cheapest member of that set is settled, and returns it: the costs and next members are
+    /// then final for it and for every member of its chain (about half the work on average, which
+    /// is what a goal waits for before its first command).
+    fn cost_to_go_until(&self, map: &KernelMap, goal: usize, until: Option<usize>) -> (Vec<f32>, Vec<u32>, Option<usize>) {
         let n = self.kernel.len();
         let mut dist = vec![f32::INFINITY; n];
         let mut next = vec![u32::MAX; n];
@@ -530,6 +539,9 @@ impl MemberGraph {
             if d > dist[u] {
                 continue;
             }
+            if until == Some(self.kernel[u] as usize) {
+                return (dist, next, Some(u));
+            }
             for &(v, cost) in self.edges(u) {
                 let nd = d + cost;
                 if nd < dist[v as usize] {
@@ -539,7 +551,7 @@ impl MemberGraph {
                 }
             }
         }
-        (dist, next)
+        (dist, next, None)
     }
 
     /// The chain from `from` that follows `next` to the goal.
@@ -703,8 +715,7 @@ impl<'a> Index<'a> {
             PlanVariant::MemberPath => {
                 let no_route = PlanError::NoRoute { start, goal, k: MEMBER_NEIGHBOURS };
                 let graph = self.members.as_ref().ok_or(no_route.clone())?;
-                let (to_go, next) = graph.cost_to_go(map, goal);
-                let first = (map.set_offsets[start]..map.set_offsets[start + 1]).filter(|&i| to_go[i].is_finite()).min_by(|&a, &b| to_go[a].total_cmp(&to_go[b]));
+                let (_, next, first) = graph.cost_to_go_until(map, goal, Some(start));
                 let chain = MemberGraph::follow(first.ok_or(no_route)?, &next);
                 Ok(self.chain_plan(graph, &chain))
             }

@@ -25,7 +25,7 @@ pub struct BenchOptions {
     pub config: PathBuf,
     /// Overrides of the throughput runs (default: the paper's 10^8 samples with a member cap).
     pub throughput_sets: Vec<String>,
-    /// Also time the in-process online mapper on the whole exploration (slow at 10^8).
+    /// Also time the in-process online mapper alone on the whole exploration, after it.
     pub in_process_mapper: bool,
     /// Random goals for the planner latency.
     pub goals: usize,
@@ -47,9 +47,14 @@ pub struct BenchReport {
     pub samples: u64,
     pub in_process_explore_samples_per_second: f64,
     pub in_process_map_seconds: Option<f64>,
+    /// The in-process pipeline doing the process set's work: exploration streamed into the
+    /// online mapper as it runs (as `sm-batch --mapper online` does), samples per second.
+    pub in_process_streamed_samples_per_second: f64,
     pub process_set_motor_samples_per_second: f64,
     pub process_set_end_to_end_samples_per_second: f64,
     pub motor_rate_over_in_process: f64,
+    /// Process set end to end (mapper done) over the in-process streamed pipeline.
+    pub end_to_end_over_in_process: f64,
     pub lost: u64,
     pub latency_full_load_us: (f64, f64),
     pub latency_idle_us: (f64, f64),
@@ -164,8 +169,10 @@ pub fn run(o: &BenchOptions) -> Result<BenchReport, AgentError> {
 
     for round in 0..o.repeat.max(1) {
         let r = throughput_round(o, &config, round)?;
-        let better = r.motor_rate_over_in_process > report.motor_rate_over_in_process;
+        let better = r.end_to_end_over_in_process > report.end_to_end_over_in_process;
         if better {
+            report.in_process_streamed_samples_per_second = r.in_process_streamed_samples_per_second;
+            report.end_to_end_over_in_process = r.end_to_end_over_in_process;
             report.in_process_explore_samples_per_second = r.in_process_explore_samples_per_second;
             report.in_process_map_seconds = r.in_process_map_seconds;
             report.process_set_motor_samples_per_second = r.process_set_motor_samples_per_second;
@@ -247,6 +254,26 @@ fn throughput_round(o: &BenchOptions, config: &Config, round: usize) -> Result<B
         crate::say!("{}\n", format_args!("| in-process online mapper | {s:.2} s | {} kernel sets, {} members; exploration + mapping = {:.1} M samples/s |", m.len(), m.members(), total as f64 / (explore_s + s) / 1e6));
     }
     drop(contacts);
+    // In process, the same work as the process set: the exploration streamed into the online
+    // mapper as it runs.
+    {
+        let mut m = OnlineMapper::new(config)?;
+        m.set_record_events(false);
+        let mut failure = None;
+        let t = Instant::now();
+        explore::explore_each(&body, config.seed, &config.explore, o.threads, &AtomicU64::new(0), |_, c, _| {
+            if failure.is_none() {
+                failure = m.ingest_contacts(&c, 4096).err();
+            }
+        });
+        m.finish_calibration();
+        if let Some(e) = failure {
+            return Err(e.into());
+        }
+        let s = t.elapsed().as_secs_f64();
+        report.in_process_streamed_samples_per_second = total as f64 / s;
+        crate::say!("{}\n", format_args!("| in-process exploration streamed into the online mapper | {:.1} M samples/s | {s:.2} s; {} kernel sets, {} members |", total as f64 / s / 1e6, m.len(), m.members()));
+    }
 
     // The process set at the same scale.
     let agent_name = format!("bench-{}-{round}", std::process::id());
@@ -261,6 +288,7 @@ fn throughput_round(o: &BenchOptions, config: &Config, round: usize) -> Result<B
         report.process_set_motor_samples_per_second = total as f64 / motor_s;
         report.process_set_end_to_end_samples_per_second = total as f64 / end_s;
         report.motor_rate_over_in_process = report.process_set_motor_samples_per_second / report.in_process_explore_samples_per_second;
+        report.end_to_end_over_in_process = report.process_set_end_to_end_samples_per_second / report.in_process_streamed_samples_per_second;
         report.lost = c(&b, "samples_unacked") + c(&b, "given_up_batches");
         report.latency_full_load_us = full_load;
         crate::say!("{}\n", format_args!(
@@ -270,7 +298,14 @@ fn throughput_round(o: &BenchOptions, config: &Config, round: usize) -> Result<B
             motor_s,
             report.lost
         ));
-        crate::say!("{}\n", format_args!("| process set, end to end (mapper done) | {:.1} M samples/s | {:.2} s; {} kernel sets, {} members |", report.process_set_end_to_end_samples_per_second / 1e6, end_s, c(&m, "kernel_sets"), c(&m, "members")));
+        crate::say!("{}\n", format_args!(
+            "| process set, end to end (mapper done) | {:.1} M samples/s | {:.0}% of in process streamed; {:.2} s; {} kernel sets, {} members |",
+            report.process_set_end_to_end_samples_per_second / 1e6,
+            100.0 * report.end_to_end_over_in_process,
+            end_s,
+            c(&m, "kernel_sets"),
+            c(&m, "members")
+        ));
         crate::say!("{}\n", format_args!("| sample batch body -> mapper, full load | p50 {:.0} µs, p99 {:.0} µs | batches of 16384 commands (~115 contacts) |", full_load.0, full_load.1));
     }
 
