@@ -142,12 +142,41 @@ fn main() {
     row("online mapper ingest, 10^7-sample run", format!("{:.0} k contacts/s", contacts.len() as f64 / s / 1e3), format!("{} contacts, {} members, one core", contacts.len(), online.members()));
     let picks: Vec<String> = curve.iter().step_by((curve.len() / 6).max(1)).map(|(m, ms)| format!("{m} members: {ms:.1} ms")).collect();
     row("online batch cost (4096 contacts) as the map grows", String::new(), picks.join("; "));
-    for cap in [64usize] {
-        let c = config(&["explore.steps=100000", "map.calibration_contacts=20000", &format!("map.member_cap={cap}"), "map.cap_policy=\"keep-first\""]);
+    // With a member cap, over the paper's 10^8 samples: the cap fills (each kept member costs a
+    // pass over every kept member), then a batch costs a lookup per contact (and, with the
+    // reservoir, a pass per replacement). The rate over the last half shows the steady state.
+    let c = config(&["map.calibration_contacts=20000"]);
+    let big = explore::explore(&Body::new(&c), 1, &c.explore, threads, &AtomicU64::new(0));
+    for (cap, policy) in [(64usize, "keep-first"), (64, "reservoir")] {
+        let c = config(&["map.calibration_contacts=20000", &format!("map.member_cap={cap}"), &format!("map.cap_policy=\"{policy}\"")]);
         let mut online = OnlineMapper::new(&c).expect("mapper");
         online.set_record_events(false);
-        let (_, s) = time(|| online.ingest_contacts(&contacts, batch));
-        row(&format!("online ingest, member cap {cap} (keep-first)"), format!("{:.0} k contacts/s", contacts.len() as f64 / s / 1e3), format!("{} members", online.members()));
+        let half = big.len() / 2;
+        let mut curve = Vec::new();
+        let (mut start, mut seq) = (0, 0);
+        let (mut first_s, mut second_s) = (0.0, 0.0);
+        while start < big.len() {
+            let end = (start + batch).min(big.len());
+            let t = Instant::now();
+            let _ = online.ingest_batch(seq, &big.motor[start..end], &big.sensation[start * big.fields..end * big.fields]);
+            let s = t.elapsed().as_secs_f64();
+            if start < half {
+                first_s += s;
+            } else {
+                second_s += s;
+            }
+            curve.push((online.members(), s * 1e3));
+            seq += 1;
+            start = end;
+        }
+        row(
+            &format!("online ingest, 10^8 samples, member cap {cap} ({policy})"),
+            format!("{:.0} k contacts/s overall; {:.2} M/s over the last half", big.len() as f64 / (first_s + second_s) / 1e3, (big.len() - half) as f64 / second_s / 1e6),
+            format!("{} contacts, {} members kept, one core", big.len(), online.members()),
+        );
+        let picks: Vec<String> = curve.iter().step_by((curve.len() / 8).max(1)).map(|(m, ms)| format!("{m}: {ms:.2} ms")).collect();
+        row(&format!("  batch cost (4096 contacts) by members kept, cap {cap} ({policy})"), String::new(), picks.join("; "));
     }
+    drop(big);
     row("peak memory of this bench", format!("{:.0} MiB", report::peak_memory_mib()), String::new());
 }
