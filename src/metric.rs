@@ -571,18 +571,17 @@ fn blocked_floyd_warshall<const T: usize>(weights: &SquareMatrix, threads: usize
             std::thread::Builder::new()
                 .name(format!("rho-tilde-{t}"))
                 .spawn_scoped(scope, move || {
-                    let (mut old, mut copy) = (new_tile::<T>(), new_tile::<T>());
+                    let (mut d, mut old, mut copy) = (new_tile::<T>(), new_tile::<T>(), new_tile::<T>());
                     for k in 0..b {
-                        if t == 0 {
-                            close_tile(&mut tile(k, k).write().expect("tile lock"), isa);
-                        }
-                        barrier.wait();
+                        // Phase 1, by every thread on its own copy (the same bits everywhere):
+                        // cheaper than a barrier. Thread 0 stores it once all have read it.
+                        d.copy_from_slice(&tile(k, k).read().expect("tile lock")[..]);
+                        close_tile(&mut d, isa);
                         loop {
                             let task = claims[2 * k].fetch_add(1, Ordering::Relaxed);
                             if task >= phase2 {
                                 break;
                             }
-                            let d = tile(k, k).read().expect("tile lock");
                             let j = others(task % (b - 1), k);
                             if symmetric {
                                 // Row tile (K, J), from its upper twin when below the diagonal.
@@ -606,6 +605,9 @@ fn blocked_floyd_warshall<const T: usize>(weights: &SquareMatrix, threads: usize
                             }
                         }
                         barrier.wait();
+                        if t == 0 {
+                            tile(k, k).write().expect("tile lock").copy_from_slice(&d[..]);
+                        }
                         loop {
                             let task = claims[2 * k + 1].fetch_add(1, Ordering::Relaxed);
                             let Some(&(i, j)) = phase3.get(task) else { break };
