@@ -105,6 +105,8 @@ fn main() {
     row("rho + rho~, N = 1000", format!("{s:.3} s"), format!("{} members", m.members_used));
     let (_, s) = time(|| metric::shortest_paths(&m.rho, threads));
     row("rho~ alone (Floyd-Warshall), N = 1000", format!("{s:.3} s"), String::new());
+    let (_, s) = time(|| metric::shortest_paths(&m.rho, 1));
+    row("rho~ alone (Floyd-Warshall), N = 1000, 1 thread", format!("{s:.3} s"), String::new());
     let d = m.rho_tilde.to_f64();
     let (mds, s) = time(|| embed::classical_mds(&d, 1000, 3));
     row("MDS, N = 1000, 3-D", format!("{s:.3} s"), String::new());
