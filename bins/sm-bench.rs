@@ -29,6 +29,10 @@ struct Args {
     /// In-process / process-set pairs (the best ratio is reported).
     #[arg(long, default_value_t = 1)]
     repeat: usize,
+    /// An extra argument of sm-mapper in the throughput runs (repeat it), e.g.
+    /// `--mapper-arg=--ingest-nice=0`.
+    #[arg(long = "mapper-arg", value_name = "ARG", allow_hyphen_values = true)]
+    mapper_args: Vec<String>,
     /// Only the throughput rows.
     #[arg(long)]
     throughput_only: bool,
@@ -54,6 +58,7 @@ fn main() -> ExitCode {
         mapper_nice: args.mapper_nice,
         repeat: args.repeat,
         throughput_only: args.throughput_only,
+        mapper_args: args.mapper_args.clone(),
     };
     match bench::run(&options) {
         Ok(r) => {

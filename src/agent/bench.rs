@@ -39,6 +39,8 @@ pub struct BenchOptions {
     pub repeat: usize,
     /// Only the throughput rows.
     pub throughput_only: bool,
+    /// Extra arguments of `sm-mapper` in the throughput runs.
+    pub mapper_args: Vec<String>,
 }
 
 /// The figures of a bench run.
@@ -279,7 +281,8 @@ fn throughput_round(o: &BenchOptions, config: &Config, round: usize) -> Result<B
     let agent_name = format!("bench-{}-{round}", std::process::id());
     let agent = Agent::new(&agent_name, o.iceoryx_config.as_deref())?;
     {
-        let _set = start(o, &agent_name, &o.throughput_sets, &[], &[])?;
+        let mapper_args: Vec<&str> = o.mapper_args.iter().map(String::as_str).collect();
+        let _set = start(o, &agent_name, &o.throughput_sets, &[], &mapper_args)?;
         let (b, _, _) = wait_for(&agent, Duration::from_secs(3600), "the babbling", |b, _, p| c(p, "babble_samples") == total && c(b, "samples") >= total && c(p, "commands_outstanding") == 0)?;
         let motor_s = (c(&b, "babble_end_unix_ns").saturating_sub(c(&b, "babble_start_unix_ns"))) as f64 / 1e9;
         let full_load = status_of(&agent, Role::Mapper).map(|m| (c(&m, "latency_p50_ns") as f64 / 1e3, c(&m, "latency_p99_ns") as f64 / 1e3)).unwrap_or_default();

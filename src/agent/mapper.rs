@@ -55,6 +55,9 @@ impl Default for MapperOptions {
     }
 }
 
+/// Contacts ingested before rho is brought up to date (see the main loop, step 2).
+const INGEST_CONTACTS: usize = 4096;
+
 /// Encodes the mapper's change events as feed records: new targets first, then members in
 /// order, then the last value of each rho entry that changed.
 pub fn encode_events(events: &[MapEvent], out: &mut Vec<MapChange>) {
@@ -433,25 +436,51 @@ pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, A
                 }
             }
         }
-        // 2. Ingest one batch (waiting a little for one when there is nothing else to do).
-        let next = if busy { pending.try_recv().ok() } else { pending.recv_timeout(Duration::from_millis(5)).ok() };
-        if let Some(p) = next {
+        // 2. Ingest the batches waiting (waiting a little for one when there is nothing else to
+        // do), up to INGEST_CONTACTS contacts, then bring rho up to date once: a flush costs a
+        // pass over the kept members per set touched, so fewer, larger flushes cost less (and
+        // replace fewer closest pairs twice). A batch that ends a growth milestone or the
+        // exploration ends the group, so that what follows sees the map as of that batch.
+        let mut last: Option<Pending> = None;
+        let mut grouped_contacts = 0usize;
+        let mut milestone_hit = false;
+        let mut completes = false;
+        loop {
+            let next = if busy { pending.try_recv().ok() } else { pending.recv_timeout(Duration::from_millis(5)).ok() };
+            let Some(p) = next else { break };
             busy = true;
-            if let Err(e) = mapper.ingest_batch(p.sequence, &p.motor, &p.sensation) {
+            if let Err(e) = mapper.ingest_batch_deferred(p.sequence, &p.motor, &p.sensation) {
                 agent_log!(WARN, "mapper", "batch {}: {e}", p.sequence);
             }
             c.batches_ingested += 1;
             c.samples_ingested += p.executed;
+            grouped_contacts += p.motor.len();
+            let babble = p.origin == Origin::Babble as u32;
             let global_end = p.walk * steps + p.first_step + p.executed;
-            if options.growth && p.origin == Origin::Babble as u32 && milestones.get(growth_recorded).is_some_and(|&m| m == global_end && m < total) {
+            milestone_hit = options.growth && babble && milestones.get(growth_recorded).is_some_and(|&m| m == global_end && m < total);
+            if !milestone_hit {
+                while options.growth && babble && milestones.get(growth_recorded).is_some_and(|&m| m < global_end) {
+                    growth_recorded += 1;
+                }
+            }
+            completes = babble && p.walk == last_walk && p.first_step + p.executed == steps && !exploration_complete;
+            last = Some(p);
+            if milestone_hit || completes || grouped_contacts >= INGEST_CONTACTS {
+                break;
+            }
+        }
+        if let Some(p) = last {
+            mapper.flush_pending();
+            let global_end = p.walk * steps + p.first_step + p.executed;
+            if milestone_hit {
                 let id = wire::GROWTH_SNAPSHOT | growth_recorded as u64;
                 served.push(build_snapshot(&rt, &mapper, id, feed_sequence, global_end, false, fields, true));
                 growth_recorded += 1;
+                while options.growth && milestones.get(growth_recorded).is_some_and(|&m| m < global_end) {
+                    growth_recorded += 1;
+                }
             }
-            while options.growth && milestones.get(growth_recorded).is_some_and(|&m| m < global_end && p.origin == Origin::Babble as u32) {
-                growth_recorded += 1;
-            }
-            if p.origin == Origin::Babble as u32 && p.walk == last_walk && p.first_step + p.executed == steps && !exploration_complete {
+            if completes {
                 exploration_complete = true;
                 exploration_complete_ns = wire::now_unix_ns();
                 mapper.finish_calibration();

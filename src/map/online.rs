@@ -384,6 +384,15 @@ impl OnlineMapper {
     /// duplicate (counted, ignored); a newer one means batches were lost (counted, accepted).
     /// Returns whether the batch was accepted.
     pub fn ingest_batch(&mut self, sequence: u64, motor: &[[f32; JOINTS]], sensation: &[f32]) -> Result<bool, MapError> {
+        let accepted = self.ingest_batch_deferred(sequence, motor, sensation)?;
+        self.flush();
+        Ok(accepted)
+    }
+
+    /// As [`OnlineMapper::ingest_batch`], but rho is brought up to date only by the next
+    /// [`OnlineMapper::flush_pending`] (or `ingest_batch`): several batches then cost one pass.
+    /// Until then `rho`, the change feed's rho events and [`OnlineMapper::save`] lag behind.
+    pub fn ingest_batch_deferred(&mut self, sequence: u64, motor: &[[f32; JOINTS]], sensation: &[f32]) -> Result<bool, MapError> {
         if sequence < self.next_sequence {
             self.stats.duplicate_batches += 1;
             return Ok(false);
@@ -397,8 +406,12 @@ impl OnlineMapper {
         for (i, q) in motor.iter().enumerate() {
             self.ingest_one(*q, &sensation[i * self.fields..(i + 1) * self.fields]);
         }
-        self.flush();
         Ok(true)
+    }
+
+    /// Brings rho up to date with every member written since the last flush.
+    pub fn flush_pending(&mut self) {
+        self.flush();
     }
 
     /// Feeds a whole exploration in arrival order, `batch` contacts at a time.
@@ -633,6 +646,7 @@ impl OnlineMapper {
 
     /// Writes the whole state to `path` atomically (temporary file, fsync, rename).
     pub fn save(&self, path: &Path) -> Result<(), MapError> {
+        debug_assert!(self.touched.is_empty(), "save after flush_pending: pending members are not in rho");
         let io = |source| MapError::Io { path: path.to_path_buf(), source };
         let mut w = Vec::with_capacity(1 << 20);
         w.extend_from_slice(SNAPSHOT_MAGIC);
@@ -850,6 +864,28 @@ mod tests {
                 }
             }
             assert!(members > c.len() / 10, "{sets:?}: {members} of {} within δ/2", c.len());
+        }
+    }
+
+    /// Deferring the flush over several batches gives the same map as flushing every batch.
+    #[test]
+    fn deferred_batches_give_the_map_of_flushed_ones() {
+        for cap in ["map.member_cap=0", "map.member_cap=4"] {
+            let config = scenario(&["explore.walks=4", "explore.steps=50000", "map.targets=100", "map.calibration_contacts=300", cap]);
+            let c = contacts(&config);
+            let (mut each, mut grouped) = (OnlineMapper::new(&config).unwrap(), OnlineMapper::new(&config).unwrap());
+            for (k, start) in (0..c.len()).step_by(50).enumerate() {
+                let end = (start + 50).min(c.len());
+                let (motor, sensation) = (&c.motor[start..end], &c.sensation[start * c.fields..end * c.fields]);
+                each.ingest_batch(k as u64, motor, sensation).unwrap();
+                grouped.ingest_batch_deferred(k as u64, motor, sensation).unwrap();
+                if k % 7 == 6 {
+                    grouped.flush_pending();
+                }
+            }
+            grouped.flush_pending();
+            assert_eq!(each.to_kernel_map(), grouped.to_kernel_map(), "{cap}");
+            assert_eq!(each.rho().values, grouped.rho().values, "{cap}");
         }
     }
 
