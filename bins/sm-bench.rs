@@ -23,8 +23,8 @@ struct Args {
     goals: usize,
     #[arg(long)]
     threads: Option<usize>,
-    /// Niceness of the mapper process (run.sh uses 10).
-    #[arg(long, default_value_t = 10)]
+    /// Niceness of the mapper process (run.sh starts it at 0).
+    #[arg(long, default_value_t = 0)]
     mapper_nice: i32,
     /// In-process / process-set pairs (the best ratio is reported).
     #[arg(long, default_value_t = 1)]

@@ -20,14 +20,15 @@ struct Args {
     #[arg(long, default_value_t = 2.0)]
     snapshot_every: f64,
     /// The most received sample batches waiting to be ingested.
-    #[arg(long, default_value_t = 8192)]
+    #[arg(long, default_value_t = 64)]
     pending_batches: usize,
     /// Keep the map at each growth milestone for the report writer (sm-collect) to pull.
     #[arg(long)]
     growth: bool,
     /// Niceness of the ingesting thread (0: as the process); the receiving thread keeps the
-    /// process's, so credits stay prompt while mapping yields to the motor loop.
-    #[arg(long, default_value_t = 10)]
+    /// process's, so credits stay prompt. A positive value lets the motor loop go first, which
+    /// pays only with a long --pending-batches queue.
+    #[arg(long, default_value_t = 0)]
     ingest_nice: i32,
 }
 

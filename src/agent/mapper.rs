@@ -39,19 +39,23 @@ pub struct MapperOptions {
     /// Snapshot file: resumed from if present, written every `snapshot_every` and on shutdown.
     pub snapshot: Option<PathBuf>,
     pub snapshot_every: Duration,
-    /// The most received batches waiting to be ingested (the credit shrinks as it fills).
+    /// The most received batches waiting to be ingested (the credit shrinks as it fills). Small
+    /// by default: when mapping is slower than the body, the body is paced by the mapper (as the
+    /// in-process pipeline's bounded channel paces its exploration) instead of running ahead into
+    /// a queue; measured at 10^8 samples this gives 92–94% of the in-process rate end to end,
+    /// against 74–79% with a queue of 8192 batches and the mapper yielding to the motor loop.
     pub pending_batches: usize,
     /// Keep a snapshot of the map at each growth milestone for the report writer to pull.
     pub growth: bool,
-    /// Niceness of the ingesting thread (the receiving thread keeps the process's): mapping is
-    /// learning, the motor loop (babbling, body) goes first when the cores are busy; the queue
-    /// absorbs the difference.
+    /// Niceness of the ingesting thread (the receiving thread keeps the process's). 0 by default;
+    /// a positive value lets the motor loop (babbling, body) go first when the cores are busy,
+    /// which pays only with a long queue (`pending_batches`) to absorb the difference.
     pub ingest_nice: i32,
 }
 
 impl Default for MapperOptions {
     fn default() -> Self {
-        MapperOptions { common: CommonOptions::default(), snapshot: None, snapshot_every: Duration::from_secs(2), pending_batches: 8192, growth: false, ingest_nice: 10 }
+        MapperOptions { common: CommonOptions::default(), snapshot: None, snapshot_every: Duration::from_secs(2), pending_batches: 64, growth: false, ingest_nice: 0 }
     }
 }
 
