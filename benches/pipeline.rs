@@ -179,6 +179,42 @@ fn main() {
         let picks: Vec<String> = curve.iter().step_by((curve.len() / 8).max(1)).map(|(m, ms)| format!("{m}: {ms:.2} ms")).collect();
         row(&format!("  batch cost (4096 contacts) by members kept, cap {cap} ({policy})"), String::new(), picks.join("; "));
     }
+    // rho~ on demand as the map grows by small batches (the last 2560 contacts of the 10^8 run,
+    // 64 at a time, keep-first cap 64): whole when too much changed, else updated.
+    {
+        let c = config(&["map.calibration_contacts=20000", "map.member_cap=64", "map.cap_policy=\"keep-first\""]);
+        let mut online = OnlineMapper::new(&c).expect("mapper");
+        online.set_record_events(false);
+        let tail = big.len().saturating_sub(2560);
+        let mut seq = 0;
+        for start in (0..tail).step_by(batch) {
+            let end = (start + batch).min(tail);
+            let _ = online.ingest_batch(seq, &big.motor[start..end], &big.sensation[start * big.fields..end * big.fields]);
+            seq += 1;
+        }
+        let (_, whole_s) = time(|| online.rho_tilde(threads).n);
+        // (calls, seconds) when nothing changed, when updated, when computed whole.
+        let mut kinds = [(0u64, 0f64); 3];
+        let mut folded = 0;
+        for start in (tail..big.len()).step_by(64) {
+            let end = (start + 64).min(big.len());
+            let _ = online.ingest_batch(seq, &big.motor[start..end], &big.sensation[start * big.fields..end * big.fields]);
+            seq += 1;
+            let before = online.tilde_counts();
+            let (_, s) = time(|| online.rho_tilde(threads).n);
+            let after = online.tilde_counts();
+            let kind = if after.full > before.full { 2 } else if after.incremental > before.incremental { 1 } else { 0 };
+            folded += after.edges - before.edges;
+            kinds[kind].0 += 1;
+            kinds[kind].1 += s;
+        }
+        let ms = |(n, s): (u64, f64)| if n == 0 { 0.0 } else { s / n as f64 * 1e3 };
+        row(
+            "rho~ on demand after each 64-contact batch, N = 1000",
+            format!("updated {:.2} ms, whole {:.1} ms", ms(kinds[1]), ms(kinds[2])),
+            format!("{} calls: {} unchanged, {} updated ({} entries folded), {} whole (more than 32 entries or one rose); from scratch {:.1} ms", kinds.iter().map(|k| k.0).sum::<u64>(), kinds[0].0, kinds[1].0, folded, kinds[2].0, whole_s * 1e3),
+        );
+    }
     drop(big);
     row("peak memory of this bench", format!("{:.0} MiB", report::peak_memory_mib()), String::new());
 }
