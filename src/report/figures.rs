@@ -69,7 +69,9 @@ fn render(path: &Path, size: (u32, u32), title: &str, draw: impl FnOnce(&Area) -
     let run = || -> Res {
         let root = BitMapBackend::new(path, size).into_drawing_area();
         root.fill(&WHITE)?;
-        let rest = root.margin(12, 0, 0, 0).titled(title, (FONT, 30))?;
+        // 30 px, smaller when a long title would not fit the width (about 0.55 em a character).
+        let px = (30.0f64).min(size.0 as f64 / (0.55 * title.chars().count().max(1) as f64)).max(12.0);
+        let rest = root.margin(12, 0, 0, 0).titled(title, (FONT, px))?;
         draw(&rest)?;
         root.present()?;
         Ok(())
