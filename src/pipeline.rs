@@ -299,6 +299,27 @@ pub fn plan_and_execute_with(config: &Config, body: &Body, index: &plan::Index, 
     Ok(PlanRun { plan, execution, tips, metrics })
 }
 
+/// What `metrics.json` says of the map, its embedding and the plan, the same whoever made them
+/// (`sm-batch` or the process set's report writer); the caller adds how the run went (mapper,
+/// samples, contacts, rate, threads, memory, timings, extra sections).
+pub fn map_metrics(config: &Config, map: &KernelMap, delta_rule: String, metric: &Metric, evaluation: &Evaluation, plan_run: Option<&PlanRun>) -> Metrics {
+    let sizes: Vec<usize> = (0..map.len()).map(|i| map.set_size(i)).collect();
+    Metrics {
+        name: config.name.clone(),
+        kernel_sets: map.len(),
+        delta: map.delta,
+        delta_rule,
+        members: map.members.len(),
+        rho_members: metric.members_used,
+        kernel_size: SizeSummary::of(&sizes),
+        embedding: evaluation.metrics.clone(),
+        intrinsic_dimension: evaluation.intrinsic_dimension,
+        intrinsic_dimension_truth: evaluation.intrinsic_dimension_truth,
+        plan: plan_run.map(|p| p.metrics.clone()),
+        ..Metrics::default()
+    }
+}
+
 /// One row of growth.csv: the map after `samples` motor samples.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GrowthPoint {
@@ -468,28 +489,15 @@ pub fn run(config: &Config, options: &RunOptions, progress: &Progress) -> Result
     let agent_seconds = started.elapsed().as_secs_f64();
 
     progress.stage("report");
-    let sizes: Vec<usize> = (0..map.len()).map(|i| map.set_size(i)).collect();
     let mut metrics = Metrics {
-        name: config.name.clone(),
         mapper: options.mapper.name().into(),
         samples: config.explore.samples(),
         contacts,
-        kernel_sets: map.len(),
-        delta: map.delta,
-        delta_rule,
-        members: map.members.len(),
-        rho_members: metric.members_used,
-        kernel_size: SizeSummary::of(&sizes),
-        embedding: evaluation.metrics.clone(),
-        intrinsic_dimension: evaluation.intrinsic_dimension,
-        intrinsic_dimension_truth: evaluation.intrinsic_dimension_truth,
-        timings_s: BTreeMap::new(),
         samples_per_second: config.explore.samples() as f64
             / timer.timings.get("explore").or(timer.timings.get("explore_and_online_map")).copied().unwrap_or(f64::NAN),
         threads: options.threads,
-        peak_memory_mib: 0.0,
-        plan: plan_run.as_ref().map(|p| p.metrics.clone()),
         extra,
+        ..map_metrics(config, &map, delta_rule, &metric, &evaluation, plan_run.as_ref())
     };
     write_tables(config, &options.out, &map, &evaluation, plan_run.as_ref())?;
     write_growth(config, &options.out, &growth)?;

@@ -27,7 +27,7 @@ use crate::map::KernelMap;
 use crate::metric::{self, Metric};
 use crate::pipeline::{self, GrowthPoint, PlanRun};
 use crate::plan::{Command, Execution, Plan};
-use crate::report::{self, Metrics, PlanMetrics, SizeSummary};
+use crate::report::{self, Metrics, PlanMetrics};
 
 /// Options of `sm-collect`.
 #[derive(Debug, Clone)]
@@ -348,7 +348,6 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
         timings.insert("plan_execute".into(), h.execute_ns as f64 / 1e9);
     }
     let lost = counter(body_status.as_ref(), "samples_unacked");
-    let sizes: Vec<usize> = (0..map.len()).map(|i| map.set_size(i)).collect();
     let calibration = counter(mapper_status.as_ref(), "calibration_contacts");
     let delta_rule = match config.map.delta {
         Delta::Fixed(_) => "config".to_string(),
@@ -414,25 +413,14 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
     }
     let peak_kib = [body_status.as_ref(), mapper_status.as_ref(), planner_status.as_ref()].iter().map(|s| counter(*s, "peak_memory_kib")).sum::<u64>() + crate::agent::peak_memory_kib();
     let mut metrics = Metrics {
-        name: config.name.clone(),
         mapper: "online".into(),
         samples: total,
         contacts: snapshot.contacts as usize,
-        kernel_sets: map.len(),
-        delta: map.delta,
-        delta_rule,
-        members: map.members.len(),
-        rho_members: metric.members_used,
-        kernel_size: SizeSummary::of(&sizes),
-        embedding: evaluation.metrics.clone(),
-        intrinsic_dimension: evaluation.intrinsic_dimension,
-        intrinsic_dimension_truth: evaluation.intrinsic_dimension_truth,
-        timings_s: BTreeMap::new(),
         samples_per_second: total as f64 / motor_seconds,
         threads: options.threads,
         peak_memory_mib: peak_kib as f64 / 1024.0,
-        plan: plan_run.as_ref().map(|p| p.metrics.clone()),
         extra,
+        ..pipeline::map_metrics(config, &map, delta_rule, &metric, &evaluation, plan_run.as_ref())
     };
     pipeline::write_tables(config, &options.out, &map, &evaluation, plan_run.as_ref())?;
     pipeline::write_growth(config, &options.out, &growth)?;

@@ -213,7 +213,7 @@ impl ProjectedTargets {
     }
 
     /// The nearest target within `radius` of `s` (id, squared distance), if any. The squared
-    /// distance is summed as kiddo sums it, so decisions match the k-d tree's.
+    /// distance is summed in order as kiddo sums it, so decisions match the k-d tree's.
     fn within(&self, s: &[f32], targets: &[f32], radius: f64) -> Option<(usize, f32)> {
         let p = self.project(s);
         // Slack for rounding in the projection (it can only make the window wider).
@@ -235,7 +235,7 @@ impl ProjectedTargets {
             }
             let id = self.order[start + k] as usize;
             let t = &targets[id * self.fields..(id + 1) * self.fields];
-            let d2 = t.iter().zip(s).map(|(a, b)| (b - a) * (b - a)).fold(0f32, |acc, v| acc + v);
+            let d2 = crate::map::sensation_distance2(t, s);
             if best.is_none_or(|(bid, bd)| d2 < bd || (d2 == bd && id < bid)) {
                 best = Some((id, d2));
             }
