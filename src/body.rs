@@ -6,6 +6,7 @@
 //! evaluation and pictures.
 
 use crate::config::{ArmGeometry, BodySpec, Config, Fingertips, Shape};
+use crate::lanes::{F64s, LANES};
 
 /// Joints of the arm.
 pub const JOINTS: usize = 6;
@@ -29,6 +30,33 @@ impl Trig {
             t.cos[p] = c;
         }
         t
+    }
+}
+
+/// Cosines and sines of [`LANES`] motor configurations side by side (lane l of `cos[p]`: joint p
+/// of configuration l): the layout on which the exploration runs walks in lock step.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TrigLanes {
+    pub cos: [F64s; JOINTS],
+    pub sin: [F64s; JOINTS],
+}
+
+impl TrigLanes {
+    pub fn of(q: &[F64s; JOINTS]) -> TrigLanes {
+        let mut t = TrigLanes::default();
+        for p in 0..JOINTS {
+            for l in 0..LANES {
+                let (s, c) = q[p].0[l].sin_cos();
+                t.sin[p].0[l] = s;
+                t.cos[p].0[l] = c;
+            }
+        }
+        t
+    }
+
+    /// Lane `l` as one configuration's [`Trig`].
+    pub fn lane(&self, l: usize) -> Trig {
+        Trig { cos: std::array::from_fn(|p| self.cos[p].0[l]), sin: std::array::from_fn(|p| self.sin[p].0[l]) }
     }
 }
 
@@ -157,6 +185,29 @@ impl Body {
         [c[0] * x - s[0] * y, s[0] * x + c[0] * y, z]
     }
 
+    /// [`Body::axis_point_in_base`] of [`LANES`] configurations (the same operations in the same
+    /// order: each lane equals the one-configuration result bit for bit).
+    #[inline(always)]
+    pub fn axis_point_in_base_lanes(&self, t: &TrigLanes, z_mm: f64) -> [F64s; 3] {
+        let (c, s) = (&t.cos, &t.sin);
+        let r = s[4] * z_mm;
+        let (x, y, z) = (c[3] * r, s[3] * r, c[4] * z_mm + self.arm.forearm_mm);
+        let (x, z) = (c[2] * x + s[2] * z, -s[2] * x + c[2] * z + self.arm.upper_arm_mm);
+        let (x, z) = (c[1] * x + s[1] * z, -s[1] * x + c[1] * z + self.arm.shoulder_height_mm);
+        [c[0] * x - s[0] * y, s[0] * x + c[0] * y, z]
+    }
+
+    /// [`Body::tool_x_axis_in_base`] of [`LANES`] configurations.
+    #[inline(always)]
+    pub fn tool_x_axis_in_base_lanes(&self, t: &TrigLanes) -> [F64s; 3] {
+        let (c, s) = (&t.cos, &t.sin);
+        let (x, y, z) = (c[4] * c[5], s[5], -s[4] * c[5]);
+        let (x, y) = (c[3] * x - s[3] * y, s[3] * x + c[3] * y);
+        let (x, z) = (c[2] * x + s[2] * z, -s[2] * x + c[2] * z);
+        let (x, z) = (c[1] * x + s[1] * z, -s[1] * x + c[1] * z);
+        [c[0] * x - s[0] * y, s[0] * x + c[0] * y, z]
+    }
+
     /// Two fingertips at (±spacing/2, 0, z) in the last link's frame: (z, spacing/2).
     pub fn symmetric_pair_tips_mm(&self) -> Option<(f64, f64)> {
         match self.tool_points.as_slice() {
@@ -218,6 +269,24 @@ impl Body {
             Shape::Cube => {
                 let depth = self.half_size_mm - d[0].abs().max(d[1].abs()).max(d[2].abs());
                 depth >= -margin_mm && depth <= self.skin_mm + margin_mm
+            }
+        }
+    }
+
+    /// [`Body::near_skin`] of [`LANES`] points, as a bit mask (bit l set: point l could touch).
+    #[inline(always)]
+    pub fn near_skin_lanes(&self, x: &[F64s; 3], margin_mm: f64) -> u32 {
+        let d = [x[0] - self.center[0], x[1] - self.center[1], x[2] - self.center[2]];
+        match self.shape {
+            Shape::Sphere => {
+                let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                let outer = self.half_size_mm + margin_mm;
+                let inner = (self.half_size_mm - self.skin_mm - margin_mm).max(0.0);
+                r2.le(F64s::splat(outer * outer)).and(r2.ge(F64s::splat(inner * inner))).bits()
+            }
+            Shape::Cube => {
+                let depth = F64s::splat(self.half_size_mm) - d[0].abs().max(d[1].abs()).max(d[2].abs());
+                depth.ge(F64s::splat(-margin_mm)).and(depth.le(F64s::splat(self.skin_mm + margin_mm))).bits()
             }
         }
     }

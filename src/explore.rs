@@ -3,7 +3,7 @@
 //!
 //! The hot path fuses the walk with the body's kinematics and updates each joint's sine and cosine
 //! incrementally (a rotation by the step μ, with sin μ and cos μ from short series), resynchronised
-//! exactly every [`RESYNC_STEPS`] steps. A pose that might touch is re-evaluated with exact
+//! exactly every [`RESYNC_STEPS`] steps and after any large step. A pose that might touch is re-evaluated with exact
 //! trigonometry, so which samples are contacts, and their sensations, do not depend on the
 //! approximation. Walks are split over threads and merged in walk order: the result is the same
 //! for a given seed whatever the thread count.
@@ -15,11 +15,18 @@ use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
-use crate::body::{Body, Motor, Trig, JOINTS};
+use crate::body::{Body, Motor, TrigLanes, JOINTS};
+use crate::lanes::{F64s, LANES};
 use crate::config::ExploreSpec;
 
-/// Exact sin/cos recomputation period of the incremental update.
-pub const RESYNC_STEPS: u64 = 64;
+/// Exact sin/cos recomputation period of the incremental update. Between two, the pose error
+/// grows by at most ~1e-11 (relative) a step: 256 steps stay far inside [`NEAR_SKIN_MARGIN_MM`].
+pub const RESYNC_STEPS: u64 = 256;
+
+/// A step larger than this (rad, on any joint of any lane) is followed by an exact
+/// recomputation: [`small_sin_cos`] is accurate to ~1e-11 up to here, and a large `explore.sigma`
+/// (up to π) would otherwise leave its range.
+const LARGE_STEP_RAD: f64 = 0.5;
 
 /// A pose within this distance of the skin (mm) is re-evaluated exactly.
 const NEAR_SKIN_MARGIN_MM: f64 = 1e-3;
@@ -158,63 +165,149 @@ pub fn small_sin_cos(mu: f64) -> (f64, f64) {
     (sin, cos)
 }
 
-/// Runs walk `walk` through the body, appending its contacts.
+/// [`small_sin_cos`] of [`LANES`] values (the same operations: bit-identical lane by lane).
+#[inline(always)]
+fn small_sin_cos_lanes(mu: F64s) -> (F64s, F64s) {
+    let mut s = F64s::default();
+    let mut c = F64s::default();
+    for l in 0..LANES {
+        (s.0[l], c.0[l]) = small_sin_cos(mu.0[l]);
+    }
+    (s, c)
+}
+
 /// Contacts per chunk handed on while a walk is still running.
 const CHUNK_CONTACTS: usize = 8192;
 
-fn run_walk(body: &Body, seed: u64, walk: u64, spec: &ExploreSpec, out: &mut Contacts, progress: &AtomicU64, emit: &mut dyn FnMut(&mut Contacts)) {
-    let mut walker = Walk::new(seed, walk, spec);
-    let mut q = walker.q;
-    let mut trig = Trig::of(&q);
+/// Runs up to [`LANES`] walks (`walks`, consecutive) through the body in lock step, one walk per
+/// lane, appending lane l's contacts to `outs[l]` and handing full chunks to `emit(l, chunk)`.
+///
+/// Each lane performs exactly the operations of a walk run alone (its own generator, the same
+/// draws in the same order, the same incremental sine/cosine and kinematics arithmetic), so the
+/// contacts of a walk do not depend on which walks share its steps; the lanes only let the
+/// compiler use vector instructions. Lanes beyond `walks.len()` repeat the last walk and are
+/// discarded.
+#[inline(always)]
+fn run_walks_lanes(body: &Body, seed: u64, walks: &[u64], spec: &ExploreSpec, outs: &mut [Contacts], progress: &AtomicU64, emit: &mut dyn FnMut(usize, &mut Contacts)) {
+    let active = walks.len();
+    assert!((1..=LANES).contains(&active) && outs.len() >= active);
+    let mut walkers: [Walk; LANES] = std::array::from_fn(|l| Walk::new(seed, walks[l.min(active - 1)], spec));
+    let mut q = [F64s::default(); JOINTS];
+    for (l, w) in walkers.iter().enumerate() {
+        for p in 0..JOINTS {
+            q[p].0[l] = w.q[p];
+        }
+    }
+    let sigma_rad = spec.sigma_rad;
+    let mut trig = TrigLanes::of(&q);
     let mut sensation = vec![0f32; body.fields()];
-    let base_index = walk * spec.steps;
-    let tips_n = body.fingertip_count();
+    let base_index: [u64; LANES] = std::array::from_fn(|l| walks[l.min(active - 1)] * spec.steps);
     let axis_tip = body.single_axis_tip_mm();
     let pair_tips = body.symmetric_pair_tips_mm();
+    let (pi, two_pi) = (F64s::splat(PI), F64s::splat(2.0 * PI));
     let mut since_report = 0u64;
     for step in 0..spec.steps {
         if step > 0 {
+            let mut mu = [F64s::default(); JOINTS];
+            for (l, w) in walkers.iter_mut().enumerate() {
+                for m in mu.iter_mut() {
+                    m.0[l] = sigma_rad * w.rng.sample::<f64, _>(StandardNormal);
+                }
+            }
+            let mut unsettled = 0u32;
+            let mut large = 0u32;
+            let mut sum = [F64s::default(); JOINTS];
             for p in 0..JOINTS {
-                let mu: f64 = walker.sigma_rad * walker.rng.sample::<f64, _>(StandardNormal);
-                q[p] = wrap_angle(q[p] + mu);
-                let (s, c) = small_sin_cos(mu);
+                large |= mu[p].abs().gt(F64s::splat(LARGE_STEP_RAD)).bits();
+                // wrap_angle's fast path; a lane it does not settle takes the exact one below.
+                let x = q[p] + mu[p];
+                sum[p] = x;
+                let y = x.ge(pi).select(x - two_pi, x);
+                let y = y.lt(-pi).select(y + two_pi, y);
+                unsettled |= y.ge(-pi).and(y.lt(pi)).bits() ^ ((1 << LANES) - 1);
+                q[p] = y;
+                let (s, c) = small_sin_cos_lanes(mu[p]);
                 let (c0, s0) = (trig.cos[p], trig.sin[p]);
                 trig.cos[p] = c0 * c - s0 * s;
                 trig.sin[p] = s0 * c + c0 * s;
             }
-            if step % RESYNC_STEPS == 0 {
-                trig = Trig::of(&q);
+            if unsettled != 0 {
+                // Only reached from a sum outside [-3π, 3π) (or not finite).
+                for p in 0..JOINTS {
+                    for l in 0..LANES {
+                        if !(-PI..PI).contains(&q[p].0[l]) {
+                            q[p].0[l] = wrap_angle(sum[p].0[l]);
+                        }
+                    }
+                }
+            }
+            if step % RESYNC_STEPS == 0 || large != 0 {
+                trig = TrigLanes::of(&q);
             }
         }
-        // Cheap test on the approximate pose; exact evaluation only near the skin.
-        let maybe = match (axis_tip, pair_tips) {
-            (Some(z_mm), _) => body.near_skin(&body.axis_point_in_base(&trig, z_mm), NEAR_SKIN_MARGIN_MM),
+        // Cheap test on the approximate poses; exact evaluation only near the skin.
+        let mut maybe = match (axis_tip, pair_tips) {
+            (Some(z_mm), _) => body.near_skin_lanes(&body.axis_point_in_base_lanes(&trig, z_mm), NEAR_SKIN_MARGIN_MM),
             (None, Some((z_mm, half_mm))) => {
-                // Two tips m ± (spacing/2)·x: test the first before computing the second.
-                let m = body.axis_point_in_base(&trig, z_mm);
-                let e = body.tool_x_axis_in_base(&trig);
-                body.near_skin(&[m[0] + half_mm * e[0], m[1] + half_mm * e[1], m[2] + half_mm * e[2]], NEAR_SKIN_MARGIN_MM)
-                    && body.near_skin(&[m[0] - half_mm * e[0], m[1] - half_mm * e[1], m[2] - half_mm * e[2]], NEAR_SKIN_MARGIN_MM)
+                // Two tips m ± (spacing/2)·x: both must be near.
+                let m = body.axis_point_in_base_lanes(&trig, z_mm);
+                let e = body.tool_x_axis_in_base_lanes(&trig);
+                let a = [m[0] + e[0] * half_mm, m[1] + e[1] * half_mm, m[2] + e[2] * half_mm];
+                let b = [m[0] - e[0] * half_mm, m[1] - e[1] * half_mm, m[2] - e[2] * half_mm];
+                body.near_skin_lanes(&a, NEAR_SKIN_MARGIN_MM) & body.near_skin_lanes(&b, NEAR_SKIN_MARGIN_MM)
             }
             (None, None) => {
-                let tips = body.tips_trig(&trig);
-                tips.tip_in_base[..tips_n].iter().all(|tip| body.near_skin(tip, NEAR_SKIN_MARGIN_MM))
+                let mut mask = 0u32;
+                for l in 0..LANES {
+                    let tips = body.tips_trig(&trig.lane(l));
+                    if tips.tips().iter().all(|tip| body.near_skin(tip, NEAR_SKIN_MARGIN_MM)) {
+                        mask |= 1 << l;
+                    }
+                }
+                mask
             }
         };
-        if maybe && body.sense(&q, &mut sensation) {
-            out.push(q.map(|v| v as f32), &sensation, base_index + step);
-            if out.len() >= CHUNK_CONTACTS {
-                emit(out);
+        maybe &= (1u32 << active) - 1;
+        while maybe != 0 {
+            let l = maybe.trailing_zeros() as usize;
+            maybe &= maybe - 1;
+            let ql: Motor = std::array::from_fn(|p| q[p].0[l]);
+            if body.sense(&ql, &mut sensation) {
+                outs[l].push(ql.map(|v| v as f32), &sensation, base_index[l] + step);
+                if outs[l].len() >= CHUNK_CONTACTS {
+                    emit(l, &mut outs[l]);
+                }
             }
         }
-        since_report += 1;
-        if since_report == 1 << 16 {
+        since_report += active as u64;
+        if since_report >= 1 << 16 {
             progress.fetch_add(since_report, Ordering::Relaxed);
             since_report = 0;
         }
     }
     progress.fetch_add(since_report, Ordering::Relaxed);
-    emit(out);
+    for (l, out) in outs.iter_mut().enumerate().take(active) {
+        emit(l, out);
+    }
+}
+
+/// [`run_walks_lanes`] compiled for AVX2 (four f64 lanes per instruction).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn run_walks_avx2(body: &Body, seed: u64, walks: &[u64], spec: &ExploreSpec, outs: &mut [Contacts], progress: &AtomicU64, emit: &mut dyn FnMut(usize, &mut Contacts)) {
+    run_walks_lanes(body, seed, walks, spec, outs, progress, emit)
+}
+
+/// Runs `walks` (at most [`LANES`], consecutive) in lock step with the best instructions this
+/// processor has; the result does not depend on which are used (no fused multiply-adds: the
+/// compiler does not contract, so every lane rounds as scalar code does).
+fn run_walks(body: &Body, seed: u64, walks: &[u64], spec: &ExploreSpec, outs: &mut [Contacts], progress: &AtomicU64, emit: &mut dyn FnMut(usize, &mut Contacts)) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") && std::env::var_os("SM_NO_AVX2").is_none() {
+        // SAFETY: the processor has AVX2 and FMA (checked just above).
+        return unsafe { run_walks_avx2(body, seed, walks, spec, outs, progress, emit) };
+    }
+    run_walks_lanes(body, seed, walks, spec, outs, progress, emit)
 }
 
 /// Explores with `threads` threads; `progress` counts motor samples done.
@@ -229,7 +322,7 @@ pub fn explore(body: &Body, seed: u64, spec: &ExploreSpec, threads: usize, progr
 /// sees the order of the experience while memory holds only what is in flight: the walk being
 /// consumed streams through, walks that finish early wait whole. `sink(walk, chunk, last)`.
 pub fn explore_each(body: &Body, seed: u64, spec: &ExploreSpec, threads: usize, progress: &AtomicU64, mut sink: impl FnMut(u64, Contacts, bool)) {
-    let threads = threads.clamp(1, spec.walks.max(1) as usize);
+    let threads = threads.clamp(1, spec.walks.div_ceil(LANES as u64).max(1) as usize);
     let next = AtomicU64::new(0);
     // (walk, chunk, last chunk of the walk)
     let (sender, receiver) = crossbeam_channel::bounded::<(u64, Contacts, bool)>(4 * threads);
@@ -242,19 +335,21 @@ pub fn explore_each(body: &Body, seed: u64, spec: &ExploreSpec, threads: usize, 
                 std::thread::Builder::new()
                     .name(format!("explore-{t}"))
                     .spawn_scoped(scope, move || loop {
-                        let walk = next.fetch_add(1, Ordering::Relaxed);
-                        if walk >= spec.walks {
+                        // A group of up to LANES consecutive walks, run in lock step.
+                        let first = next.fetch_add(LANES as u64, Ordering::Relaxed);
+                        if first >= spec.walks {
                             break;
                         }
-                        let mut out = Contacts::new(body.fields());
+                        let walks: Vec<u64> = (first..spec.walks.min(first + LANES as u64)).collect();
+                        let mut outs: Vec<Contacts> = walks.iter().map(|_| Contacts::new(body.fields())).collect();
                         let mut open = true;
-                        let mut emit = |c: &mut Contacts| {
+                        let mut emit = |l: usize, c: &mut Contacts| {
                             if open && !c.is_empty() {
-                                open = sender.send((walk, std::mem::replace(c, Contacts::new(body.fields())), false)).is_ok();
+                                open = sender.send((walks[l], std::mem::replace(c, Contacts::new(body.fields())), false)).is_ok();
                             }
                         };
-                        run_walk(body, seed, walk, spec, &mut out, progress, &mut emit);
-                        if !open || sender.send((walk, Contacts::new(body.fields()), true)).is_err() {
+                        run_walks(body, seed, &walks, spec, &mut outs, progress, &mut emit);
+                        if !open || walks.iter().any(|&w| sender.send((w, Contacts::new(body.fields()), true)).is_err()) {
                             break;
                         }
                     })
@@ -374,6 +469,28 @@ mod tests {
             }
         }
         assert!(fast.len() > 100, "{} contacts", fast.len());
+        assert_eq!(fast, slow);
+    }
+
+    #[test]
+    fn fused_walk_equals_plain_walk_with_large_steps() {
+        // σ = 2 rad: most steps leave the series' range and force an exact recomputation.
+        let mut config = Config::default();
+        config.explore.walks = 5;
+        config.explore.steps = 400_000;
+        config.explore.sigma_rad = 2.0;
+        let body = Body::new(&config);
+        let fast = explore(&body, 11, &config.explore, 2, &AtomicU64::new(0));
+        let mut slow = Contacts::new(body.fields());
+        let mut s = vec![0f32; body.fields()];
+        for w in 0..5 {
+            for (step, q) in Walk::new(11, w, &config.explore).enumerate() {
+                if body.sense(&q, &mut s) {
+                    slow.push(q.map(|v| v as f32), &s, w * config.explore.steps + step as u64);
+                }
+            }
+        }
+        assert!(fast.len() > 1000, "{} contacts", fast.len());
         assert_eq!(fast, slow);
     }
 

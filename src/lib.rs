@@ -10,6 +10,7 @@ pub mod config;
 pub mod embed;
 pub mod explore;
 pub mod ipc;
+pub mod lanes;
 pub mod map;
 pub mod metric;
 pub mod pipeline;

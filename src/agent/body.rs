@@ -26,7 +26,7 @@ use crate::config::{Config, MAX_FIELDS};
 use crate::ipc::service::{self, flow, names, qos, Role, Wakers};
 use crate::ipc::wire::{self, state, CommandHeader, Kind, MotorCommand, Origin, SampleAck, SampleHeader, SampleRecord, TruthHeader, TruthRecord};
 
-/// Exact sin/cos recomputation period of the incremental update (as in `explore`).
+/// Exact sin/cos recomputation period of the incremental update.
 pub const RESYNC_COMMANDS: usize = 64;
 /// A step larger than this (rad, on any joint) is evaluated exactly.
 const LARGE_STEP_RAD: f64 = 0.5;
