@@ -11,12 +11,10 @@
 use std::f64::consts::PI;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use rand::{Rng, SeedableRng};
-use rand_distr::StandardNormal;
-use rand_xoshiro::Xoshiro256PlusPlus;
 
 use crate::body::{Body, Motor, TrigLanes, JOINTS};
 use crate::lanes::{F64s, LANES};
+use crate::rng::{LaneRngs, WalkRng, Ziggurat};
 use crate::config::ExploreSpec;
 
 /// Exact sin/cos recomputation period of the incremental update. Between two, the pose error
@@ -112,7 +110,8 @@ pub fn walk_seed(seed: u64, walk: u64) -> u64 {
 /// One random walk of Eq. 9 as a stream of motor configurations (for a babbling process that
 /// sends commands instead of executing them). Yields V configurations, the first uniform.
 pub struct Walk {
-    rng: Xoshiro256PlusPlus,
+    rng: WalkRng,
+    zig: &'static Ziggurat,
     q: Motor,
     sigma_rad: f64,
     remaining: u64,
@@ -121,9 +120,9 @@ pub struct Walk {
 
 impl Walk {
     pub fn new(seed: u64, walk: u64, spec: &ExploreSpec) -> Walk {
-        let mut rng = Xoshiro256PlusPlus::seed_from_u64(walk_seed(seed, walk));
-        let q = std::array::from_fn(|_| rng.random_range(-PI..PI));
-        Walk { rng, q, sigma_rad: spec.sigma_rad, remaining: spec.steps, started: false }
+        let mut rng = WalkRng::seed_from_u64(walk_seed(seed, walk));
+        let q = std::array::from_fn(|_| wrap_angle((2.0 * rng.unit() - 1.0) * PI));
+        Walk { rng, zig: Ziggurat::get(), q, sigma_rad: spec.sigma_rad, remaining: spec.steps, started: false }
     }
 }
 
@@ -136,7 +135,7 @@ impl Iterator for Walk {
         self.remaining -= 1;
         if self.started {
             for p in 0..JOINTS {
-                let mu: f64 = self.sigma_rad * self.rng.sample::<f64, _>(StandardNormal);
+                let mu = self.sigma_rad * self.rng.normal(self.zig);
                 self.q[p] = wrap_angle(self.q[p] + mu);
             }
         }
@@ -187,11 +186,16 @@ const CHUNK_CONTACTS: usize = 8192;
 /// contacts of a walk do not depend on which walks share its steps; the lanes only let the
 /// compiler use vector instructions. Lanes beyond `walks.len()` repeat the last walk and are
 /// discarded.
+///
+/// # Safety
+/// `AVX2` only where the processor has AVX2.
 #[inline(always)]
-fn run_walks_lanes(body: &Body, seed: u64, walks: &[u64], spec: &ExploreSpec, outs: &mut [Contacts], progress: &AtomicU64, emit: &mut dyn FnMut(usize, &mut Contacts)) {
+unsafe fn run_walks_lanes<const AVX2: bool>(body: &Body, seed: u64, walks: &[u64], spec: &ExploreSpec, outs: &mut [Contacts], progress: &AtomicU64, emit: &mut dyn FnMut(usize, &mut Contacts)) {
     let active = walks.len();
     assert!((1..=LANES).contains(&active) && outs.len() >= active);
-    let mut walkers: [Walk; LANES] = std::array::from_fn(|l| Walk::new(seed, walks[l.min(active - 1)], spec));
+    let walkers: [Walk; LANES] = std::array::from_fn(|l| Walk::new(seed, walks[l.min(active - 1)], spec));
+    let mut rngs = LaneRngs::new(&std::array::from_fn(|l| walkers[l].rng.clone()));
+    let zig = Ziggurat::get();
     let mut q = [F64s::default(); JOINTS];
     for (l, w) in walkers.iter().enumerate() {
         for p in 0..JOINTS {
@@ -209,29 +213,32 @@ fn run_walks_lanes(body: &Body, seed: u64, walks: &[u64], spec: &ExploreSpec, ou
     for step in 0..spec.steps {
         if step > 0 {
             let mut mu = [F64s::default(); JOINTS];
-            for (l, w) in walkers.iter_mut().enumerate() {
-                for m in mu.iter_mut() {
-                    m.0[l] = sigma_rad * w.rng.sample::<f64, _>(StandardNormal);
-                }
+            for m in mu.iter_mut() {
+                #[cfg(target_arch = "x86_64")]
+                let draw = if AVX2 { rngs.normals_avx2(zig) } else { rngs.normals(zig) };
+                #[cfg(not(target_arch = "x86_64"))]
+                let draw = rngs.normals(zig);
+                *m = draw * sigma_rad;
             }
-            let mut unsettled = 0u32;
-            let mut large = 0u32;
+            // The extremes over joints, tested once a step (a lane test per joint costs more).
+            let (mut lowest, mut highest) = (F64s::splat(f64::INFINITY), F64s::splat(f64::NEG_INFINITY));
+            let mut largest_step = F64s::default();
             let mut sum = [F64s::default(); JOINTS];
             for p in 0..JOINTS {
-                large |= mu[p].abs().gt(F64s::splat(LARGE_STEP_RAD)).bits();
+                largest_step = largest_step.max(mu[p].abs());
                 // wrap_angle's fast path; a lane it does not settle takes the exact one below.
                 let x = q[p] + mu[p];
                 sum[p] = x;
                 let y = x.ge(pi).select(x - two_pi, x);
                 let y = y.lt(-pi).select(y + two_pi, y);
-                unsettled |= y.ge(-pi).and(y.lt(pi)).bits() ^ ((1 << LANES) - 1);
+                (lowest, highest) = (lowest.min(y), highest.max(y));
                 q[p] = y;
                 let (s, c) = small_sin_cos_lanes(mu[p]);
                 let (c0, s0) = (trig.cos[p], trig.sin[p]);
                 trig.cos[p] = c0 * c - s0 * s;
                 trig.sin[p] = s0 * c + c0 * s;
             }
-            if unsettled != 0 {
+            if lowest.lt(-pi).bits() | highest.ge(pi).bits() != 0 {
                 // Only reached from a sum outside [-3π, 3π) (or not finite).
                 for p in 0..JOINTS {
                     for l in 0..LANES {
@@ -241,7 +248,7 @@ fn run_walks_lanes(body: &Body, seed: u64, walks: &[u64], spec: &ExploreSpec, ou
                     }
                 }
             }
-            if step % RESYNC_STEPS == 0 || large != 0 {
+            if step % RESYNC_STEPS == 0 || largest_step.gt(F64s::splat(LARGE_STEP_RAD)).bits() != 0 {
                 trig = TrigLanes::of(&q);
             }
         }
@@ -295,7 +302,7 @@ fn run_walks_lanes(body: &Body, seed: u64, walks: &[u64], spec: &ExploreSpec, ou
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn run_walks_avx2(body: &Body, seed: u64, walks: &[u64], spec: &ExploreSpec, outs: &mut [Contacts], progress: &AtomicU64, emit: &mut dyn FnMut(usize, &mut Contacts)) {
-    run_walks_lanes(body, seed, walks, spec, outs, progress, emit)
+    run_walks_lanes::<true>(body, seed, walks, spec, outs, progress, emit)
 }
 
 /// Runs `walks` (at most [`LANES`], consecutive) in lock step with the best instructions this
@@ -307,7 +314,8 @@ fn run_walks(body: &Body, seed: u64, walks: &[u64], spec: &ExploreSpec, outs: &m
         // SAFETY: the processor has AVX2 and FMA (checked just above).
         return unsafe { run_walks_avx2(body, seed, walks, spec, outs, progress, emit) };
     }
-    run_walks_lanes(body, seed, walks, spec, outs, progress, emit)
+    // SAFETY: no AVX2 instruction is used.
+    unsafe { run_walks_lanes::<false>(body, seed, walks, spec, outs, progress, emit) }
 }
 
 /// Explores with `threads` threads; `progress` counts motor samples done.

@@ -56,6 +56,12 @@ impl F64s {
         self.map2(o, f64::max)
     }
 
+    /// `f64::min` lane by lane.
+    #[inline(always)]
+    pub fn min(self, o: F64s) -> F64s {
+        self.map2(o, f64::min)
+    }
+
     #[inline(always)]
     pub fn ge(self, o: F64s) -> Mask {
         self.test(o, |a, b| a >= b)
@@ -177,6 +183,7 @@ mod tests {
             assert_eq!((a * b + a - b).0[l], x * y + x - y);
             assert_eq!((-a * 3.0 + 1.0).0[l], -x * 3.0 + 1.0);
             assert_eq!(a.abs().max(b).0[l], x.abs().max(y));
+            assert_eq!(a.min(b).0[l], x.min(y));
             assert_eq!(a.ge(b).0[l], x >= y);
             assert_eq!(a.lt(b).select(a, b).0[l], if x < y { x } else { y });
         }

@@ -16,3 +16,4 @@ pub mod metric;
 pub mod pipeline;
 pub mod plan;
 pub mod report;
+pub mod rng;
