@@ -208,6 +208,8 @@ unsafe fn run_walks_lanes<const AVX2: bool>(body: &Body, seed: u64, walks: &[u64
     let base_index: [u64; LANES] = std::array::from_fn(|l| walks[l.min(active - 1)] * spec.steps);
     let axis_tip = body.single_axis_tip_mm();
     let pair_tips = body.symmetric_pair_tips_mm();
+    // One tip on the tool axis does not move with q6: its sine and cosine wait for the resync.
+    let spin_matters = axis_tip.is_none();
     let (pi, two_pi) = (F64s::splat(PI), F64s::splat(2.0 * PI));
     let mut since_report = 0u64;
     for step in 0..spec.steps {
@@ -233,10 +235,12 @@ unsafe fn run_walks_lanes<const AVX2: bool>(body: &Body, seed: u64, walks: &[u64
                 let y = y.lt(-pi).select(y + two_pi, y);
                 (lowest, highest) = (lowest.min(y), highest.max(y));
                 q[p] = y;
-                let (s, c) = small_sin_cos_lanes(mu[p]);
-                let (c0, s0) = (trig.cos[p], trig.sin[p]);
-                trig.cos[p] = c0 * c - s0 * s;
-                trig.sin[p] = s0 * c + c0 * s;
+                if p < JOINTS - 1 || spin_matters {
+                    let (s, c) = small_sin_cos_lanes(mu[p]);
+                    let (c0, s0) = (trig.cos[p], trig.sin[p]);
+                    trig.cos[p] = c0 * c - s0 * s;
+                    trig.sin[p] = s0 * c + c0 * s;
+                }
             }
             if lowest.lt(-pi).bits() | highest.ge(pi).bits() != 0 {
                 // Only reached from a sum outside [-3π, 3π) (or not finite).

@@ -57,8 +57,9 @@ fn batch_run_writes_the_whole_folder() {
     for key in ["dim", "trustworthiness", "continuity", "residual_rms_over_size"] {
         assert!(m["embedding"].get(key).is_some(), "embedding lacks {key}");
     }
-    // A coarse map of a sphere is still a sphere.
-    assert!(m["embedding"]["trustworthiness"].as_f64().unwrap() > 0.85, "{}", m["embedding"]);
+    // A coarse map of a sphere is still a sphere: at this size T is 0.80–0.87 over seeds 1–6
+    // (an embedding unrelated to the body scores ~0.5).
+    assert!(m["embedding"]["trustworthiness"].as_f64().unwrap() > 0.75, "{}", m["embedding"]);
     for key in ["steps", "kernel_path_length", "contact_fraction", "max_step_mm", "final_sensation_distance", "reached"] {
         assert!(m["plan"].get(key).is_some(), "plan lacks {key}");
     }
