@@ -38,7 +38,7 @@ pub fn chordal_distance2(a: &[f32; CHORDAL], b: &[f32; CHORDAL]) -> f32 {
     let mut d2 = 0f32;
     for k in 0..CHORDAL {
         let d = a[k] - b[k];
-        d2 += d * d;
+        d2 = d.mul_add(d, d2);
     }
     d2
 }
@@ -125,7 +125,7 @@ pub fn floyd_warshall(weights: &SquareMatrix) -> SquareMatrix {
 // ---------------------------------------------------------------------------------------------
 
 /// Lanes of the pair kernel (members of the second set are taken 8 at a time).
-const LANES: usize = 8;
+const LANES: usize = 16;
 
 /// One kernel set's members in chordal coordinates, in chunks of [`LANES`] members stored
 /// coordinate-major, the last chunk padded with far-away points: the pair kernel then vectorises
@@ -195,7 +195,7 @@ fn closest_pair_body(a: &SetColumns, a_slots: Option<&[u32]>, b: &SetColumns) ->
             for k in 0..CHORDAL {
                 for l in 0..LANES {
                     let d = p[k] - chunk[k][l];
-                    acc[l] += d * d;
+                    acc[l] = d.mul_add(d, acc[l]);
                 }
             }
             for l in 0..LANES {
@@ -233,34 +233,40 @@ unsafe fn closest_pair_avx2(a: &SetColumns, a_slots: Option<&[u32]>, b: &SetColu
     closest_pair_body(a, a_slots, b)
 }
 
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn closest_pair_avx512(a: &SetColumns, a_slots: Option<&[u32]>, b: &SetColumns) -> (f32, u32, u32) {
+    closest_pair_body(a, a_slots, b)
+}
+
 /// The closest pair between members of `a` (only `a_slots`, if given) and of `b`:
 /// (squared chordal distance, index in a, index in b); +∞ if either side is empty.
 pub fn closest_pair(a: &SetColumns, a_slots: Option<&[u32]>, b: &SetColumns) -> (f32, u32, u32) {
     if a.is_empty() || b.is_empty() || a_slots.is_some_and(|s| s.is_empty()) {
         return (f32::INFINITY, u32::MAX, u32::MAX);
     }
-    #[cfg(target_arch = "x86_64")]
-    if cpu_avx2_cached() {
-        // SAFETY: only taken when the CPU reports AVX2 and FMA.
-        return unsafe { closest_pair_avx2(a, a_slots, b) };
+    match pair_isa() {
+        // SAFETY: each is only taken when the CPU reports its instructions.
+        #[cfg(target_arch = "x86_64")]
+        PairIsa::Avx512 => unsafe { closest_pair_avx512(a, a_slots, b) },
+        #[cfg(target_arch = "x86_64")]
+        PairIsa::Avx2 => unsafe { closest_pair_avx2(a, a_slots, b) },
+        _ => closest_pair_body(a, a_slots, b),
     }
-    closest_pair_body(a, a_slots, b)
 }
 
-/// For each query row r: the member of `b` nearest to it, as (squared distance, index in b),
-/// written into `out[r]`. One pass over `b` serves every query (the online mapper's flush).
+/// For each query row r: the member of `b` nearest to it if strictly nearer than `out[r].0`, as
+/// (squared distance, index in b), written into `out[r]`. One pass over `b` serves every query
+/// (the online mapper's flush).
 #[inline(always)]
 fn nearest_members_body(queries: &[[f32; CHORDAL]], b: &SetColumns, out: &mut [(f32, u32)]) {
-    for o in out.iter_mut() {
-        *o = (f32::INFINITY, u32::MAX);
-    }
     for (c, chunk) in b.chunks.iter().enumerate() {
         for (q, o) in queries.iter().zip(out.iter_mut()) {
             let mut acc = [0f32; LANES];
             for k in 0..CHORDAL {
                 for l in 0..LANES {
                     let d = q[k] - chunk[k][l];
-                    acc[l] += d * d;
+                    acc[l] = d.mul_add(d, acc[l]);
                 }
             }
             // Most chunks hold nothing nearer than the best so far: one vector comparison
@@ -291,15 +297,26 @@ unsafe fn nearest_members_avx2(queries: &[[f32; CHORDAL]], b: &SetColumns, out: 
     nearest_members_body(queries, b, out)
 }
 
-/// For each query row r, `out[r]` = (squared chordal distance, index) of its nearest member of
-/// `b`, or (+∞, u32::MAX) if `b` is empty. `out` must be as long as `queries`.
-pub fn nearest_members(queries: &[[f32; CHORDAL]], b: &SetColumns, out: &mut [(f32, u32)]) {
-    #[cfg(target_arch = "x86_64")]
-    if cpu_avx2_cached() {
-        // SAFETY: only taken when the CPU reports AVX2 and FMA.
-        return unsafe { nearest_members_avx2(queries, b, out) };
-    }
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn nearest_members_avx512(queries: &[[f32; CHORDAL]], b: &SetColumns, out: &mut [(f32, u32)]) {
     nearest_members_body(queries, b, out)
+}
+
+/// For each query row r, on entry `out[r].0` is a bound (a squared chordal distance, +∞ for
+/// none); on return `out[r]` = (squared distance, index) of the member of `b` nearest to the
+/// query if one is strictly nearer than the bound (ties to the lowest index), else unchanged.
+/// `out` must be as long as `queries`. A tight bound is what makes this fast: a chunk of members
+/// none of which beats it costs one vector comparison.
+pub fn nearest_members(queries: &[[f32; CHORDAL]], b: &SetColumns, out: &mut [(f32, u32)]) {
+    match pair_isa() {
+        // SAFETY: each is only taken when the CPU reports its instructions.
+        #[cfg(target_arch = "x86_64")]
+        PairIsa::Avx512 => unsafe { nearest_members_avx512(queries, b, out) },
+        #[cfg(target_arch = "x86_64")]
+        PairIsa::Avx2 => unsafe { nearest_members_avx2(queries, b, out) },
+        _ => nearest_members_body(queries, b, out),
+    }
 }
 
 /// The smallest squared distance between a member of `a` and one of `b`.
@@ -312,7 +329,7 @@ fn set_min_distance2_body(a: &SetColumns, b: &SetColumns) -> f32 {
             for k in 0..CHORDAL {
                 for l in 0..LANES {
                     let d = p[k] - chunk[k][l];
-                    acc[l] += d * d;
+                    acc[l] = d.mul_add(d, acc[l]);
                 }
             }
             for l in 0..LANES {
@@ -329,22 +346,53 @@ unsafe fn set_min_distance2_avx2(a: &SetColumns, b: &SetColumns) -> f32 {
     set_min_distance2_body(a, b)
 }
 
-fn set_min_distance2(a: &SetColumns, b: &SetColumns, avx2: bool) -> f32 {
-    if a.is_empty() || b.is_empty() {
-        return f32::INFINITY;
-    }
-    #[cfg(target_arch = "x86_64")]
-    if avx2 {
-        // SAFETY: `avx2` is only true when the CPU reports AVX2 and FMA (see `compute`).
-        return unsafe { set_min_distance2_avx2(a, b) };
-    }
-    let _ = avx2;
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn set_min_distance2_avx512(a: &SetColumns, b: &SetColumns) -> f32 {
     set_min_distance2_body(a, b)
 }
 
-fn cpu_avx2_cached() -> bool {
-    static AVX2: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *AVX2.get_or_init(cpu_has_avx2)
+fn set_min_distance2(a: &SetColumns, b: &SetColumns) -> f32 {
+    if a.is_empty() || b.is_empty() {
+        return f32::INFINITY;
+    }
+    match pair_isa() {
+        // SAFETY: each is only taken when the CPU reports its instructions.
+        #[cfg(target_arch = "x86_64")]
+        PairIsa::Avx512 => unsafe { set_min_distance2_avx512(a, b) },
+        #[cfg(target_arch = "x86_64")]
+        PairIsa::Avx2 => unsafe { set_min_distance2_avx2(a, b) },
+        _ => set_min_distance2_body(a, b),
+    }
+}
+
+/// The instructions the member-pair kernels run on. Every level computes the same numbers: each
+/// squared distance is the same sequence of fused multiply-adds over the 12 coordinates, only
+/// the number of pairs per instruction differs. `SM_PAIR_ISA=avx2|portable` caps it (to compare).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[allow(dead_code)]
+enum PairIsa {
+    Portable,
+    Avx2,
+    Avx512,
+}
+
+fn pair_isa() -> PairIsa {
+    static ISA: std::sync::OnceLock<PairIsa> = std::sync::OnceLock::new();
+    *ISA.get_or_init(|| {
+        let cap = std::env::var("SM_PAIR_ISA").unwrap_or_default();
+        #[cfg(target_arch = "x86_64")]
+        {
+            if cap != "avx2" && cap != "portable" && std::is_x86_feature_detected!("avx512f") && cpu_has_avx2() {
+                return PairIsa::Avx512;
+            }
+            if cap != "portable" && cpu_has_avx2() {
+                return PairIsa::Avx2;
+            }
+        }
+        let _ = cap;
+        PairIsa::Portable
+    })
 }
 
 fn cpu_has_avx2() -> bool {
@@ -392,12 +440,11 @@ pub fn compute(map: &KernelMap, rho_members: Option<usize>, threads: usize) -> M
         })
         .collect();
     let members_used = sets.iter().map(SetColumns::len).sum();
-    let avx2 = cpu_has_avx2();
     let mut rho = SquareMatrix::filled(n, f32::INFINITY);
     // Upper triangle, row by row (rows are claimed dynamically: their lengths differ).
     parallel_rows(n, threads, &mut rho.values, |i, row| {
         for j in i + 1..n {
-            row[j] = set_min_distance2(&sets[i], &sets[j], avx2).sqrt();
+            row[j] = set_min_distance2(&sets[i], &sets[j]).sqrt();
         }
     });
     for i in 0..n {
@@ -804,17 +851,28 @@ mod tests {
             let b = SetColumns::new(rows.clone());
             let mut qs: Vec<[f32; CHORDAL]> = (0..queries).map(|_| chordal(&std::array::from_fn(|_| rng.random_range(-3.1f32..3.1)))).collect();
             qs[0] = rows[members.min(2) - 1];
-            let mut out = vec![(0.0, 0); queries];
-            nearest_members(&qs, &b, &mut out);
-            for (q, o) in qs.iter().zip(&out) {
-                let mut expected = (f32::INFINITY, u32::MAX);
-                for (i, r) in rows.iter().enumerate() {
-                    let d2 = chordal_distance2(q, r);
-                    if d2 < expected.0 {
-                        expected = (d2, i as u32);
+            // No bound, then a bound of the median distance (only nearer members may answer).
+            for bounded in [false, true] {
+                let bounds: Vec<f32> = qs
+                    .iter()
+                    .map(|q| {
+                        let mut d: Vec<f32> = rows.iter().map(|r| chordal_distance2(q, r)).collect();
+                        d.sort_by(f32::total_cmp);
+                        if bounded { d[d.len() / 2] } else { f32::INFINITY }
+                    })
+                    .collect();
+                let mut out: Vec<(f32, u32)> = bounds.iter().map(|&b| (b, u32::MAX)).collect();
+                nearest_members(&qs, &b, &mut out);
+                for ((q, o), bound) in qs.iter().zip(&out).zip(&bounds) {
+                    let mut expected = (*bound, u32::MAX);
+                    for (i, r) in rows.iter().enumerate() {
+                        let d2 = chordal_distance2(q, r);
+                        if d2 < expected.0 {
+                            expected = (d2, i as u32);
+                        }
                     }
+                    assert_eq!(*o, expected, "{queries} queries, {members} members, bounded {bounded}");
                 }
-                assert_eq!(*o, expected, "{queries} queries, {members} members");
             }
         }
     }

@@ -655,6 +655,13 @@ impl OnlineMapper {
             if self.sets[j].members.is_empty() {
                 continue;
             }
+            // Each query need only beat its set's current rho to set j (squared, widened by a
+            // few ulps so that rounding cannot hide a pair that lowers it; the test below is the
+            // exact one). Its own set is skipped with a bound of 0.
+            for (o, &(i, _)) in nearest.iter_mut().zip(&owner) {
+                let r = self.rho.get(i as usize, j);
+                *o = (if i as usize == j { 0.0 } else { r * r * (1.0 + 4.0 * f32::EPSILON) }, u32::MAX);
+            }
             nearest_members(&queries, &self.sets[j].columns, &mut nearest);
             // The best query of each set i (queries are grouped by set).
             let mut r = 0;
@@ -662,7 +669,7 @@ impl OnlineMapper {
                 let i = owner[r].0;
                 let mut best = (f32::INFINITY, u32::MAX, u32::MAX);
                 while r < queries.len() && owner[r].0 == i {
-                    if nearest[r].0 < best.0 {
+                    if nearest[r].1 != u32::MAX && nearest[r].0 < best.0 {
                         best = (nearest[r].0, owner[r].1, nearest[r].1);
                     }
                     r += 1;
