@@ -248,17 +248,23 @@ pub fn largest_step_mm(tips: &[Tips]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// The map the planner sees: the members rho was computed over (at most `map.rho_members` per
-/// set), or the map itself when no set is over the cap.
+/// The map the planner sees, or the map itself when no set is over its cap. Published variant:
+/// the members rho was computed over (at most `map.rho_members` per set). Member-path variant: at
+/// most [`plan::PLANNING_MEMBERS`] per set (or `map.rho_members` if more), spread the same way —
+/// the longer the exploration, the denser the member graph and the shorter its hops.
 pub fn planning_map<'m>(config: &Config, map: &'m KernelMap) -> std::borrow::Cow<'m, KernelMap> {
-    match config.map.rho_members {
+    let cap = match config.plan.variant {
+        crate::config::PlanVariant::Published => config.map.rho_members,
+        crate::config::PlanVariant::MemberPath => config.map.rho_members.map(|c| c.max(plan::PLANNING_MEMBERS)),
+    };
+    match cap {
         Some(cap) if (0..map.len()).any(|i| map.set_size(i) > cap) => std::borrow::Cow::Owned(map.spread_capped(cap)),
         _ => std::borrow::Cow::Borrowed(map),
     }
 }
 
 /// Plans from kernel set `start` to `goal` and executes the plan through the body. The planner
-/// sees the members rho was computed over (at most `map.rho_members` per set).
+/// sees [`planning_map`].
 pub fn plan_and_execute(config: &Config, body: &Body, map: &KernelMap, metric: &Metric, start: usize, goal: usize) -> Result<PlanRun, plan::PlanError> {
     let map = planning_map(config, map);
     let index = plan::Index::new(&map, &metric.rho, &config.plan);
@@ -670,6 +676,24 @@ mod tests {
                     assert!(run.execution.contact.iter().filter(|&&c| !c).count() >= m.recoveries, "{scenario}");
                 }
             }
+        }
+    }
+
+    /// The published variant plans over the members rho was computed over; the member-path
+    /// variant over up to `plan::PLANNING_MEMBERS` per set, a superset of them.
+    #[test]
+    fn each_variant_plans_over_its_members() {
+        let (config, _, map, _) = small("cube-one-finger.toml", "published");
+        let sizes = |m: &KernelMap| (0..m.len()).map(|i| m.set_size(i)).collect::<Vec<_>>();
+        let published = planning_map(&config, &map);
+        assert!(sizes(&published).iter().zip(sizes(&map)).all(|(&p, s)| p == s.min(8)));
+        assert!(sizes(&map).iter().any(|&s| s > 8), "the test needs sets over the rho cap");
+        let mut member_path = config.clone();
+        member_path.plan.variant = PlanVariant::MemberPath;
+        let planned = planning_map(&member_path, &map);
+        assert!(sizes(&planned).iter().zip(sizes(&map)).all(|(&p, s)| p == s.min(crate::plan::PLANNING_MEMBERS)));
+        for i in 0..map.len() {
+            assert!(published.set(i).iter().all(|q| planned.set(i).contains(q)), "set {i}");
         }
     }
 }

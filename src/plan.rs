@@ -233,6 +233,10 @@ pub(crate) fn k_candidates(max_k: usize) -> Vec<usize> {
     ks
 }
 
+/// The most members of one kernel set the member graph of [`PlanVariant::MemberPath`] is built
+/// on (spread by farthest-point selection in motor space; `pipeline::planning_map`).
+pub const PLANNING_MEMBERS: usize = 256;
+
 /// Neighbours of a member in the member graph of [`PlanVariant::MemberPath`].
 pub const MEMBER_NEIGHBOURS: usize = 8;
 
