@@ -128,22 +128,26 @@ pub fn target_truth(body: &Body, map: &KernelMap) -> Vec<f64> {
 /// MDS and CCA of rho~, aligned over the truth and measured (trustworthiness, continuity at
 /// k = 10, Horn/Umeyama residual); the better of the two by T + C is reported.
 pub fn evaluate(config: &Config, body: &Body, map: &KernelMap, metric: &Metric, timer_out: &mut BTreeMap<String, f64>) -> Evaluation {
-    let n = map.len();
-    let dim = config.embed.dim;
-    let tips = body.fingertip_count();
+    evaluate_rho_tilde(config, body.fingertip_count(), &metric.rho_tilde.to_f64(), target_truth(body, map), timer_out)
+}
+
+/// [`evaluate`] from rho~ (n × n) and the targets' truth (n × 3 · `tips`, as [`target_truth`]
+/// gives it): the embedding stage alone, for re-running it on a saved map.
+pub fn evaluate_rho_tilde(config: &Config, tips: usize, rho_tilde: &[f64], truth: Vec<f64>, timer_out: &mut BTreeMap<String, f64>) -> Evaluation {
     let truth_dim = 3 * tips;
-    let rho_tilde = metric.rho_tilde.to_f64();
-    let truth = target_truth(body, map);
+    let n = truth.len() / truth_dim.max(1);
+    let dim = config.embed.dim;
+    let rho_tilde = &rho_tilde[..(n * n).min(rho_tilde.len())];
     let truth_distances = if tips == 1 {
         embed::distance_matrix(&truth, n, 3)
     } else {
         embed::unordered_pair_distance_matrix(&truth, n)
     };
     let t = Instant::now();
-    let mds = embed::classical_mds(&rho_tilde, n, dim);
+    let mds = embed::classical_mds(rho_tilde, n, dim);
     timer_out.insert("mds".into(), t.elapsed().as_secs_f64());
     let t = Instant::now();
-    let cca = embed::cca(&rho_tilde, n, dim, &mds, config.embed.cca_epochs, config.seed);
+    let cca = embed::cca(rho_tilde, n, dim, &mds, config.embed.cca_epochs, config.seed);
     timer_out.insert("cca".into(), t.elapsed().as_secs_f64());
     let t = Instant::now();
     let k = 10;
@@ -196,7 +200,7 @@ pub fn evaluate(config: &Config, body: &Body, map: &KernelMap, metric: &Metric, 
         mds: q_mds.clone(),
         cca: q_cca.clone(),
     };
-    let intrinsic_dimension = embed::correlation_dimension(&rho_tilde, n, 0.01, 0.1);
+    let intrinsic_dimension = embed::correlation_dimension(rho_tilde, n, 0.01, 0.1);
     let intrinsic_dimension_truth = embed::correlation_dimension(&truth_distances, n, 0.01, 0.1);
     timer_out.insert("evaluate".into(), t.elapsed().as_secs_f64());
     Evaluation { metrics, aligned, truth: matched_truth, intrinsic_dimension, intrinsic_dimension_truth }
