@@ -110,8 +110,8 @@ fn main() {
     let d = m.rho_tilde.to_f64();
     let (mds, s) = time(|| embed::classical_mds(&d, 1000, 3));
     row("MDS, N = 1000, 3-D", format!("{s:.3} s"), String::new());
-    let (_, s) = time(|| embed::cca(&d, 1000, 3, &mds, 40, 1));
-    row("CCA, N = 1000, 3-D, 40 epochs", format!("{s:.3} s"), String::new());
+    let (_, s) = time(|| embed::cca(&embed::mds_distances(&d, 1000, 6), 1000, 3, &mds, 40, 1));
+    row("CCA, N = 1000, 3-D, 40 epochs", format!("{s:.3} s"), "of the 6-D MDS distances, as in the pipeline".into());
     if full {
         let rho = synthetic_rho(10_000);
         let (rt, s) = time(|| metric::shortest_paths(&rho, threads));

@@ -256,6 +256,20 @@ pub fn classical_mds(dist: &[f64], n: usize, dim: usize) -> Vec<f64> {
     out
 }
 
+/// The Euclidean distances (n x n row-major) of the classical MDS of `dist` in `rank`
+/// dimensions: the nearest Euclidean distances of that rank to D in the strain sense, which drops
+/// D's non-Euclidean part (the negative eigenvalues of B) and its smallest components. An exactly
+/// Euclidean D of rank <= `rank` comes back unchanged (up to rounding). Degenerate input as
+/// [`classical_mds`] (zero coordinates, so zero distances).
+///
+/// This is what CCA reduces in the pipeline: CCA (Demartines & Hérault) reduces points of an
+/// input space, and a learned rho~ is far from Euclidean (on the reference agents about half the
+/// eigenvalues of B are negative, the most negative one a tenth of the largest), so it is given
+/// coordinates of a dimension above the output first.
+pub fn mds_distances(dist: &[f64], n: usize, rank: usize) -> Vec<f64> {
+    distance_matrix(&classical_mds(dist, n, rank), n, rank)
+}
+
 /// B = -1/2 J D² J as an n x n matrix (symmetric, so storage order does not matter), for the
 /// small dense case; an asymmetric D is symmetrised (mean of D²_ij and D²_ji).
 fn double_centred(dist: &[f64], n: usize) -> DMatrix<f64> {
@@ -1690,6 +1704,66 @@ mod tests {
         let (t, c) = tc(&d, &y, n, 2, 10);
         assert!(tm < 0.9, "MDS overlays the hemispheres: T {tm}");
         assert!(t >= 0.99 && c >= 0.9, "CCA T {t} C {c}");
+    }
+
+    #[test]
+    fn mds_distances_keep_euclidean_distances_of_lower_rank() {
+        let n = 200;
+        let p = transform(&uniform(n * 3, 21), 3, 1.0, &random_rotation(3, 22), &[0.0; 3]);
+        let d = distance_matrix(&p, n, 3);
+        for rank in [3, 6] {
+            let e = mds_distances(&d, n, rank);
+            assert!(max_abs_diff(&e, &d) < 1e-6, "rank {rank}: {}", max_abs_diff(&e, &d));
+        }
+        // Of lower rank than the data: a projection, so never longer.
+        let e = mds_distances(&d, n, 2);
+        assert!(e.iter().zip(&d).all(|(a, b)| *a <= b + 1e-9));
+        assert!(max_abs_diff(&e, &d) > 1e-3);
+        assert_eq!(mds_distances(&d[..10], n, 3), vec![0.0; n * n]);
+    }
+
+    /// Distances between sets of unequal extent around points of a sphere, as a learned rho~ is
+    /// (the smallest distance between members, closed by shortest paths): `|p_i - p_j| - e_i -
+    /// e_j` with random extents e up to about the point spacing, then Floyd–Warshall. Not
+    /// Euclidean: CCA of the matrix itself follows its local distortions and tears it, and does
+    /// better on its MDS coordinates in twice the output dimension (the pipeline's CCA input).
+    #[test]
+    fn cca_of_set_gap_distances_is_better_on_their_mds_coordinates() {
+        let n = 600;
+        let p = fibonacci_sphere(n, 1.0);
+        let d = distance_matrix(&p, n, 3);
+        let mut r = rng(23);
+        let extent: Vec<f64> = (0..n).map(|_| 0.15 * r.random::<f64>()).collect();
+        let mut g = d.clone();
+        for i in 0..n {
+            for j in 0..n {
+                if i != j {
+                    g[i * n + j] = (d[i * n + j] - extent[i] - extent[j]).max(0.01);
+                }
+            }
+        }
+        for k in 0..n {
+            for i in 0..n {
+                let gik = g[i * n + k];
+                for j in 0..n {
+                    let via = gik + g[k * n + j];
+                    if via < g[i * n + j] {
+                        g[i * n + j] = via;
+                    }
+                }
+            }
+        }
+        let m = classical_mds(&g, n, 3);
+        let raw = cca(&g, n, 3, &m, 40, 1);
+        let via = cca(&mds_distances(&g, n, 6), n, 3, &m, 40, 1);
+        let (tm, cm) = tc(&d, &m, n, 3, 10);
+        let (tr, cr) = tc(&d, &raw, n, 3, 10);
+        let (tv, cv) = tc(&d, &via, n, 3, 10);
+        // Measured: MDS 0.9955 / 0.9906, CCA of the matrix 0.9956 / 0.9837, of its coordinates
+        // 0.9953 / 0.9907 (the two-tip cube's rho~: 0.9891 / 0.9869 against 0.9902 / 0.9925).
+        assert!(cr < cm - 0.005, "CCA of the matrix tears it: C {cr}, MDS {cm}");
+        assert!(cv > cr + 0.005 && tv + cv > tr + cr + 0.004, "on MDS coordinates T {tv} C {cv}, on the matrix T {tr} C {cr}");
+        assert!(tv > tm - 0.001 && cv > cm - 0.001, "on MDS coordinates T {tv} C {cv}, MDS T {tm} C {cm}");
     }
 
     #[test]

@@ -125,8 +125,21 @@ pub fn target_truth(body: &Body, map: &KernelMap) -> Vec<f64> {
         .collect()
 }
 
-/// MDS and CCA of rho~, aligned over the truth and measured (trustworthiness, continuity at
-/// k = 10, Horn/Umeyama residual); the better of the two by T + C is reported.
+/// CCA's input space: rho~'s classical MDS in this many times the output dimension (6 for one
+/// tip, 12 for two). CCA reduces points of an input space, and rho~ is far from Euclidean: about
+/// half the eigenvalues of its double-centred matrix are negative, the most negative a tenth of
+/// the largest, as large as the 4th–8th positive ones. CCA of rho~ itself follows that local
+/// distortion and lost to MDS everywhere (two-tip cube 0.9891 / 0.9869 against MDS 0.9897 /
+/// 0.9926); of these coordinates it gives 0.9902 / 0.9925, and the two-tip sphere 0.9941 /
+/// 0.9933 (MDS 0.9934 / 0.9931). Exactly the signal rank (the eigenvalue gap after 3 components
+/// for one tip, after 8 for two: the tips' midpoint and the symmetric square of their offset)
+/// keeps too little local detail (two-tip cube 0.9898 with 9); 16 gives 0.9904 at twice the MDS
+/// cost.
+pub const CCA_INPUT_DIMS_PER_OUTPUT: usize = 2;
+
+/// MDS of rho~ and CCA of its MDS coordinates in [`CCA_INPUT_DIMS_PER_OUTPUT`] × dim (started
+/// from the MDS), aligned over the truth and measured (trustworthiness, continuity at k = 10,
+/// Horn/Umeyama residual); the better of the two by T + C is reported.
 pub fn evaluate(config: &Config, body: &Body, map: &KernelMap, metric: &Metric, timer_out: &mut BTreeMap<String, f64>) -> Evaluation {
     evaluate_rho_tilde(config, body.fingertip_count(), &metric.rho_tilde.to_f64(), target_truth(body, map), timer_out)
 }
@@ -147,7 +160,9 @@ pub fn evaluate_rho_tilde(config: &Config, tips: usize, rho_tilde: &[f64], truth
     let mds = embed::classical_mds(rho_tilde, n, dim);
     timer_out.insert("mds".into(), t.elapsed().as_secs_f64());
     let t = Instant::now();
-    let cca = embed::cca(rho_tilde, n, dim, &mds, config.embed.cca_epochs, config.seed);
+    // CCA reduces points, so it is given rho~'s MDS coordinates in twice the output dimension.
+    let cca_input = embed::mds_distances(rho_tilde, n, CCA_INPUT_DIMS_PER_OUTPUT * dim);
+    let cca = embed::cca(&cca_input, n, dim, &mds, config.embed.cca_epochs, config.seed);
     timer_out.insert("cca".into(), t.elapsed().as_secs_f64());
     let t = Instant::now();
     let k = 10;
