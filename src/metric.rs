@@ -38,7 +38,7 @@ pub fn chordal_distance2(a: &[f32; CHORDAL], b: &[f32; CHORDAL]) -> f32 {
     let mut d2 = 0f32;
     for k in 0..CHORDAL {
         let d = a[k] - b[k];
-        d2 = d.mul_add(d, d2);
+        d2 += d * d;
     }
     d2
 }
@@ -184,37 +184,43 @@ impl SetColumns {
 
 /// The closest pair between the members `a_slots` of `a` (all of `a` if None) and the members of
 /// `b`: (squared distance, index in a, index in b). Ties go to the first pair found.
+/// One member `p` (index `ia`) of the first set against every chunk of `b`, keeping the best
+/// pair per lane.
+#[inline(always)]
+fn closest_pair_visit(b: &SetColumns, ia: u32, p: &[f32; CHORDAL], best: &mut [f32; LANES], best_a: &mut [u32; LANES], best_b: &mut [u32; LANES]) {
+    for (c, chunk) in b.chunks.iter().enumerate() {
+        let mut acc = [0f32; LANES];
+        for k in 0..CHORDAL {
+            for l in 0..LANES {
+                let d = p[k] - chunk[k][l];
+                acc[l] += d * d;
+            }
+        }
+        for l in 0..LANES {
+            let better = acc[l] < best[l];
+            best[l] = if better { acc[l] } else { best[l] };
+            best_a[l] = if better { ia } else { best_a[l] };
+            best_b[l] = if better { (c * LANES + l) as u32 } else { best_b[l] };
+        }
+    }
+}
+
+/// The closest pair between the members `a_slots` of `a` (all of `a` if None) and the members of
+/// `b`: (squared distance, index in a, index in b). Ties go to the first pair found.
 #[inline(always)]
 fn closest_pair_body(a: &SetColumns, a_slots: Option<&[u32]>, b: &SetColumns) -> (f32, u32, u32) {
     let mut best = [f32::INFINITY; LANES];
     let mut best_a = [0u32; LANES];
     let mut best_b = [0u32; LANES];
-    let mut visit = |ia: u32, p: &[f32; CHORDAL]| {
-        for (c, chunk) in b.chunks.iter().enumerate() {
-            let mut acc = [0f32; LANES];
-            for k in 0..CHORDAL {
-                for l in 0..LANES {
-                    let d = p[k] - chunk[k][l];
-                    acc[l] = d.mul_add(d, acc[l]);
-                }
-            }
-            for l in 0..LANES {
-                let better = acc[l] < best[l];
-                best[l] = if better { acc[l] } else { best[l] };
-                best_a[l] = if better { ia } else { best_a[l] };
-                best_b[l] = if better { (c * LANES + l) as u32 } else { best_b[l] };
-            }
-        }
-    };
     match a_slots {
         Some(slots) => {
             for &ia in slots {
-                visit(ia, &a.rows[ia as usize]);
+                closest_pair_visit(b, ia, &a.rows[ia as usize], &mut best, &mut best_a, &mut best_b);
             }
         }
         None => {
             for (ia, p) in a.rows.iter().enumerate() {
-                visit(ia as u32, p);
+                closest_pair_visit(b, ia as u32, p, &mut best, &mut best_a, &mut best_b);
             }
         }
     }
@@ -266,7 +272,7 @@ fn nearest_members_body(queries: &[[f32; CHORDAL]], b: &SetColumns, out: &mut [(
             for k in 0..CHORDAL {
                 for l in 0..LANES {
                     let d = q[k] - chunk[k][l];
-                    acc[l] = d.mul_add(d, acc[l]);
+                    acc[l] += d * d;
                 }
             }
             // Most chunks hold nothing nearer than the best so far: one vector comparison
@@ -329,7 +335,7 @@ fn set_min_distance2_body(a: &SetColumns, b: &SetColumns) -> f32 {
             for k in 0..CHORDAL {
                 for l in 0..LANES {
                     let d = p[k] - chunk[k][l];
-                    acc[l] = d.mul_add(d, acc[l]);
+                    acc[l] += d * d;
                 }
             }
             for l in 0..LANES {
@@ -367,8 +373,9 @@ fn set_min_distance2(a: &SetColumns, b: &SetColumns) -> f32 {
 }
 
 /// The instructions the member-pair kernels run on. Every level computes the same numbers: each
-/// squared distance is the same sequence of fused multiply-adds over the 12 coordinates, only
-/// the number of pairs per instruction differs. `SM_PAIR_ISA=avx2|portable` caps it (to compare).
+/// squared distance is the same sequence of multiplications and additions over the 12
+/// coordinates (never fused: the scalar [`chordal_distance2`] gives the same), only the number of
+/// pairs per instruction differs. `SM_PAIR_ISA=avx2|portable` caps it (to compare).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[allow(dead_code)]
 enum PairIsa {
