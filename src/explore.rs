@@ -1,16 +1,16 @@
 //! Motor babbling (Eq. 9): L random walks of V steps in the motor torus, executed through the body,
 //! keeping the contact samples (motor configuration + sensation) in arrival order.
 //!
-//! The hot path fuses the walk with the body's kinematics and updates each joint's sine and cosine
-//! incrementally (a rotation by the step μ, with sin μ and cos μ from short series), resynchronised
-//! exactly every [`RESYNC_STEPS`] steps and after any large step. A pose that might touch is re-evaluated with exact
-//! trigonometry, so which samples are contacts, and their sensations, do not depend on the
-//! approximation. Walks are split over threads and merged in walk order: the result is the same
-//! for a given seed whatever the thread count.
+//! The hot path fuses the walk with the body's kinematics and runs [`LANES`] walks in lock step,
+//! one per vector lane. Each joint's sine and cosine are updated incrementally (a rotation by the
+//! step μ, with sin μ and cos μ from short series), resynchronised exactly every
+//! [`RESYNC_STEPS`] steps and after any large step. A pose that might touch is re-evaluated with
+//! exact trigonometry, so which samples are contacts, and their sensations, do not depend on the
+//! approximation. Groups of walks are split over threads and merged in walk order: the result is
+//! the same for a given seed whatever the thread count.
 
 use std::f64::consts::PI;
 use std::sync::atomic::{AtomicU64, Ordering};
-
 
 use crate::body::{Body, Motor, TrigLanes, JOINTS};
 use crate::lanes::{F64s, LANES};
