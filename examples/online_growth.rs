@@ -1,0 +1,50 @@
+//! The online mapper's batch cost as its map grows, without a member cap: explores the reference
+//! sphere (one tip), then feeds the contacts to `OnlineMapper::ingest_batch` in 4096-contact
+//! batches on one core, printing the cost of a batch each time the members kept grew by a
+//! quarter.
+//!
+//! ```text
+//! cargo run --release --example online_growth -- 3400000 [KEY=VALUE ...]
+//! ```
+//!
+//! The argument is `explore.steps` (100 walks): 3 400 000 gives 3.4·10^8 samples and ~10^6
+//! members; further arguments are `--set` overrides (e.g. `map.member_cap=64`).
+
+use std::sync::atomic::AtomicU64;
+use std::time::Instant;
+
+use sensorimotor::body::Body;
+use sensorimotor::config::Config;
+use sensorimotor::explore;
+use sensorimotor::map::online::OnlineMapper;
+
+const BATCH: usize = 4096;
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let steps: u64 = args.first().map_or(Ok(100_000), |a| a.parse())?;
+    let mut sets = vec![format!("explore.steps={steps}")];
+    sets.extend(args.iter().skip(1).cloned());
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sphere-one-finger.toml");
+    let config = Config::load(&path, &sets)?;
+    let contacts = explore::explore(&Body::new(&config), config.seed, &config.explore, explore::default_threads(), &AtomicU64::new(0));
+    let mut mapper = OnlineMapper::new(&config)?;
+    let start = Instant::now();
+    let n = contacts.len();
+    let mut next_report = 0usize;
+    println!("| batch | members kept | batch cost | elapsed |");
+    println!("|---|---|---|---|");
+    for (b, first) in (0..n).step_by(BATCH).enumerate() {
+        let end = (first + BATCH).min(n);
+        let t = Instant::now();
+        mapper.ingest_batch(b as u64, &contacts.motor[first..end], &contacts.sensation[first * contacts.fields..end * contacts.fields])?;
+        let cost = t.elapsed().as_secs_f64();
+        if mapper.members() >= next_report {
+            println!("| {b} | {} | {:.1} ms | {:.1} s |", mapper.members(), cost * 1e3, start.elapsed().as_secs_f64());
+            next_report = mapper.members() * 5 / 4 + 1;
+        }
+    }
+    let total = start.elapsed().as_secs_f64();
+    println!("\n{n} contacts, {} members kept, {total:.1} s: {:.0} contacts/s on one core", mapper.members(), n as f64 / total);
+    Ok(())
+}
