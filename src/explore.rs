@@ -518,4 +518,38 @@ mod tests {
         assert_eq!(a, b);
         assert_ne!(a, c);
     }
+
+    /// The portable build of the lock-step walks and the AVX2 one find the same contacts.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_walks_equal_portable_walks() {
+        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
+            eprintln!("no AVX2 here: nothing to compare");
+            return;
+        }
+        for tips in [crate::config::Fingertips::One, crate::config::Fingertips::Two { spacing_mm: 50.0 }] {
+            let mut config = Config::default();
+            config.fingertips = tips;
+            config.explore.steps = 300_000;
+            let body = Body::new(&config);
+            let walks = [4u64, 5, 6];
+            let run = |avx2: bool| {
+                let mut outs: Vec<Contacts> = walks.iter().map(|_| Contacts::new(body.fields())).collect();
+                let mut got: Vec<Contacts> = walks.iter().map(|_| Contacts::new(body.fields())).collect();
+                let mut emit = |l: usize, c: &mut Contacts| got[l].append(c);
+                // SAFETY: AVX2 and FMA are present (checked above).
+                unsafe {
+                    if avx2 {
+                        run_walks_avx2(&body, 9, &walks, &config.explore, &mut outs, &AtomicU64::new(0), &mut emit);
+                    } else {
+                        run_walks_lanes::<false>(&body, 9, &walks, &config.explore, &mut outs, &AtomicU64::new(0), &mut emit);
+                    }
+                }
+                got
+            };
+            let (portable, avx2) = (run(false), run(true));
+            assert!(portable.iter().map(Contacts::len).sum::<usize>() > 100);
+            assert_eq!(portable, avx2);
+        }
+    }
 }

@@ -845,6 +845,42 @@ mod tests {
         assert!((motor_distance(&[0.0; 6], &c) - plain).abs() < 1e-5);
     }
 
+    /// Every instruction level of the pair kernels gives the same numbers and the same indices.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn pair_kernels_agree_across_instruction_sets() {
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(17);
+        let mut draw = |n: usize| SetColumns::new((0..n).map(|_| chordal(&std::array::from_fn(|_| rng.random_range(-3.1f32..3.1)))).collect());
+        let (a, b) = (draw(37), draw(53));
+        let queries: Vec<[f32; CHORDAL]> = a.rows().to_vec();
+        let bounded: Vec<(f32, u32)> = (0..queries.len()).map(|r| (if r % 3 == 0 { f32::INFINITY } else { 2.0 }, u32::MAX)).collect();
+        let portable = {
+            let mut out = bounded.clone();
+            nearest_members_body(&queries, &b, &mut out);
+            (closest_pair_body(&a, None, &b), closest_pair_body(&a, Some(&[3, 9, 30]), &b), set_min_distance2_body(&a, &b), out)
+        };
+        let avx2 = std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma");
+        if avx2 {
+            let mut out = bounded.clone();
+            // SAFETY: AVX2 and FMA are present (checked above).
+            let got = unsafe {
+                nearest_members_avx2(&queries, &b, &mut out);
+                (closest_pair_avx2(&a, None, &b), closest_pair_avx2(&a, Some(&[3, 9, 30]), &b), set_min_distance2_avx2(&a, &b), out)
+            };
+            assert_eq!(portable, got, "avx2");
+        }
+        if avx2 && std::is_x86_feature_detected!("avx512f") {
+            let mut out = bounded.clone();
+            // SAFETY: AVX-512F, AVX2 and FMA are present (checked above).
+            let got = unsafe {
+                nearest_members_avx512(&queries, &b, &mut out);
+                (closest_pair_avx512(&a, None, &b), closest_pair_avx512(&a, Some(&[3, 9, 30]), &b), set_min_distance2_avx512(&a, &b), out)
+            };
+            assert_eq!(portable, got, "avx512");
+        }
+        assert!(portable.3.iter().any(|o| o.1 == u32::MAX) && portable.3.iter().any(|o| o.1 != u32::MAX));
+    }
+
     #[test]
     fn nearest_members_equals_a_plain_scan_ties_to_the_lowest_index() {
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(5);
