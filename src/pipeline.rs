@@ -131,7 +131,8 @@ pub fn target_truth(body: &Body, map: &KernelMap) -> Vec<f64> {
 /// the largest, as large as the 4th–8th positive ones. CCA of rho~ itself follows that local
 /// distortion and lost to MDS everywhere (two-tip cube 0.9891 / 0.9869 against MDS 0.9897 /
 /// 0.9926); of these coordinates it gives 0.9902 / 0.9925, and the two-tip sphere 0.9941 /
-/// 0.9933 (MDS 0.9934 / 0.9931). Exactly the signal rank (the eigenvalue gap after 3 components
+/// 0.9933 (MDS 0.9934 / 0.9931). (Measured on the walks before the random-number change of
+/// `rng`; on the present ones: two-tip cube 0.9894 / 0.9923 against MDS 0.9888 / 0.9921.) Exactly the signal rank (the eigenvalue gap after 3 components
 /// for one tip, after 8 for two: the tips' midpoint and the symmetric square of their offset)
 /// keeps too little local detail (two-tip cube 0.9898 with 9); 16 gives 0.9904 at twice the MDS
 /// cost.
