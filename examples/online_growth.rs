@@ -1,7 +1,8 @@
 //! The online mapper's batch cost as its map grows, without a member cap: explores the reference
 //! sphere (one tip), then feeds the contacts to `OnlineMapper::ingest_batch` in 4096-contact
 //! batches on one core, printing the cost of a batch each time the members kept grew by a
-//! quarter.
+//! quarter, and the ingest rate over the last tenth of the contacts (a capped map's steady
+//! state).
 //!
 //! ```text
 //! cargo run --release --example online_growth -- 3400000 [KEY=VALUE ...]
@@ -32,6 +33,9 @@ fn main() -> anyhow::Result<()> {
     let start = Instant::now();
     let n = contacts.len();
     let mut next_report = 0usize;
+    // The cost of the batches in the last tenth of the contacts (a capped map's steady state).
+    let tail_from = n - n / 10;
+    let mut tail = (0usize, 0f64);
     println!("| batch | members kept | batch cost | elapsed |");
     println!("|---|---|---|---|");
     for (b, first) in (0..n).step_by(BATCH).enumerate() {
@@ -39,6 +43,9 @@ fn main() -> anyhow::Result<()> {
         let t = Instant::now();
         mapper.ingest_batch(b as u64, &contacts.motor[first..end], &contacts.sensation[first * contacts.fields..end * contacts.fields])?;
         let cost = t.elapsed().as_secs_f64();
+        if first >= tail_from {
+            tail = (tail.0 + (end - first), tail.1 + cost);
+        }
         if mapper.members() >= next_report {
             println!("| {b} | {} | {:.1} ms | {:.1} s |", mapper.members(), cost * 1e3, start.elapsed().as_secs_f64());
             next_report = mapper.members() * 5 / 4 + 1;
@@ -46,5 +53,8 @@ fn main() -> anyhow::Result<()> {
     }
     let total = start.elapsed().as_secs_f64();
     println!("\n{n} contacts, {} members kept, {total:.1} s: {:.0} contacts/s on one core", mapper.members(), n as f64 / total);
+    if tail.1 > 0.0 {
+        println!("last tenth of the contacts: {} contacts in {:.3} s, {:.2} M contacts/s", tail.0, tail.1, tail.0 as f64 / tail.1 / 1e6);
+    }
     Ok(())
 }
