@@ -5,6 +5,8 @@
 //! receives sensations from it and never a position; positions leave it only as *truth*, for
 //! evaluation and pictures.
 
+use std::ops::{Add, Mul, Neg, Sub};
+
 use crate::config::{ArmGeometry, BodySpec, Config, Fingertips, Shape};
 use crate::lanes::{F64s, LANES};
 
@@ -58,6 +60,31 @@ impl TrigLanes {
     pub fn lane(&self, l: usize) -> Trig {
         Trig { cos: std::array::from_fn(|p| self.cos[p].0[l]), sin: std::array::from_fn(|p| self.sin[p].0[l]) }
     }
+}
+
+/// What the kinematics below computes on: `f64` (one configuration) or [`F64s`] (one per lane).
+pub trait Scalar: Copy + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Neg<Output = Self> + Mul<f64, Output = Self> + Add<f64, Output = Self> {}
+impl Scalar for f64 {}
+impl Scalar for F64s {}
+
+/// The tool-axis point (0, 0, z) in the base frame, from the joints' cosines and sines.
+#[inline(always)]
+fn axis_point<T: Scalar>(arm: &ArmGeometry, c: &[T; JOINTS], s: &[T; JOINTS], z_mm: f64) -> [T; 3] {
+    let r = s[4] * z_mm;
+    let (x, y, z) = (c[3] * r, s[3] * r, c[4] * z_mm + arm.forearm_mm);
+    let (x, z) = (c[2] * x + s[2] * z, -s[2] * x + c[2] * z + arm.upper_arm_mm);
+    let (x, z) = (c[1] * x + s[1] * z, -s[1] * x + c[1] * z + arm.shoulder_height_mm);
+    [c[0] * x - s[0] * y, s[0] * x + c[0] * y, z]
+}
+
+/// R·(1, 0, 0), the last link's x axis in the base frame.
+#[inline(always)]
+fn tool_x_axis<T: Scalar>(c: &[T; JOINTS], s: &[T; JOINTS]) -> [T; 3] {
+    let (x, y, z) = (c[4] * c[5], s[5], -s[4] * c[5]);
+    let (x, y) = (c[3] * x - s[3] * y, s[3] * x + c[3] * y);
+    let (x, z) = (c[2] * x + s[2] * z, -s[2] * x + c[2] * z);
+    let (x, z) = (c[1] * x + s[1] * z, -s[1] * x + c[1] * z);
+    [c[0] * x - s[0] * y, s[0] * x + c[0] * y, z]
 }
 
 /// The true fingertip positions of one configuration, mm, base frame (truth: analysis only).
@@ -165,47 +192,27 @@ impl Body {
     /// [`Body::point_in_base`] for a point on the tool axis, (0, 0, z): the one-fingertip hot path.
     #[inline(always)]
     pub fn axis_point_in_base(&self, t: &Trig, z_mm: f64) -> [f64; 3] {
-        let (c, s) = (&t.cos, &t.sin);
-        let r = s[4] * z_mm;
-        let (x, y, z) = (c[3] * r, s[3] * r, c[4] * z_mm + self.arm.forearm_mm);
-        let (x, z) = (c[2] * x + s[2] * z, -s[2] * x + c[2] * z + self.arm.upper_arm_mm);
-        let (x, z) = (c[1] * x + s[1] * z, -s[1] * x + c[1] * z + self.arm.shoulder_height_mm);
-        [c[0] * x - s[0] * y, s[0] * x + c[0] * y, z]
+        axis_point(&self.arm, &t.cos, &t.sin, z_mm)
     }
 
     /// R·(1, 0, 0): the last link's x axis in the base frame (the direction from the second
     /// fingertip to the first).
     #[inline(always)]
     pub fn tool_x_axis_in_base(&self, t: &Trig) -> [f64; 3] {
-        let (c, s) = (&t.cos, &t.sin);
-        let (x, y, z) = (c[4] * c[5], s[5], -s[4] * c[5]);
-        let (x, y) = (c[3] * x - s[3] * y, s[3] * x + c[3] * y);
-        let (x, z) = (c[2] * x + s[2] * z, -s[2] * x + c[2] * z);
-        let (x, z) = (c[1] * x + s[1] * z, -s[1] * x + c[1] * z);
-        [c[0] * x - s[0] * y, s[0] * x + c[0] * y, z]
+        tool_x_axis(&t.cos, &t.sin)
     }
 
-    /// [`Body::axis_point_in_base`] of [`LANES`] configurations (the same operations in the same
-    /// order: each lane equals the one-configuration result bit for bit).
+    /// [`Body::axis_point_in_base`] of [`LANES`] configurations (the same code: each lane equals
+    /// the one-configuration result bit for bit).
     #[inline(always)]
     pub fn axis_point_in_base_lanes(&self, t: &TrigLanes, z_mm: f64) -> [F64s; 3] {
-        let (c, s) = (&t.cos, &t.sin);
-        let r = s[4] * z_mm;
-        let (x, y, z) = (c[3] * r, s[3] * r, c[4] * z_mm + self.arm.forearm_mm);
-        let (x, z) = (c[2] * x + s[2] * z, -s[2] * x + c[2] * z + self.arm.upper_arm_mm);
-        let (x, z) = (c[1] * x + s[1] * z, -s[1] * x + c[1] * z + self.arm.shoulder_height_mm);
-        [c[0] * x - s[0] * y, s[0] * x + c[0] * y, z]
+        axis_point(&self.arm, &t.cos, &t.sin, z_mm)
     }
 
     /// [`Body::tool_x_axis_in_base`] of [`LANES`] configurations.
     #[inline(always)]
     pub fn tool_x_axis_in_base_lanes(&self, t: &TrigLanes) -> [F64s; 3] {
-        let (c, s) = (&t.cos, &t.sin);
-        let (x, y, z) = (c[4] * c[5], s[5], -s[4] * c[5]);
-        let (x, y) = (c[3] * x - s[3] * y, s[3] * x + c[3] * y);
-        let (x, z) = (c[2] * x + s[2] * z, -s[2] * x + c[2] * z);
-        let (x, z) = (c[1] * x + s[1] * z, -s[1] * x + c[1] * z);
-        [c[0] * x - s[0] * y, s[0] * x + c[0] * y, z]
+        tool_x_axis(&t.cos, &t.sin)
     }
 
     /// Two fingertips at (±spacing/2, 0, z) in the last link's frame: (z, spacing/2).

@@ -23,11 +23,12 @@ pub const RESYNC_STEPS: u64 = 256;
 
 /// A step larger than this (rad, on any joint of any lane) is followed by an exact
 /// recomputation: [`small_sin_cos`] is accurate to ~1e-11 up to here, and a large `explore.sigma`
-/// (up to π) would otherwise leave its range.
-const LARGE_STEP_RAD: f64 = 0.5;
+/// (up to π) would otherwise leave its range. The body process (`agent::body`) uses it too.
+pub(crate) const LARGE_STEP_RAD: f64 = 0.5;
 
-/// A pose within this distance of the skin (mm) is re-evaluated exactly.
-const NEAR_SKIN_MARGIN_MM: f64 = 1e-3;
+/// A pose within this distance of the skin (mm) is re-evaluated exactly (here and in the body
+/// process, `agent::body`).
+pub(crate) const NEAR_SKIN_MARGIN_MM: f64 = 1e-3;
 
 /// Contact samples of an exploration, in arrival order (walk by walk, step by step).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -442,6 +443,20 @@ mod tests {
         }
     }
 
+    /// The reference: every configuration of the plain walks through `Body::sense`.
+    fn plain_walk_contacts(body: &Body, seed: u64, spec: &ExploreSpec) -> Contacts {
+        let mut slow = Contacts::new(body.fields());
+        let mut s = vec![0f32; body.fields()];
+        for w in 0..spec.walks {
+            for (step, q) in Walk::new(seed, w, spec).enumerate() {
+                if body.sense(&q, &mut s) {
+                    slow.push(q.map(|v| v as f32), &s, w * spec.steps + step as u64);
+                }
+            }
+        }
+        slow
+    }
+
     #[test]
     fn fused_walk_equals_plain_walk() {
         // The fast path must find exactly the contacts that the plain walk through body.sense finds.
@@ -450,15 +465,7 @@ mod tests {
         config.explore.steps = 200_000;
         let body = Body::new(&config);
         let fast = explore(&body, 7, &config.explore, 2, &AtomicU64::new(0));
-        let mut slow = Contacts::new(body.fields());
-        let mut s = vec![0f32; body.fields()];
-        for w in 0..3 {
-            for (step, q) in Walk::new(7, w, &config.explore).enumerate() {
-                if body.sense(&q, &mut s) {
-                    slow.push(q.map(|v| v as f32), &s, w * config.explore.steps + step as u64);
-                }
-            }
-        }
+        let slow = plain_walk_contacts(&body, 7, &config.explore);
         assert!(fast.len() > 1000, "{} contacts", fast.len());
         assert_eq!(fast, slow);
     }
@@ -471,15 +478,7 @@ mod tests {
         config.explore.steps = 1_000_000;
         let body = Body::new(&config);
         let fast = explore(&body, 5, &config.explore, 2, &AtomicU64::new(0));
-        let mut slow = Contacts::new(body.fields());
-        let mut s = vec![0f32; body.fields()];
-        for w in 0..2 {
-            for (step, q) in Walk::new(5, w, &config.explore).enumerate() {
-                if body.sense(&q, &mut s) {
-                    slow.push(q.map(|v| v as f32), &s, w * config.explore.steps + step as u64);
-                }
-            }
-        }
+        let slow = plain_walk_contacts(&body, 5, &config.explore);
         assert!(fast.len() > 100, "{} contacts", fast.len());
         assert_eq!(fast, slow);
     }
@@ -493,15 +492,7 @@ mod tests {
         config.explore.sigma_rad = 2.0;
         let body = Body::new(&config);
         let fast = explore(&body, 11, &config.explore, 2, &AtomicU64::new(0));
-        let mut slow = Contacts::new(body.fields());
-        let mut s = vec![0f32; body.fields()];
-        for w in 0..5 {
-            for (step, q) in Walk::new(11, w, &config.explore).enumerate() {
-                if body.sense(&q, &mut s) {
-                    slow.push(q.map(|v| v as f32), &s, w * config.explore.steps + step as u64);
-                }
-            }
-        }
+        let slow = plain_walk_contacts(&body, 11, &config.explore);
         assert!(fast.len() > 1000, "{} contacts", fast.len());
         assert_eq!(fast, slow);
     }

@@ -182,20 +182,26 @@ impl SetColumns {
     }
 }
 
-/// The closest pair between the members `a_slots` of `a` (all of `a` if None) and the members of
-/// `b`: (squared distance, index in a, index in b). Ties go to the first pair found.
+/// The squared chordal distances from `p` to the [`LANES`] members of one chunk: the arithmetic
+/// every pair kernel shares (plain multiplications and additions, as [`chordal_distance2`]).
+#[inline(always)]
+fn chunk_distances2(p: &[f32; CHORDAL], chunk: &[[f32; LANES]; CHORDAL]) -> [f32; LANES] {
+    let mut acc = [0f32; LANES];
+    for k in 0..CHORDAL {
+        for l in 0..LANES {
+            let d = p[k] - chunk[k][l];
+            acc[l] += d * d;
+        }
+    }
+    acc
+}
+
 /// One member `p` (index `ia`) of the first set against every chunk of `b`, keeping the best
 /// pair per lane.
 #[inline(always)]
 fn closest_pair_visit(b: &SetColumns, ia: u32, p: &[f32; CHORDAL], best: &mut [f32; LANES], best_a: &mut [u32; LANES], best_b: &mut [u32; LANES]) {
     for (c, chunk) in b.chunks.iter().enumerate() {
-        let mut acc = [0f32; LANES];
-        for k in 0..CHORDAL {
-            for l in 0..LANES {
-                let d = p[k] - chunk[k][l];
-                acc[l] += d * d;
-            }
-        }
+        let acc = chunk_distances2(p, chunk);
         for l in 0..LANES {
             let better = acc[l] < best[l];
             best[l] = if better { acc[l] } else { best[l] };
@@ -268,13 +274,7 @@ pub fn closest_pair(a: &SetColumns, a_slots: Option<&[u32]>, b: &SetColumns) -> 
 fn nearest_members_body(queries: &[[f32; CHORDAL]], b: &SetColumns, out: &mut [(f32, u32)]) {
     for (c, chunk) in b.chunks.iter().enumerate() {
         for (q, o) in queries.iter().zip(out.iter_mut()) {
-            let mut acc = [0f32; LANES];
-            for k in 0..CHORDAL {
-                for l in 0..LANES {
-                    let d = q[k] - chunk[k][l];
-                    acc[l] += d * d;
-                }
-            }
+            let acc = chunk_distances2(q, chunk);
             // Most chunks hold nothing nearer than the best so far: one vector comparison
             // says so, and only the others are reduced lane by lane.
             let mut nearer = false;
@@ -331,13 +331,7 @@ fn set_min_distance2_body(a: &SetColumns, b: &SetColumns) -> f32 {
     let mut best = [f32::INFINITY; LANES];
     for p in &a.rows {
         for chunk in &b.chunks {
-            let mut acc = [0f32; LANES];
-            for k in 0..CHORDAL {
-                for l in 0..LANES {
-                    let d = p[k] - chunk[k][l];
-                    acc[l] += d * d;
-                }
-            }
+            let acc = chunk_distances2(p, chunk);
             for l in 0..LANES {
                 best[l] = if acc[l] < best[l] { acc[l] } else { best[l] };
             }

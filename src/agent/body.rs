@@ -28,10 +28,6 @@ use crate::ipc::wire::{self, state, CommandHeader, Kind, MotorCommand, Origin, S
 
 /// Exact sin/cos recomputation period of the incremental update.
 pub const RESYNC_COMMANDS: usize = 64;
-/// A step larger than this (rad, on any joint) is evaluated exactly.
-const LARGE_STEP_RAD: f64 = 0.5;
-/// A pose within this distance of the skin (mm) is re-evaluated exactly (as in `explore`).
-const NEAR_SKIN_MARGIN_MM: f64 = 1e-3;
 
 /// Options of `sm-body`.
 #[derive(Debug, Clone)]
@@ -47,7 +43,7 @@ impl Default for BodyOptions {
     }
 }
 
-use crate::explore::small_sin_cos;
+use crate::explore::{small_sin_cos, LARGE_STEP_RAD, NEAR_SKIN_MARGIN_MM};
 
 /// What one command batch produced.
 #[derive(Debug, Clone, Default, PartialEq)]
