@@ -106,8 +106,18 @@ fn run(args: &Args, config: &Config) -> anyhow::Result<()> {
     println!("  samples {}  contacts {} ({:.3}%)  kernel sets {}  members {}  delta {:.4}", m.samples, m.contacts, 100.0 * m.contacts as f64 / m.samples as f64, m.kernel_sets, m.members, m.delta);
     println!("  kernel size min/median/max {}/{}/{}", m.kernel_size.min, m.kernel_size.median, m.kernel_size.max);
     println!(
-        "  embedding {} {}-D: trustworthiness {:.4}  continuity {:.4}  residual {:.4} d_body   (MDS {:.4}/{:.4}, CCA {:.4}/{:.4})",
-        e.method, e.dim, e.trustworthiness, e.continuity, e.residual_rms_over_size, e.mds.trustworthiness, e.mds.continuity, e.cca.trustworthiness, e.cca.continuity
+        "  embedding {} {}-D: trustworthiness {:.4}  continuity {:.4}  residual {:.4} d_body   (MDS {:.4}/{:.4}, CCA {:.4}/{:.4}, CCA of rho~ {:.4}/{:.4})",
+        e.method,
+        e.dim,
+        e.trustworthiness,
+        e.continuity,
+        e.residual_rms_over_size,
+        e.mds.trustworthiness,
+        e.mds.continuity,
+        e.cca.trustworthiness,
+        e.cca.continuity,
+        e.cca_rho_tilde.trustworthiness,
+        e.cca_rho_tilde.continuity
     );
     println!("  intrinsic dimension {:.2} (truth {:.2})", m.intrinsic_dimension, m.intrinsic_dimension_truth);
     if let Some(p) = &m.plan {

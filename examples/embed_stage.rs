@@ -126,7 +126,7 @@ fn main() -> anyhow::Result<()> {
     let e = pipeline::evaluate(&config, &body, &kmap, &metric, &mut timings);
     let m = &e.metrics;
     println!("{} kernel sets, {} members, δ {:.4}, dim {}; rho + rho~ {:.3} s", kmap.len(), kmap.members.len(), kmap.delta, m.dim, rho_seconds);
-    for (name, q) in [("mds", &m.mds), ("cca", &m.cca)] {
+    for (name, q) in [("mds", &m.mds), ("cca", &m.cca), ("cca_rho_tilde", &m.cca_rho_tilde)] {
         println!("{name}: T {:.4} C {:.4} residual/size {:.3}, {:.3} s", q.trustworthiness, q.continuity, q.residual_rms_over_size, timings.get(name).copied().unwrap_or(f64::NAN));
     }
     println!("reported {}: T {:.4} C {:.4}", m.method, m.trustworthiness, m.continuity);

@@ -82,7 +82,8 @@ fn main() -> anyhow::Result<()> {
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |t| t.get()));
     let body = Body::new(&config);
     let t = std::time::Instant::now();
-    let contacts = explore::explore(&body, config.seed, &config.explore, threads, &AtomicU64::new(0));
+    let mut contacts = explore::explore(&body, config.seed, &config.explore, threads, &AtomicU64::new(0));
+    pipeline::perceive_contacts(&config, &mut contacts);
     let full = map::build_kernel_sets(&contacts, config.map.targets, config.map.delta);
     let rho = metric::compute(&full, config.map.rho_members, threads).rho;
     let (farthest_start, farthest_goal) = pipeline::farthest_targets(&body, &full);
@@ -116,8 +117,8 @@ fn main() -> anyhow::Result<()> {
                 continue;
             }
         };
-        let o = measure(&body, &planned, &plan::execute(&planned, &planning, g, &mut BodyWorld { body: &body }), 0);
-        let run = index.execute(&planned, g, &mut BodyWorld { body: &body });
+        let o = measure(&body, &planned, &plan::execute(&planned, &planning, g, &mut BodyWorld::new(&config, &body)), 0);
+        let run = index.execute(&planned, g, &mut BodyWorld::new(&config, &body));
         let c = measure(&body, &run.executed, &run.execution, run.recoveries);
         if args.rows {
             println!(

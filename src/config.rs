@@ -112,6 +112,9 @@ pub struct RawMap {
     /// Members per kernel set that enter rho, spread by farthest-point selection (0 = all: Eq. 14
     /// exactly).
     pub rho_members: i64,
+    /// The agent perceives each sensation value s as s^γ (γ = this; 1 = the sensation itself,
+    /// Eq. 10 on Eq. 7's values).
+    pub sensation_exponent: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -183,6 +186,7 @@ impl Default for RawMap {
             member_cap: 0,
             cap_policy: "reservoir".into(),
             rho_members: 64,
+            sensation_exponent: 1.0,
         }
     }
 }
@@ -289,6 +293,8 @@ pub struct MapSpec {
     pub cap_policy: CapPolicy,
     /// None = every member enters rho.
     pub rho_members: Option<usize>,
+    /// γ: the agent perceives a sensation s as s^γ, field by field ([`crate::map::perceive`]).
+    pub sensation_exponent: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -560,6 +566,13 @@ fn validate(raw: RawConfig, file: &Path) -> Result<Config, ConfigError> {
         rho_members: match c.count("map.rho_members", raw.map.rho_members, 0, 1 << 40)? {
             0 => None,
             n => Some(n as usize),
+        },
+        sensation_exponent: {
+            let g = c.positive("map.sensation_exponent", raw.map.sensation_exponent)?;
+            if g > 1.0 {
+                return Err(ConfigError::key(file, "map.sensation_exponent", format!("must be in (0, 1] (got {g})")));
+            }
+            g
         },
     };
     let default_dim = if fingertips.count() == 1 { 3 } else { 6 };

@@ -89,17 +89,32 @@ impl Timer {
     }
 }
 
-/// The body as the planner's world, in process.
+/// The body as the planner's world, in process: it returns the sensation as the agent perceives
+/// it (`map.sensation_exponent`, [`map::perceive`]), as the map was built from.
 pub struct BodyWorld<'a> {
     pub body: &'a Body,
+    pub sensation_exponent: f64,
+}
+
+impl<'a> BodyWorld<'a> {
+    pub fn new(config: &Config, body: &'a Body) -> BodyWorld<'a> {
+        BodyWorld { body, sensation_exponent: config.map.sensation_exponent }
+    }
 }
 
 impl World for BodyWorld<'_> {
     fn execute(&mut self, q: &Motor) -> Vec<f32> {
         let mut s = vec![0f32; self.body.fields()];
         self.body.sense(q, &mut s);
+        map::perceive(&mut s, self.sensation_exponent);
         s
     }
+}
+
+/// The contacts as the agent perceives them: every sensation through [`map::perceive`]
+/// (`map.sensation_exponent`; nothing changes at 1).
+pub fn perceive_contacts(config: &Config, contacts: &mut Contacts) {
+    map::perceive(&mut contacts.sensation, config.map.sensation_exponent);
 }
 
 /// The embeddings of rho~ and their evaluation against the truth.
@@ -165,6 +180,10 @@ pub fn evaluate_rho_tilde(config: &Config, tips: usize, rho_tilde: &[f64], truth
     let cca_input = embed::mds_distances(rho_tilde, n, CCA_INPUT_DIMS_PER_OUTPUT * dim);
     let cca = embed::cca(&cca_input, n, dim, &mds, config.embed.cca_epochs, config.seed);
     timer_out.insert("cca".into(), t.elapsed().as_secs_f64());
+    // And CCA of rho~ itself (the paper's step 5): see [`CCA_INPUT_DIMS_PER_OUTPUT`].
+    let t = Instant::now();
+    let cca_rho = embed::cca(rho_tilde, n, dim, &mds, config.embed.cca_epochs, config.seed);
+    timer_out.insert("cca_rho_tilde".into(), t.elapsed().as_secs_f64());
     let t = Instant::now();
     let k = 10;
     let measure = |points: &[f64]| -> (EmbeddingQuality, Vec<f64>, Vec<f64>) {
@@ -203,18 +222,26 @@ pub fn evaluate_rho_tilde(config: &Config, tips: usize, rho_tilde: &[f64], truth
             matched_truth,
         )
     };
-    let (q_mds, aligned_mds, truth_mds) = measure(&mds);
-    let (q_cca, aligned_cca, truth_cca) = measure(&cca);
-    let use_cca = q_cca.trustworthiness + q_cca.continuity >= q_mds.trustworthiness + q_mds.continuity;
-    let (best, aligned, matched_truth) = if use_cca { (&q_cca, aligned_cca, truth_cca) } else { (&q_mds, aligned_mds, truth_mds) };
+    // The best by T + C; on a tie the earlier (MDS, then CCA of its coordinates).
+    let mut candidates = vec![("mds", measure(&mds)), ("cca", measure(&cca)), ("cca-rho~", measure(&cca_rho))];
+    let score = |q: &EmbeddingQuality| q.trustworthiness + q.continuity;
+    let mut best_at = 0;
+    for (i, c) in candidates.iter().enumerate() {
+        if score(&c.1 .0) > score(&candidates[best_at].1 .0) {
+            best_at = i;
+        }
+    }
+    let (q_mds, q_cca, q_cca_rho) = (candidates[0].1 .0.clone(), candidates[1].1 .0.clone(), candidates[2].1 .0.clone());
+    let (method, (best, aligned, matched_truth)) = candidates.swap_remove(best_at);
     let metrics = EmbeddingMetrics {
         dim,
-        method: if use_cca { "cca" } else { "mds" }.into(),
+        method: method.into(),
         trustworthiness: best.trustworthiness,
         continuity: best.continuity,
         residual_rms_over_size: best.residual_rms_over_size,
-        mds: q_mds.clone(),
-        cca: q_cca.clone(),
+        mds: q_mds,
+        cca: q_cca,
+        cca_rho_tilde: q_cca_rho,
     };
     let intrinsic_dimension = embed::correlation_dimension(rho_tilde, n, 0.01, 0.1);
     let intrinsic_dimension_truth = embed::correlation_dimension(&truth_distances, n, 0.01, 0.1);
@@ -297,7 +324,7 @@ pub fn plan_and_execute(config: &Config, body: &Body, map: &KernelMap, metric: &
 /// published one. Everything reported describes the commands actually executed.
 pub fn plan_and_execute_with(config: &Config, body: &Body, index: &plan::Index, start: usize, goal: usize) -> Result<PlanRun, plan::PlanError> {
     let planned = index.plan(start, goal, 16)?;
-    let monitored = index.execute(&planned, goal, &mut BodyWorld { body });
+    let monitored = index.execute(&planned, goal, &mut BodyWorld::new(config, body));
     let (plan, execution) = (monitored.executed, monitored.execution);
     let tips: Vec<Tips> = plan.commands.iter().map(|c| body.tips(&c.q)).collect();
     let metrics = PlanMetrics {
@@ -438,10 +465,11 @@ pub fn explore_online(config: &Config, body: &Body, threads: usize, progress: &P
     let mut growth = Vec::new();
     let mut contacts = 0usize;
     let mut failure = None;
-    explore::explore_each(body, config.seed, &config.explore, threads, &progress.samples_done, |walk, c, last| {
+    explore::explore_each(body, config.seed, &config.explore, threads, &progress.samples_done, |walk, mut c, last| {
         if failure.is_some() {
             return;
         }
+        perceive_contacts(config, &mut c);
         contacts += c.len();
         if let Err(e) = online.ingest_contacts(&c, 4096) {
             failure = Some(e);
@@ -482,7 +510,8 @@ pub fn run(config: &Config, options: &RunOptions, progress: &Progress) -> Result
     let built = match options.mapper {
         Mapper::Batch => {
             progress.stage("explore");
-            let contacts = timer.time("explore", || explore::explore(&body, config.seed, &config.explore, options.threads, &progress.samples_done));
+            let mut contacts = timer.time("explore", || explore::explore(&body, config.seed, &config.explore, options.threads, &progress.samples_done));
+            perceive_contacts(config, &mut contacts);
             if contacts.len() < 2 {
                 return Err(PipelineError::TooFewContacts(contacts.len()));
             }
@@ -552,7 +581,10 @@ pub fn write_tables(config: &Config, out: &Path, map: &KernelMap, evaluation: &E
     let mut csv = Csv::new(&header);
     for i in 0..map.len() {
         let mut row = vec![i.to_string(), map.set_size(i).to_string()];
-        row.extend(map.target(i).iter().map(|&v| report::num(v as f64)));
+        // The target sensation as the body gave it (the map holds it as perceived).
+        let mut target = map.target(i).to_vec();
+        map::unperceive(&mut target, config.map.sensation_exponent);
+        row.extend(target.iter().map(|&v| report::num(v as f64)));
         row.extend(evaluation.truth[i * truth_dim..(i + 1) * truth_dim].iter().map(|&v| report::num(v)));
         row.extend(evaluation.aligned[i * aligned_dim..(i + 1) * aligned_dim].iter().map(|&v| report::num(v)));
         csv.row(&row);

@@ -53,13 +53,15 @@ pub struct EmbeddingQuality {
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]
 pub struct EmbeddingMetrics {
     pub dim: usize,
-    /// "cca" or "mds": which one is reported at the top level.
+    /// "mds", "cca" (of rho~'s MDS coordinates) or "cca-rho~" (of rho~ itself): which one is
+    /// reported at the top level (the best by trustworthiness + continuity).
     pub method: String,
     pub trustworthiness: f64,
     pub continuity: f64,
     pub residual_rms_over_size: f64,
     pub mds: EmbeddingQuality,
     pub cca: EmbeddingQuality,
+    pub cca_rho_tilde: EmbeddingQuality,
 }
 
 /// `plan` of metrics.json.

@@ -451,8 +451,10 @@ pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, A
         let mut completes = false;
         loop {
             let next = if busy { pending.try_recv().ok() } else { pending.recv_timeout(Duration::from_millis(5)).ok() };
-            let Some(p) = next else { break };
+            let Some(mut p) = next else { break };
             busy = true;
+            // The agent's perception of the body's sensations (`map.sensation_exponent`).
+            crate::map::perceive(&mut p.sensation, config.map.sensation_exponent);
             if let Err(e) = mapper.ingest_batch_deferred(p.sequence, &p.motor, &p.sensation) {
                 agent_log!(WARN, "mapper", "batch {}: {e}", p.sequence);
             }

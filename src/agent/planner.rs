@@ -201,7 +201,18 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
             if let Some(a) = active.as_mut() {
                 if h.command_sequence == a.command_sequence && a.feedback.is_none() {
                     let records = sample.payload();
-                    a.feedback = Some(records.iter().filter(|r| (r.index as u64) < h.executed).map(|r| (r.index, r.sensation[..fields].to_vec())).collect());
+                    // As the agent perceives them (`map.sensation_exponent`), as its map holds them.
+                    a.feedback = Some(
+                        records
+                            .iter()
+                            .filter(|r| (r.index as u64) < h.executed)
+                            .map(|r| {
+                                let mut s = r.sensation[..fields].to_vec();
+                                crate::map::perceive(&mut s, config.map.sensation_exponent);
+                                (r.index, s)
+                            })
+                            .collect(),
+                    );
                 }
             }
         }
@@ -311,7 +322,11 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
                         s => Some(s as usize),
                     };
                     let target = match g.kind {
-                        goal::SENSATION => map.nearest_target(&g.sensation[..fields]).map(|(i, _)| i),
+                        goal::SENSATION => {
+                            let mut s = g.sensation[..fields].to_vec();
+                            crate::map::perceive(&mut s, config.map.sensation_exponent);
+                            map.nearest_target(&s).map(|(i, _)| i)
+                        }
                         _ => Some(g.goal_set as usize),
                     };
                     let planned = match (start, target) {
