@@ -150,7 +150,9 @@ pub fn target_truth(body: &Body, map: &KernelMap) -> Vec<f64> {
 /// `rng`; on the present ones: two-tip cube 0.9894 / 0.9923 against MDS 0.9888 / 0.9921.) Exactly the signal rank (the eigenvalue gap after 3 components
 /// for one tip, after 8 for two: the tips' midpoint and the symmetric square of their offset)
 /// keeps too little local detail (two-tip cube 0.9898 with 9); 16 gives 0.9904 at twice the MDS
-/// cost.
+/// cost. CCA of rho~ itself is computed as well and wins once rho~ is cleaner: on the two-tip
+/// cube with perceived sensations (`map.sensation_exponent = 0.2`) it gives 0.9926 / 0.9936
+/// against 0.9889 / 0.9912 for CCA of these coordinates.
 pub const CCA_INPUT_DIMS_PER_OUTPUT: usize = 2;
 
 /// MDS of rho~ and CCA of its MDS coordinates in [`CCA_INPUT_DIMS_PER_OUTPUT`] × dim (started
