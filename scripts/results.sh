@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Reproduces the README's results table: every scenario through sm-batch, one line each.
-# Usage: scripts/results.sh [OUT_ROOT]   (default runs/results). Takes ~10 minutes on 2 cores.
+# Usage: scripts/results.sh [OUT_ROOT]   (default runs/results). Takes ~12 minutes on 2 cores.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root="${1:-runs/results}"
@@ -37,3 +37,12 @@ run paper-cube-1e7 config/paper/cube-one-finger.toml batch explore.steps=100000
 run sphere-two-1e9 config/sphere-two-fingers.toml batch
 run sphere-two-1e9-online config/sphere-two-fingers.toml online
 run cube-two-1e9 config/cube-two-fingers.toml batch
+# Scenarios written in the schema that are not ours: another cube, another gain and arm, and a
+# smaller sphere with an explicit field layout, a thinner skin and other link lengths.
+run schema-cube-moved-1e7 config/cube-one-finger.toml batch explore.steps=100000 'body.center=[80.0, -30.0, 60.0]' body.size=120.0 body.skin=4.0
+run schema-sphere-k10-shoulder30-1e7 config/sphere-one-finger.toml batch explore.steps=100000 body.gain=10.0 arm.shoulder_height=30.0
+run schema-sphere-k10-shoulder30-1e8 config/sphere-one-finger.toml batch body.gain=10.0 arm.shoulder_height=30.0
+small_sphere=(body.size=80.0 'body.center=[-20.0, 60.0, 140.0]' body.gain=8.0 body.skin=2.0 arm.upper_arm=110.0 arm.forearm=80.0 arm.tool=35.0
+  'body.fields=[[0.0, 0.0, 40.0], [0.0, 0.0, -40.0], [37.08, 0.0, 15.0], [0.0, 37.08, 15.0], [-37.08, 0.0, 15.0], [0.0, -37.08, 15.0], [26.22, 26.22, -15.0], [-26.22, 26.22, -15.0], [-26.22, -26.22, -15.0], [26.22, -26.22, -15.0]]')
+run schema-small-sphere-10-fields-1e7 config/sphere-one-finger.toml batch explore.steps=100000 "${small_sphere[@]}"
+run schema-small-sphere-10-fields-1e8 config/sphere-one-finger.toml batch "${small_sphere[@]}"
