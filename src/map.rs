@@ -9,6 +9,7 @@
 //!
 //! The online, incremental mapper lives in [`online`].
 
+pub mod cells;
 pub mod online;
 
 use crate::body::JOINTS;

@@ -372,13 +372,13 @@ fn set_min_distance2(a: &SetColumns, b: &SetColumns) -> f32 {
 /// pairs per instruction differs. `SM_PAIR_ISA=avx2|portable` caps it (to compare).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[allow(dead_code)]
-enum PairIsa {
+pub(crate) enum PairIsa {
     Portable,
     Avx2,
     Avx512,
 }
 
-fn pair_isa() -> PairIsa {
+pub(crate) fn pair_isa() -> PairIsa {
     static ISA: std::sync::OnceLock<PairIsa> = std::sync::OnceLock::new();
     *ISA.get_or_init(|| {
         let cap = std::env::var("SM_PAIR_ISA").unwrap_or_default();

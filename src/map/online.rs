@@ -30,6 +30,7 @@ use serde::Serialize;
 use crate::body::JOINTS;
 use crate::config::{CapPolicy, Config, Delta, MAX_FIELDS};
 use crate::explore::Contacts;
+use crate::map::cells::{CellIndex, Entry};
 use crate::map::{farthest_point_selection, smallest_pairwise_distance, KernelMap};
 use crate::metric::{chordal, closest_pair, nearest_members, SetColumns, SquareMatrix, CHORDAL};
 
@@ -294,6 +295,8 @@ pub struct OnlineMapper {
     tilde_lowered: Vec<(u32, u32)>,
     tilde_stale: bool,
     tilde_counts: TildeCounts,
+    /// Every member in cells, for the flush's queries (see `map::cells`).
+    cells: CellIndex,
 }
 
 /// How often [`OnlineMapper::rho_tilde`] computed rho~ whole and how often it updated it.
@@ -370,6 +373,7 @@ impl OnlineMapper {
             tilde_lowered: Vec::new(),
             tilde_stale: true,
             tilde_counts: TildeCounts::default(),
+            cells: CellIndex::default(),
         })
     }
 
@@ -606,6 +610,7 @@ impl OnlineMapper {
                 self.tilde_lowered.push((i as u32, j as u32));
             }
         }
+        self.cells.rho_changed(i, j, self.rho.get(i, j), value);
         self.rho.set_sym(i, j, value);
         self.closest[i * n + j] = a;
         self.closest[j * n + i] = b;
@@ -650,6 +655,52 @@ impl OnlineMapper {
         if queries.is_empty() {
             return;
         }
+        let members: usize = self.sets.iter().map(|s| s.members.len()).sum();
+        if std::env::var_os("SM_NO_CELLS").is_none() && self.cells.wants_build(members) {
+            let entries = self.sets.iter().enumerate().flat_map(|(i, s)| s.columns.rows().iter().enumerate().map(move |(slot, x)| Entry { set: i as u32, slot: slot as u32, x: *x })).collect();
+            self.cells.build(entries, n, sets, &self.rho);
+        } else if self.cells.is_built() {
+            for (&(i, slot), x) in owner.iter().zip(&queries) {
+                self.cells.upsert(Entry { set: i, slot, x: *x }, &self.rho);
+            }
+            self.cells.refresh_if_needed(&self.rho);
+        }
+        if !self.cells.is_built() {
+            self.flush_plain(&queries, &owner);
+            return;
+        }
+        // A set with an undefined rho to a set that has members (its first members are in this
+        // batch) would list every member as a candidate: its queries take the plain pass.
+        let mut fresh = vec![false; sets];
+        let mut r = 0;
+        while r < owner.len() {
+            let i = owner[r].0 as usize;
+            fresh[i] = (0..sets).any(|j| j != i && !self.sets[j].members.is_empty() && !self.rho.get(i, j).is_finite());
+            while r < owner.len() && owner[r].0 as usize == i {
+                r += 1;
+            }
+        }
+        let (mut plain_q, mut plain_o, mut cell_q, mut cell_o) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for (q, o) in queries.iter().zip(&owner) {
+            if fresh[o.0 as usize] {
+                plain_q.push(*q);
+                plain_o.push(*o);
+            } else {
+                cell_q.push(*q);
+                cell_o.push(*o);
+            }
+        }
+        if !plain_q.is_empty() {
+            self.flush_plain(&plain_q, &plain_o);
+        }
+        if !cell_q.is_empty() {
+            self.flush_through_cells(&cell_q, &cell_o);
+        }
+    }
+
+    /// The queries of [`OnlineMapper::flush`] (grouped by set) in one pass over each set's members.
+    fn flush_plain(&mut self, queries: &[[f32; CHORDAL]], owner: &[(u32, u32)]) {
+        let sets = self.sets.len();
         let mut nearest = vec![(f32::INFINITY, u32::MAX); queries.len()];
         for j in 0..sets {
             if self.sets[j].members.is_empty() {
@@ -658,11 +709,11 @@ impl OnlineMapper {
             // Each query need only beat its set's current rho to set j (squared, widened by a
             // few ulps so that rounding cannot hide a pair that lowers it; the test below is the
             // exact one). Its own set is skipped with a bound of 0.
-            for (o, &(i, _)) in nearest.iter_mut().zip(&owner) {
+            for (o, &(i, _)) in nearest.iter_mut().zip(owner) {
                 let r = self.rho.get(i as usize, j);
                 *o = (if i as usize == j { 0.0 } else { r * r * (1.0 + 4.0 * f32::EPSILON) }, u32::MAX);
             }
-            nearest_members(&queries, &self.sets[j].columns, &mut nearest);
+            nearest_members(queries, &self.sets[j].columns, &mut nearest);
             // The best query of each set i (queries are grouped by set).
             let mut r = 0;
             while r < queries.len() {
@@ -680,6 +731,41 @@ impl OnlineMapper {
                 }
             }
         }
+    }
+
+    /// The queries of [`OnlineMapper::flush`] through the cell index (`map::cells`): every pair
+    /// of a new member and a kept member of another set nearer than their sets' rho, then, per
+    /// set pair, the nearest such pair (ties to the lowest slots) lowers rho. Both orders of a
+    /// pair of new members meet in the same entry, so the result is the exact minimum over the
+    /// members, whatever the batch.
+    fn flush_through_cells(&mut self, queries: &[[f32; CHORDAL]], owner: &[(u32, u32)]) {
+        let set_of: Vec<u32> = owner.iter().map(|o| o.0).collect();
+        let mut found = Vec::new();
+        self.cells.candidates(queries, &set_of, &self.rho, &mut found);
+        // (lower set, higher set, d², slot in the lower, slot in the higher), best first.
+        let mut pairs: Vec<(u32, u32, f32, u32, u32)> = found
+            .into_iter()
+            .map(|(r, j, d, b)| {
+                let (i, a) = owner[r as usize];
+                if i < j { (i, j, d, a, b) } else { (j, i, d, b, a) }
+            })
+            .collect();
+        pairs.sort_unstable_by(|x, y| (x.0, x.1).cmp(&(y.0, y.1)).then(x.2.total_cmp(&y.2)).then((x.3, x.4).cmp(&(y.3, y.4))));
+        pairs.dedup_by_key(|x| (x.0, x.1));
+        for (i, j, d, a, b) in pairs {
+            let (i, j) = (i as usize, j as usize);
+            if d.sqrt() < self.rho.get(i, j) {
+                self.set_rho(i, j, d, a, b);
+            }
+        }
+    }
+
+    /// Lets the flush index the members once the map holds `members` (default
+    /// `map::cells::INDEX_MIN_MEMBERS`; the result is the same either way, only the cost
+    /// differs). For tests and measurements.
+    #[doc(hidden)]
+    pub fn set_cell_index_min_members(&mut self, members: usize) {
+        self.cells.min_members = members.max(1);
     }
 
     /// rho~ (Eq. 15) of the current map, on demand: computed whole the first time, after a set
@@ -1022,6 +1108,13 @@ mod tests {
             let c = contacts(&config);
             let mut m = OnlineMapper::new(&config).unwrap();
             m.ingest_contacts(&c, 97).unwrap();
+            // The same through the cell index (map::cells) from 300 members on: the same rho.
+            let mut indexed = OnlineMapper::new(&config).unwrap();
+            indexed.set_cell_index_min_members(300);
+            indexed.ingest_contacts(&c, 97).unwrap();
+            assert!(indexed.cells.is_built() || indexed.members() < 300, "{sets:?}");
+            assert_eq!(indexed.rho(), m.rho(), "{sets:?}: rho through the cell index");
+            assert_eq!(indexed.to_kernel_map(), m.to_kernel_map());
             let map = m.to_kernel_map();
             assert!(map.len() > 20, "{sets:?}: {} sets", map.len());
             let brute = crate::metric::rho_brute_force(&map);
@@ -1084,19 +1177,24 @@ mod tests {
             vec!["explore.walks=4", "explore.steps=40000", "map.targets=80", "map.calibration_contacts=300", "map.member_cap=6"],
             vec!["explore.walks=4", "explore.steps=40000", "map.targets=80", "map.calibration_contacts=100000"],
         ] {
+          // The plain flush, and the cell index from a few hundred members on.
+          for index_from in [usize::MAX, 200] {
             let config = scenario(&sets);
             let c = contacts(&config);
             let half = c.len() / 2;
             let mut whole = OnlineMapper::new(&config).unwrap();
+            whole.set_cell_index_min_members(index_from);
             whole.ingest_contacts(&c, 50).unwrap();
 
             let dir = tempfile::tempdir().unwrap();
             let path = dir.path().join("map.snapshot");
             let mut first = OnlineMapper::new(&config).unwrap();
+            first.set_cell_index_min_members(index_from);
             first.ingest_contacts(&c.prefix(half), 50).unwrap();
             first.save(&path).unwrap();
             drop(first);
             let mut resumed = OnlineMapper::load(&path, &config).unwrap();
+            resumed.set_cell_index_min_members(index_from);
             let rest = Contacts {
                 fields: c.fields,
                 motor: c.motor[half..].to_vec(),
@@ -1106,6 +1204,7 @@ mod tests {
             resumed.ingest_contacts(&rest, 50).unwrap();
             resumed.finish_calibration();
             whole.finish_calibration();
+            assert_eq!(whole.cells.is_built(), index_from < whole.members(), "{sets:?}");
             assert!(resumed.len() > 10);
             // Batch boundaries differ, so compare the maps and rho, not the batch counters.
             assert_eq!(resumed.to_kernel_map(), whole.to_kernel_map(), "{sets:?}");
@@ -1114,6 +1213,12 @@ mod tests {
             resumed.save(&a).unwrap();
             whole.save(&b).unwrap();
             assert_eq!(resumed.stats().members, whole.stats().members);
+            // The snapshots agree past the counters (the batch counts differ by the restart).
+            let (sa, sb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+            let counters = 8 + 4 + 8 + 8 + 8 + 8 + 8 + 10 * 8;
+            assert_eq!(sa.len(), sb.len());
+            assert!(sa[counters..] == sb[counters..], "{sets:?}: snapshots differ past the counters (index from {index_from})");
+          }
         }
     }
 
@@ -1184,7 +1289,7 @@ mod tests {
 
         /// Contacts with random motor configurations and sensations on a curve in R^3 (so that
         /// sets have several members), fed in batches of random sizes.
-        fn run(seed: u64, n: usize, delta: f64, cap: Option<usize>, policy: &str, batch: usize) -> (OnlineMapper, Contacts) {
+        fn run(seed: u64, n: usize, delta: f64, cap: Option<usize>, policy: &str, batch: usize, cells: bool) -> (OnlineMapper, Contacts) {
             use rand::{Rng, SeedableRng};
             let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed);
             let mut c = Contacts::new(3);
@@ -1206,6 +1311,9 @@ mod tests {
             }
             let config = Config::from_toml_str("", Path::new("prop.toml"), &sets).unwrap();
             let mut m = OnlineMapper::new(&config).unwrap();
+            if cells {
+                m.set_cell_index_min_members(16);
+            }
             m.ingest_contacts(&c, batch).unwrap();
             (m, c)
         }
@@ -1213,9 +1321,9 @@ mod tests {
         proptest! {
             #![proptest_config(ProptestConfig::with_cases(24))]
             #[test]
-            fn invariants_hold(seed in 0u64..1000, n in 50usize..600, delta in 0.05f64..0.4, cap in prop::option::of(1usize..8), keep_first in any::<bool>(), batch in 1usize..200) {
+            fn invariants_hold(seed in 0u64..1000, n in 50usize..600, delta in 0.05f64..0.4, cap in prop::option::of(1usize..8), keep_first in any::<bool>(), batch in 1usize..200, cells in any::<bool>()) {
                 let policy = if keep_first { "keep-first" } else { "reservoir" };
-                let (m, c) = run(seed, n, delta, cap, policy, batch);
+                let (m, c) = run(seed, n, delta, cap, policy, batch, cells);
                 let map = m.to_kernel_map();
                 // Targets pairwise at least δ apart.
                 for i in 0..map.len() {

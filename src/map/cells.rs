@@ -1,0 +1,530 @@
+//! A spatial index over every member of every kernel set, for the online mapper's flush: which
+//! kept members might be nearer to a new member than its set's current rho to theirs.
+//!
+//! Kernel sets interleave in motor space (a cell of 64 neighbouring members holds ~25 sets), so
+//! a bound per set prunes little: the bounding box of a whole set lies within the rho of a new
+//! member's set to it for 97.6% of the pairs (reference sphere, 10^7 samples). A bound per
+//! *place* does: the members are split (k-d, widest chordal coordinate at the median) into
+//! cells of 33–[`CELL_MEMBERS`], each with its bounding box and, for every set i,
+//! `cell_bound[i][cell]` ≥ the largest widened rho(i, j)² over the sets j present in the cell.
+//! A new member of set i need only look at the cells whose box is within that bound; cells come
+//! in groups of [`CELLS_PER_GROUP`] with the same two summaries. A new member then visits ~190
+//! cells whatever the map's size (of 2 800 at 3·10^5 members, of ~30 000 at 10^6).
+//!
+//! [`CellIndex::candidates`] works on a whole batch in two passes, so that memory is read in
+//! order: first each new member lists the cells it must visit (boxes only, a few KB per group),
+//! then each listed cell is read once for all the new members that listed it, every member
+//! against the cell's bound and, if under it, against its own set's.
+//!
+//! Bounds only need to stay upper bounds. rho falls as members arrive, which leaves them valid
+//! but looser: they are recomputed once [`LOWERED_BEFORE_REFRESH`] × N entries fell. When an
+//! entry rises (a reservoir replacement of a closest member), the bounds of the cells that hold
+//! either set are raised at once; when a cell takes a set it did not hold, its bounds are raised
+//! to cover that set's rho. Members added between two builds join the cell whose box they widen
+//! least (group first, then cell); the whole index is built again once the members have grown
+//! by half.
+//!
+//! Results do not depend on the index's history: the candidates are every (new member, kept
+//! member) pair strictly nearer than their sets' rho, whatever the cells, and the mapper keeps
+//! per set pair the nearest with ties to the lowest slots.
+
+use crate::metric::{SquareMatrix, CHORDAL};
+
+const LANES: usize = 16;
+
+/// Members per cell when the index is built (cells of 33–64).
+pub const CELL_MEMBERS: usize = 64;
+
+/// Cells per group.
+const CELLS_PER_GROUP: usize = 32;
+
+/// The index is built once the map holds this many members: below, the plain pass over each
+/// set's members (one set in L1 for all the batch's queries) costs less (measured on the
+/// reference sphere: the two are even near 5·10^4 members).
+pub const INDEX_MIN_MEMBERS: usize = 50_000;
+
+/// rho entries lowered, per set, before the bounds are recomputed.
+const LOWERED_BEFORE_REFRESH: usize = 64;
+
+/// Padding coordinate of an empty lane (chordal coordinates lie in [-1, 1]).
+const FAR: f32 = 1e6;
+
+#[derive(Debug, Clone)]
+struct Chunk {
+    x: [[f32; LANES]; CHORDAL],
+    set: [u32; LANES],
+    slot: [u32; LANES],
+    fill: usize,
+}
+
+impl Chunk {
+    fn new() -> Chunk {
+        Chunk { x: [[FAR; LANES]; CHORDAL], set: [0; LANES], slot: [u32::MAX; LANES], fill: 0 }
+    }
+}
+
+#[derive(Debug, Clone)]
+struct Cell {
+    lo: [f32; CHORDAL],
+    hi: [f32; CHORDAL],
+    chunks: Vec<Chunk>,
+    /// The sets present, sorted.
+    sets: Vec<u32>,
+    group: usize,
+}
+
+#[derive(Debug, Clone)]
+struct Group {
+    lo: [f32; CHORDAL],
+    hi: [f32; CHORDAL],
+    cells: std::ops::Range<usize>,
+    /// The cells' boxes, coordinate-major (absent cells at [`FAR`]): one pass tests them all.
+    cell_lo: [[f32; CELLS_PER_GROUP]; CHORDAL],
+    cell_hi: [[f32; CELLS_PER_GROUP]; CHORDAL],
+}
+
+/// One member as the index sees it.
+#[derive(Debug, Clone, Copy)]
+pub struct Entry {
+    pub set: u32,
+    pub slot: u32,
+    pub x: [f32; CHORDAL],
+}
+
+/// See the module doc.
+#[derive(Debug, Clone)]
+pub struct CellIndex {
+    /// [`INDEX_MIN_MEMBERS`] unless set otherwise (tests).
+    pub min_members: usize,
+    n_max: usize,
+    cells: Vec<Cell>,
+    groups: Vec<Group>,
+    /// `cell_bound[c * n_max + i]`, `group_bound[g * n_max + i]`: squared, widened like the
+    /// query bounds (see [`CellIndex::query`]).
+    cell_bound: Vec<f32>,
+    group_bound: Vec<f32>,
+    /// (cell, chunk, lane) of each set's slots.
+    position: Vec<Vec<(u32, u32, u8)>>,
+    members: usize,
+    built: usize,
+    /// rho entries lowered since the last refresh (bounds only looser).
+    lowered_since_refresh: usize,
+    /// (cell, query) pairs of the last [`CellIndex::candidates`] (kept for its allocation).
+    visits: Vec<(u32, u32)>,
+}
+
+impl Group {
+    fn widen_cell(&mut self, at: usize, x: &[f32; CHORDAL]) {
+        for k in 0..CHORDAL {
+            self.cell_lo[k][at] = self.cell_lo[k][at].min(x[k]);
+            self.cell_hi[k][at] = self.cell_hi[k][at].max(x[k]);
+        }
+    }
+}
+
+/// Squared distances from `p` to a group's cell boxes (0 inside), never more than the squared
+/// distance to any member inside (each term and partial sum is monotone in float arithmetic).
+#[inline(always)]
+fn cell_distances2(p: &[f32; CHORDAL], lo: &[[f32; CELLS_PER_GROUP]; CHORDAL], hi: &[[f32; CELLS_PER_GROUP]; CHORDAL]) -> [f32; CELLS_PER_GROUP] {
+    let mut acc = [0f32; CELLS_PER_GROUP];
+    for k in 0..CHORDAL {
+        for l in 0..CELLS_PER_GROUP {
+            let below = lo[k][l] - p[k];
+            let above = p[k] - hi[k][l];
+            let g = if below > above { below } else { above };
+            let g = if g > 0.0 { g } else { 0.0 };
+            acc[l] += g * g;
+        }
+    }
+    acc
+}
+
+impl Default for CellIndex {
+    fn default() -> CellIndex {
+        CellIndex {
+            min_members: INDEX_MIN_MEMBERS,
+            n_max: 0,
+            cells: Vec::new(),
+            groups: Vec::new(),
+            cell_bound: Vec::new(),
+            group_bound: Vec::new(),
+            position: Vec::new(),
+            members: 0,
+            built: 0,
+            lowered_since_refresh: 0,
+            visits: Vec::new(),
+        }
+    }
+}
+
+#[inline(always)]
+fn box_distance2(p: &[f32; CHORDAL], lo: &[f32; CHORDAL], hi: &[f32; CHORDAL]) -> f32 {
+    let mut acc = 0f32;
+    for k in 0..CHORDAL {
+        let below = lo[k] - p[k];
+        let above = p[k] - hi[k];
+        let g = if below > above { below } else { above };
+        let g = if g > 0.0 { g } else { 0.0 };
+        acc += g * g;
+    }
+    acc
+}
+
+#[inline(always)]
+fn widen(lo: &mut [f32; CHORDAL], hi: &mut [f32; CHORDAL], x: &[f32; CHORDAL]) {
+    for k in 0..CHORDAL {
+        lo[k] = lo[k].min(x[k]);
+        hi[k] = hi[k].max(x[k]);
+    }
+}
+
+fn growth(lo: &[f32; CHORDAL], hi: &[f32; CHORDAL], x: &[f32; CHORDAL]) -> f32 {
+    let mut g = 0f32;
+    for k in 0..CHORDAL {
+        g += (lo[k] - x[k]).max(0.0) + (x[k] - hi[k]).max(0.0);
+    }
+    g
+}
+
+/// Squared distances from `p` to the 16 lanes of a chunk, the arithmetic of `metric`'s kernels
+/// (plain multiplications and additions in coordinate order), so equal to theirs bit for bit.
+#[inline(always)]
+fn chunk_distances2(p: &[f32; CHORDAL], x: &[[f32; LANES]; CHORDAL]) -> [f32; LANES] {
+    let mut acc = [0f32; LANES];
+    for k in 0..CHORDAL {
+        for l in 0..LANES {
+            let d = p[k] - x[k][l];
+            acc[l] += d * d;
+        }
+    }
+    acc
+}
+
+fn split(entries: &mut [Entry], leaves: &mut Vec<(usize, usize)>, base: usize) {
+    if entries.len() <= CELL_MEMBERS {
+        leaves.push((base, base + entries.len()));
+        return;
+    }
+    let mut lo = [f32::INFINITY; CHORDAL];
+    let mut hi = [f32::NEG_INFINITY; CHORDAL];
+    for e in entries.iter() {
+        widen(&mut lo, &mut hi, &e.x);
+    }
+    let mut axis = 0;
+    for k in 1..CHORDAL {
+        if hi[k] - lo[k] > hi[axis] - lo[axis] {
+            axis = k;
+        }
+    }
+    let mid = entries.len() / 2;
+    entries.select_nth_unstable_by(mid, |a, b| a.x[axis].total_cmp(&b.x[axis]).then((a.set, a.slot).cmp(&(b.set, b.slot))));
+    let (left, right) = entries.split_at_mut(mid);
+    split(left, leaves, base);
+    split(right, leaves, base + mid);
+}
+
+impl CellIndex {
+    pub fn is_built(&self) -> bool {
+        !self.cells.is_empty()
+    }
+
+    /// Whether the map has grown enough since the last build (or to the first) to build again.
+    pub fn wants_build(&self, members: usize) -> bool {
+        members >= self.min_members && (self.built == 0 || members >= self.built + self.built / 2)
+    }
+
+    /// Builds the index over `entries` (every member of every set), for sets `0..n_max`.
+    pub fn build(&mut self, mut entries: Vec<Entry>, n_max: usize, sets: usize, rho: &SquareMatrix) {
+        let mut leaves = Vec::with_capacity(entries.len() / (CELL_MEMBERS / 2) + 1);
+        split(&mut entries, &mut leaves, 0);
+        self.n_max = n_max;
+        self.members = entries.len();
+        self.built = entries.len();
+        self.position = vec![Vec::new(); sets];
+        self.cells = Vec::with_capacity(leaves.len());
+        for (c, &(lo, hi)) in leaves.iter().enumerate() {
+            let mut cell = Cell { lo: [f32::INFINITY; CHORDAL], hi: [f32::NEG_INFINITY; CHORDAL], chunks: Vec::new(), sets: Vec::new(), group: c / CELLS_PER_GROUP };
+            for e in &entries[lo..hi] {
+                Self::place(&mut cell, &mut self.position, c, e);
+            }
+            self.cells.push(cell);
+        }
+        self.groups = self
+            .cells
+            .chunks(CELLS_PER_GROUP)
+            .enumerate()
+            .map(|(g, cells)| {
+                let mut group = Group {
+                    lo: [f32::INFINITY; CHORDAL],
+                    hi: [f32::NEG_INFINITY; CHORDAL],
+                    cells: g * CELLS_PER_GROUP..g * CELLS_PER_GROUP + cells.len(),
+                    cell_lo: [[FAR; CELLS_PER_GROUP]; CHORDAL],
+                    cell_hi: [[FAR; CELLS_PER_GROUP]; CHORDAL],
+                };
+                for (at, c) in cells.iter().enumerate() {
+                    widen(&mut group.lo, &mut group.hi, &c.lo);
+                    widen(&mut group.lo, &mut group.hi, &c.hi);
+                    for k in 0..CHORDAL {
+                        group.cell_lo[k][at] = c.lo[k];
+                        group.cell_hi[k][at] = c.hi[k];
+                    }
+                }
+                group
+            })
+            .collect();
+        self.refresh_bounds(rho);
+    }
+
+    fn place(cell: &mut Cell, position: &mut [Vec<(u32, u32, u8)>], c: usize, e: &Entry) {
+        if cell.chunks.last().is_none_or(|k| k.fill == LANES) {
+            cell.chunks.push(Chunk::new());
+        }
+        let k = cell.chunks.len() - 1;
+        let chunk = &mut cell.chunks[k];
+        let l = chunk.fill;
+        chunk.fill += 1;
+        for d in 0..CHORDAL {
+            chunk.x[d][l] = e.x[d];
+        }
+        chunk.set[l] = e.set;
+        chunk.slot[l] = e.slot;
+        widen(&mut cell.lo, &mut cell.hi, &e.x);
+        if let Err(at) = cell.sets.binary_search(&e.set) {
+            cell.sets.insert(at, e.set);
+        }
+        let pos = &mut position[e.set as usize];
+        if pos.len() <= e.slot as usize {
+            pos.resize(e.slot as usize + 1, (u32::MAX, 0, 0));
+        }
+        pos[e.slot as usize] = (c as u32, k as u32, l as u8);
+    }
+
+    /// The widened squared rho, as the queries' bounds are.
+    #[inline]
+    fn widened(r: f32) -> f32 {
+        r * r * (1.0 + 4.0 * f32::EPSILON)
+    }
+
+    /// Recomputes every bound from `rho`.
+    pub fn refresh_bounds(&mut self, rho: &SquareMatrix) {
+        let n = self.n_max;
+        let (cells, groups) = (self.cells.len(), self.groups.len());
+        self.cell_bound = vec![0.0; n * cells];
+        self.group_bound = vec![0.0; n * groups];
+        for i in 0..n {
+            let r = &rho.values[i * rho.n..i * rho.n + n];
+            let row = &mut self.cell_bound[i * cells..(i + 1) * cells];
+            for (c, cell) in self.cells.iter().enumerate() {
+                let mut m = 0f32;
+                for &j in &cell.sets {
+                    let w = Self::widened(r[j as usize]);
+                    m = if w > m { w } else { m };
+                }
+                row[c] = m;
+            }
+            let grow = &mut self.group_bound[i * groups..(i + 1) * groups];
+            for (g, group) in self.groups.iter().enumerate() {
+                grow[g] = row[group.cells.clone()].iter().fold(0f32, |m, &v| if v > m { v } else { m });
+            }
+        }
+        self.lowered_since_refresh = 0;
+    }
+
+    /// Raises the bounds of set `i` over the cells holding members of set `j` to cover `value`
+    /// (rho(i, j) rose to it, or those cells just took set j).
+    fn cover(&mut self, i: usize, cells_of_j: &[u32], value: f32) {
+        let (cells, groups) = (self.cells.len(), self.groups.len());
+        let w = Self::widened(value);
+        for &c in cells_of_j {
+            let b = &mut self.cell_bound[i * cells + c as usize];
+            *b = if w > *b { w } else { *b };
+            let g = self.cells[c as usize].group;
+            let b = &mut self.group_bound[i * groups + g];
+            *b = if w > *b { w } else { *b };
+        }
+    }
+
+    /// The cells holding members of `set`.
+    fn cells_of(&self, set: usize) -> Vec<u32> {
+        let mut cells: Vec<u32> = self.position.get(set).map_or(Vec::new(), |p| p.iter().filter(|p| p.0 != u32::MAX).map(|p| p.0).collect());
+        cells.sort_unstable();
+        cells.dedup();
+        cells
+    }
+
+    /// Follows a change of rho(i, j) from `old` to `new`: a rise raises the bounds it must (a
+    /// fall only leaves them looser, see [`CellIndex::refresh_if_needed`]).
+    pub fn rho_changed(&mut self, i: usize, j: usize, old: f32, new: f32) {
+        if !self.is_built() {
+            return;
+        }
+        if new > old {
+            let (of_i, of_j) = (self.cells_of(i), self.cells_of(j));
+            self.cover(i, &of_j, new);
+            self.cover(j, &of_i, new);
+        } else {
+            self.lowered_since_refresh += 1;
+        }
+    }
+
+    /// Tightens the bounds once many rho entries fell since the last time (they stay valid
+    /// meanwhile, only looser).
+    pub fn refresh_if_needed(&mut self, rho: &SquareMatrix) {
+        if self.lowered_since_refresh > LOWERED_BEFORE_REFRESH * self.n_max {
+            self.refresh_bounds(rho);
+        }
+    }
+
+    /// Adds a new member (or follows a replacement of one already indexed).
+    pub fn upsert(&mut self, e: Entry, rho: &SquareMatrix) {
+        let known = self.position.get(e.set as usize).and_then(|p| p.get(e.slot as usize)).filter(|p| p.0 != u32::MAX).copied();
+        if let Some((c, k, l)) = known {
+            let cell = &mut self.cells[c as usize];
+            let chunk = &mut cell.chunks[k as usize];
+            for d in 0..CHORDAL {
+                chunk.x[d][l as usize] = e.x[d];
+            }
+            widen(&mut cell.lo, &mut cell.hi, &e.x);
+            let group = &mut self.groups[cell.group];
+            widen(&mut group.lo, &mut group.hi, &e.x);
+            group.widen_cell(c as usize % CELLS_PER_GROUP, &e.x);
+            return;
+        }
+        if self.position.len() <= e.set as usize {
+            self.position.resize(e.set as usize + 1, Vec::new());
+        }
+        // The group, then the cell, whose box it widens least.
+        let pick = |boxes: &mut dyn Iterator<Item = (usize, &[f32; CHORDAL], &[f32; CHORDAL])>| {
+            let mut best = (f32::INFINITY, 0usize);
+            for (i, lo, hi) in boxes {
+                let g = growth(lo, hi, &e.x);
+                if g < best.0 {
+                    best = (g, i);
+                }
+            }
+            best.1
+        };
+        let g = pick(&mut self.groups.iter().enumerate().map(|(i, g)| (i, &g.lo, &g.hi)));
+        let range = self.groups[g].cells.clone();
+        let c = pick(&mut range.clone().map(|c| (c, &self.cells[c].lo, &self.cells[c].hi)));
+        let new_set = self.cells[c].sets.binary_search(&e.set).is_err();
+        Self::place(&mut self.cells[c], &mut self.position, c, &e);
+        let group = &mut self.groups[g];
+        widen(&mut group.lo, &mut group.hi, &e.x);
+        group.widen_cell(c % CELLS_PER_GROUP, &e.x);
+        self.members += 1;
+        if new_set {
+            // The cell now holds set e.set: every set's bound over it must cover rho(·, e.set).
+            let n = self.n_max;
+            let (cells, groups) = (self.cells.len(), self.groups.len());
+            let r = &rho.values[e.set as usize * rho.n..e.set as usize * rho.n + n];
+            for i in 0..n {
+                let w = Self::widened(r[i]);
+                let b = &mut self.cell_bound[i * cells + c];
+                *b = if w > *b { w } else { *b };
+                let b = &mut self.group_bound[i * groups + g];
+                *b = if w > *b { w } else { *b };
+            }
+        }
+    }
+
+    /// Every pair (query r, kept member b of another set j) with d(query, b)² strictly below
+    /// the widened rho(set of r, j)² (rho as it stands), appended to `out` as (r, j, d², slot of
+    /// b). Two passes keep the memory traffic low: each query lists the cells its bounds do not
+    /// rule out (boxes only), then each listed cell is loaded once for all its queries.
+    pub fn candidates(&mut self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, out: &mut Vec<(u32, u32, f32, u32)>) {
+        use crate::metric::{pair_isa, PairIsa};
+        match pair_isa() {
+            // SAFETY: each is only taken when the CPU reports its instructions.
+            #[cfg(target_arch = "x86_64")]
+            PairIsa::Avx512 => unsafe { self.candidates_avx512(queries, set_of, rho, out) },
+            #[cfg(target_arch = "x86_64")]
+            PairIsa::Avx2 => unsafe { self.candidates_avx2(queries, set_of, rho, out) },
+            _ => self.candidates_body(queries, set_of, rho, out),
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn candidates_avx2(&mut self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, out: &mut Vec<(u32, u32, f32, u32)>) {
+        self.candidates_body(queries, set_of, rho, out)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn candidates_avx512(&mut self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, out: &mut Vec<(u32, u32, f32, u32)>) {
+        self.candidates_body(queries, set_of, rho, out)
+    }
+
+    #[inline(always)]
+    fn candidates_body(&mut self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, out: &mut Vec<(u32, u32, f32, u32)>) {
+        let (cells, groups) = (self.cells.len(), self.groups.len());
+        // Pass 1: the cells each query must visit, counted per cell.
+        let mut visits = std::mem::take(&mut self.visits);
+        visits.clear();
+        let mut count = vec![0u32; cells + 1];
+        for (r, p) in queries.iter().enumerate() {
+            let own = set_of[r] as usize;
+            let cell_bound = &self.cell_bound[own * cells..(own + 1) * cells];
+            let group_bound = &self.group_bound[own * groups..(own + 1) * groups];
+            for (g, group) in self.groups.iter().enumerate() {
+                if box_distance2(p, &group.lo, &group.hi) > group_bound[g] {
+                    continue;
+                }
+                let lb = cell_distances2(p, &group.cell_lo, &group.cell_hi);
+                for (at, c) in group.cells.clone().enumerate() {
+                    if lb[at] <= cell_bound[c] {
+                        visits.push((c as u32, r as u32));
+                        count[c] += 1;
+                    }
+                }
+            }
+        }
+        // Grouped by cell (a counting sort, queries in order within a cell).
+        let mut start = vec![0u32; cells + 1];
+        for c in 0..cells {
+            start[c + 1] = start[c] + count[c];
+        }
+        let mut fill = start.clone();
+        let mut by_cell = vec![0u32; visits.len()];
+        for &(c, r) in &visits {
+            by_cell[fill[c as usize] as usize] = r;
+            fill[c as usize] += 1;
+        }
+        self.visits = visits;
+        // Pass 2: each cell once, against its queries; lanes under the cell's bound are then
+        // tested against their own set's.
+        for c in 0..cells {
+            let list = &by_cell[start[c] as usize..start[c + 1] as usize];
+            if list.is_empty() {
+                continue;
+            }
+            let cell = &self.cells[c];
+            for &r in list {
+                let p = &queries[r as usize];
+                let own = set_of[r as usize] as usize;
+                let u = self.cell_bound[own * cells + c];
+                for chunk in &cell.chunks {
+                    let acc = chunk_distances2(p, &chunk.x);
+                    let mut near = 0u32;
+                    for l in 0..LANES {
+                        near |= ((acc[l] <= u) as u32) << l;
+                    }
+                    near &= (1u32 << chunk.fill) - 1;
+                    while near != 0 {
+                        let l = near.trailing_zeros() as usize;
+                        near &= near - 1;
+                        let j = chunk.set[l] as usize;
+                        if j == own {
+                            continue;
+                        }
+                        let v = rho.values[own * rho.n + j];
+                        if acc[l] < Self::widened(v) {
+                            out.push((r, j as u32, acc[l], chunk.slot[l]));
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
