@@ -39,9 +39,11 @@ pub const CELL_MEMBERS: usize = 64;
 const CELLS_PER_GROUP: usize = 32;
 
 /// The index is built once the map holds this many members: below, the plain pass over each
-/// set's members (one set in L1 for all the batch's queries) costs less (measured on the
-/// reference sphere: the two are even near 5·10^4 members).
-pub const INDEX_MIN_MEMBERS: usize = 50_000;
+/// set's members (one set in L1 for all the batch's queries) costs less. Measured on the
+/// reference sphere: without a cap the two are even near 5·10^4 members; with a reservoir cap
+/// (few new members a batch, many rho entries rising) the plain pass is still faster at 6.3·10^4
+/// members (0.15 against 0.09 M contacts/s) and slower at 1.8·10^5 (0.04 against 0.06).
+pub const INDEX_MIN_MEMBERS: usize = 100_000;
 
 /// rho entries lowered, per set, before the bounds are recomputed.
 const LOWERED_BEFORE_REFRESH: usize = 64;
@@ -105,8 +107,12 @@ pub struct CellIndex {
     group_bound: Vec<f32>,
     /// (cell, chunk, lane) of each set's slots.
     position: Vec<Vec<(u32, u32, u8)>>,
+    /// The cells that hold (or held, before a replacement) members of each set, sorted.
+    set_cells: Vec<Vec<u32>>,
     members: usize,
     built: usize,
+    /// Members added (or replaced) since the last build.
+    inserted: usize,
     /// rho entries lowered since the last refresh (bounds only looser).
     lowered_since_refresh: usize,
     /// (cell, query) pairs of the last [`CellIndex::candidates`] (kept for its allocation).
@@ -149,8 +155,10 @@ impl Default for CellIndex {
             cell_bound: Vec::new(),
             group_bound: Vec::new(),
             position: Vec::new(),
+            set_cells: Vec::new(),
             members: 0,
             built: 0,
+            inserted: 0,
             lowered_since_refresh: 0,
             visits: Vec::new(),
         }
@@ -228,9 +236,10 @@ impl CellIndex {
         !self.cells.is_empty()
     }
 
-    /// Whether the map has grown enough since the last build (or to the first) to build again.
+    /// Whether the map holds enough members to index, and the index is missing or has taken,
+    /// since it was built, half as many members again (new ones or replacements).
     pub fn wants_build(&self, members: usize) -> bool {
-        members >= self.min_members && (self.built == 0 || members >= self.built + self.built / 2)
+        members >= self.min_members && (self.built == 0 || self.inserted >= self.built / 2)
     }
 
     /// Builds the index over `entries` (every member of every set), for sets `0..n_max`.
@@ -240,12 +249,14 @@ impl CellIndex {
         self.n_max = n_max;
         self.members = entries.len();
         self.built = entries.len();
+        self.inserted = 0;
         self.position = vec![Vec::new(); sets];
+        self.set_cells = vec![Vec::new(); sets];
         self.cells = Vec::with_capacity(leaves.len());
         for (c, &(lo, hi)) in leaves.iter().enumerate() {
             let mut cell = Cell { lo: [f32::INFINITY; CHORDAL], hi: [f32::NEG_INFINITY; CHORDAL], chunks: Vec::new(), sets: Vec::new(), group: c / CELLS_PER_GROUP };
             for e in &entries[lo..hi] {
-                Self::place(&mut cell, &mut self.position, c, e);
+                Self::place(&mut cell, &mut self.position, &mut self.set_cells, c, e);
             }
             self.cells.push(cell);
         }
@@ -275,7 +286,7 @@ impl CellIndex {
         self.refresh_bounds(rho);
     }
 
-    fn place(cell: &mut Cell, position: &mut [Vec<(u32, u32, u8)>], c: usize, e: &Entry) {
+    fn place(cell: &mut Cell, position: &mut [Vec<(u32, u32, u8)>], set_cells: &mut [Vec<u32>], c: usize, e: &Entry) {
         if cell.chunks.last().is_none_or(|k| k.fill == LANES) {
             cell.chunks.push(Chunk::new());
         }
@@ -291,6 +302,10 @@ impl CellIndex {
         widen(&mut cell.lo, &mut cell.hi, &e.x);
         if let Err(at) = cell.sets.binary_search(&e.set) {
             cell.sets.insert(at, e.set);
+        }
+        let of_set = &mut set_cells[e.set as usize];
+        if let Err(at) = of_set.binary_search(&(c as u32)) {
+            of_set.insert(at, c as u32);
         }
         let pos = &mut position[e.set as usize];
         if pos.len() <= e.slot as usize {
@@ -344,14 +359,6 @@ impl CellIndex {
         }
     }
 
-    /// The cells holding members of `set`.
-    fn cells_of(&self, set: usize) -> Vec<u32> {
-        let mut cells: Vec<u32> = self.position.get(set).map_or(Vec::new(), |p| p.iter().filter(|p| p.0 != u32::MAX).map(|p| p.0).collect());
-        cells.sort_unstable();
-        cells.dedup();
-        cells
-    }
-
     /// Follows a change of rho(i, j) from `old` to `new`: a rise raises the bounds it must (a
     /// fall only leaves them looser, see [`CellIndex::refresh_if_needed`]).
     pub fn rho_changed(&mut self, i: usize, j: usize, old: f32, new: f32) {
@@ -359,9 +366,15 @@ impl CellIndex {
             return;
         }
         if new > old {
-            let (of_i, of_j) = (self.cells_of(i), self.cells_of(j));
+            if self.set_cells.len() <= i.max(j) {
+                self.set_cells.resize(i.max(j) + 1, Vec::new());
+            }
+            let of_j = std::mem::take(&mut self.set_cells[j]);
             self.cover(i, &of_j, new);
+            self.set_cells[j] = of_j;
+            let of_i = std::mem::take(&mut self.set_cells[i]);
             self.cover(j, &of_i, new);
+            self.set_cells[i] = of_i;
         } else {
             self.lowered_since_refresh += 1;
         }
@@ -375,23 +388,22 @@ impl CellIndex {
         }
     }
 
-    /// Adds a new member (or follows a replacement of one already indexed).
+    /// Adds a new member, or follows a replacement of one already indexed: the old one leaves
+    /// its lane empty (a replacement lies anywhere in its set, so widening the old cell to it
+    /// would loosen that cell for good) and the new one is added as a new member is.
     pub fn upsert(&mut self, e: Entry, rho: &SquareMatrix) {
         let known = self.position.get(e.set as usize).and_then(|p| p.get(e.slot as usize)).filter(|p| p.0 != u32::MAX).copied();
         if let Some((c, k, l)) = known {
-            let cell = &mut self.cells[c as usize];
-            let chunk = &mut cell.chunks[k as usize];
+            let chunk = &mut self.cells[c as usize].chunks[k as usize];
             for d in 0..CHORDAL {
-                chunk.x[d][l as usize] = e.x[d];
+                chunk.x[d][l as usize] = FAR;
             }
-            widen(&mut cell.lo, &mut cell.hi, &e.x);
-            let group = &mut self.groups[cell.group];
-            widen(&mut group.lo, &mut group.hi, &e.x);
-            group.widen_cell(c as usize % CELLS_PER_GROUP, &e.x);
-            return;
+            chunk.slot[l as usize] = u32::MAX;
+            self.members -= 1;
         }
         if self.position.len() <= e.set as usize {
             self.position.resize(e.set as usize + 1, Vec::new());
+            self.set_cells.resize(e.set as usize + 1, Vec::new());
         }
         // The group, then the cell, whose box it widens least.
         let pick = |boxes: &mut dyn Iterator<Item = (usize, &[f32; CHORDAL], &[f32; CHORDAL])>| {
@@ -408,11 +420,12 @@ impl CellIndex {
         let range = self.groups[g].cells.clone();
         let c = pick(&mut range.clone().map(|c| (c, &self.cells[c].lo, &self.cells[c].hi)));
         let new_set = self.cells[c].sets.binary_search(&e.set).is_err();
-        Self::place(&mut self.cells[c], &mut self.position, c, &e);
+        Self::place(&mut self.cells[c], &mut self.position, &mut self.set_cells, c, &e);
         let group = &mut self.groups[g];
         widen(&mut group.lo, &mut group.hi, &e.x);
         group.widen_cell(c % CELLS_PER_GROUP, &e.x);
         self.members += 1;
+        self.inserted += 1;
         if new_set {
             // The cell now holds set e.set: every set's bound over it must cover rho(·, e.set).
             let n = self.n_max;
@@ -515,7 +528,7 @@ impl CellIndex {
                         let l = near.trailing_zeros() as usize;
                         near &= near - 1;
                         let j = chunk.set[l] as usize;
-                        if j == own {
+                        if j == own || chunk.slot[l] == u32::MAX {
                             continue;
                         }
                         let v = rho.values[own * rho.n + j];
