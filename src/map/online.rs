@@ -13,7 +13,8 @@
 //!   window on the first axis and a bound on the first four prune all but a few targets before
 //!   the full distance is taken.
 //! - rho is kept exact for the members kept: a new member of set i is compared with every other
-//!   set's members (the vectorised kernel of `metric`), and only the entries it lowers change.
+//!   set's members (the vectorised kernel of `metric`; past 10^5 members only those the cell
+//!   index of `map::cells` cannot rule out), and only the entries it lowers change.
 //!   Past `map.member_cap`, "keep-first" drops new members and "reservoir" keeps a uniform sample
 //!   (a replaced member that was the closest pair of some entries has those entries recomputed,
 //!   so rho stays exact).
