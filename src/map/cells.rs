@@ -117,6 +117,8 @@ pub struct CellIndex {
     lowered_since_refresh: usize,
     /// (cell, query) pairs of the last [`CellIndex::candidates`] (kept for its allocation).
     visits: Vec<(u32, u32)>,
+    /// (cell, group, set) of cells that took a set in the current [`CellIndex::upsert_all`].
+    new_sets: Vec<(u32, u32, u32)>,
 }
 
 impl Group {
@@ -161,6 +163,7 @@ impl Default for CellIndex {
             inserted: 0,
             lowered_since_refresh: 0,
             visits: Vec::new(),
+            new_sets: Vec::new(),
         }
     }
 }
@@ -322,27 +325,67 @@ impl CellIndex {
 
     /// Recomputes every bound from `rho`.
     pub fn refresh_bounds(&mut self, rho: &SquareMatrix) {
+        use crate::metric::{pair_isa, PairIsa};
+        match pair_isa() {
+            // SAFETY: each is only taken when the CPU reports its instructions.
+            #[cfg(target_arch = "x86_64")]
+            PairIsa::Avx512 => unsafe { self.refresh_avx512(rho) },
+            #[cfg(target_arch = "x86_64")]
+            PairIsa::Avx2 => unsafe { self.refresh_avx2(rho) },
+            _ => self.refresh_body(rho),
+        }
+        self.lowered_since_refresh = 0;
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn refresh_avx2(&mut self, rho: &SquareMatrix) {
+        self.refresh_body(rho)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn refresh_avx512(&mut self, rho: &SquareMatrix) {
+        self.refresh_body(rho)
+    }
+
+    /// Cell by cell, the largest widened rho row over the cell's sets (rows of rho are
+    /// contiguous: rho(j, ·) = rho(·, j)), 64 cells at a time, then written out set by set.
+    #[inline(always)]
+    fn refresh_body(&mut self, rho: &SquareMatrix) {
+        const BLOCK: usize = 64;
         let n = self.n_max;
         let (cells, groups) = (self.cells.len(), self.groups.len());
         self.cell_bound = vec![0.0; n * cells];
         self.group_bound = vec![0.0; n * groups];
-        for i in 0..n {
-            let r = &rho.values[i * rho.n..i * rho.n + n];
-            let row = &mut self.cell_bound[i * cells..(i + 1) * cells];
-            for (c, cell) in self.cells.iter().enumerate() {
-                let mut m = 0f32;
-                for &j in &cell.sets {
-                    let w = Self::widened(r[j as usize]);
-                    m = if w > m { w } else { m };
+        let mut block = vec![0f32; BLOCK * n];
+        for start in (0..cells).step_by(BLOCK) {
+            let len = BLOCK.min(cells - start);
+            block[..len * n].fill(0.0);
+            for b in 0..len {
+                let t = &mut block[b * n..(b + 1) * n];
+                for &j in &self.cells[start + b].sets {
+                    let r = &rho.values[j as usize * rho.n..j as usize * rho.n + n];
+                    for (t, &v) in t.iter_mut().zip(r) {
+                        let w = v * v * (1.0 + 4.0 * f32::EPSILON);
+                        *t = if w > *t { w } else { *t };
+                    }
                 }
-                row[c] = m;
             }
+            for i in 0..n {
+                let row = &mut self.cell_bound[i * cells + start..i * cells + start + len];
+                for (b, u) in row.iter_mut().enumerate() {
+                    *u = block[b * n + i];
+                }
+            }
+        }
+        for i in 0..n {
+            let row = &self.cell_bound[i * cells..(i + 1) * cells];
             let grow = &mut self.group_bound[i * groups..(i + 1) * groups];
             for (g, group) in self.groups.iter().enumerate() {
                 grow[g] = row[group.cells.clone()].iter().fold(0f32, |m, &v| if v > m { v } else { m });
             }
         }
-        self.lowered_since_refresh = 0;
     }
 
     /// Raises the bounds of set `i` over the cells holding members of set `j` to cover `value`
@@ -391,7 +434,7 @@ impl CellIndex {
     /// Adds a new member, or follows a replacement of one already indexed: the old one leaves
     /// its lane empty (a replacement lies anywhere in its set, so widening the old cell to it
     /// would loosen that cell for good) and the new one is added as a new member is.
-    pub fn upsert(&mut self, e: Entry, rho: &SquareMatrix) {
+    fn upsert(&mut self, e: Entry) {
         let known = self.position.get(e.set as usize).and_then(|p| p.get(e.slot as usize)).filter(|p| p.0 != u32::MAX).copied();
         if let Some((c, k, l)) = known {
             let chunk = &mut self.cells[c as usize].chunks[k as usize];
@@ -427,18 +470,37 @@ impl CellIndex {
         self.members += 1;
         self.inserted += 1;
         if new_set {
-            // The cell now holds set e.set: every set's bound over it must cover rho(·, e.set).
-            let n = self.n_max;
-            let (cells, groups) = (self.cells.len(), self.groups.len());
-            let r = &rho.values[e.set as usize * rho.n..e.set as usize * rho.n + n];
-            for i in 0..n {
-                let w = Self::widened(r[i]);
-                let b = &mut self.cell_bound[i * cells + c];
+            // The cell now holds set e.set: every set's bound over it must cover rho(·, e.set)
+            // (done for all such cells at once by `cover_new_sets`).
+            self.new_sets.push((c as u32, g as u32, e.set));
+        }
+    }
+
+    /// Adds new members (or follows replacements, see [`CellIndex::upsert`]), then raises the
+    /// bounds of the cells that took a set they did not hold: set by set, so that each pass
+    /// reads one row of rho and writes one row of bounds.
+    pub fn upsert_all(&mut self, entries: impl Iterator<Item = Entry>, rho: &SquareMatrix) {
+        for e in entries {
+            self.upsert(e);
+        }
+        if self.new_sets.is_empty() {
+            return;
+        }
+        let n = self.n_max;
+        let (cells, groups) = (self.cells.len(), self.groups.len());
+        let added = std::mem::take(&mut self.new_sets);
+        for i in 0..n {
+            let r = &rho.values[i * rho.n..i * rho.n + n];
+            for &(c, g, j) in &added {
+                let w = Self::widened(r[j as usize]);
+                let b = &mut self.cell_bound[i * cells + c as usize];
                 *b = if w > *b { w } else { *b };
-                let b = &mut self.group_bound[i * groups + g];
+                let b = &mut self.group_bound[i * groups + g as usize];
                 *b = if w > *b { w } else { *b };
             }
         }
+        self.new_sets = added;
+        self.new_sets.clear();
     }
 
     /// Every pair (query r, kept member b of another set j) with d(query, b)² strictly below
