@@ -9,7 +9,7 @@
 //!
 //! The online, incremental mapper lives in [`online`].
 
-pub mod cells;
+mod cells;
 pub mod online;
 
 use crate::body::JOINTS;

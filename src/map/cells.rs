@@ -101,14 +101,16 @@ pub struct CellIndex {
     n_max: usize,
     cells: Vec<Cell>,
     groups: Vec<Group>,
-    /// `cell_bound[c * n_max + i]`, `group_bound[g * n_max + i]`: squared, widened like the
-    /// query bounds (see [`CellIndex::query`]).
+    /// `cell_bound[i * cells + c]`, `group_bound[i * groups + g]`: for set i, at least the
+    /// largest rho(i, j)² over the sets j in cell c (group g), widened by a few ulps as the
+    /// candidates' test is (so that rounding cannot hide a pair).
     cell_bound: Vec<f32>,
     group_bound: Vec<f32>,
     /// (cell, chunk, lane) of each set's slots.
     position: Vec<Vec<(u32, u32, u8)>>,
     /// The cells that hold (or held, before a replacement) members of each set, sorted.
     set_cells: Vec<Vec<u32>>,
+    /// Members indexed now, and when the index was last built.
     members: usize,
     built: usize,
     /// Members added (or replaced) since the last build.
