@@ -125,7 +125,7 @@ pub fn floyd_warshall(weights: &SquareMatrix) -> SquareMatrix {
 // ---------------------------------------------------------------------------------------------
 
 /// Lanes of the pair kernel (members of the second set are taken 8 at a time).
-const LANES: usize = 16;
+pub(crate) const LANES: usize = 16;
 
 /// One kernel set's members in chordal coordinates, in chunks of [`LANES`] members stored
 /// coordinate-major, the last chunk padded with far-away points: the pair kernel then vectorises
@@ -138,7 +138,7 @@ pub struct SetColumns {
 }
 
 /// The padding coordinate: farther than any chordal point (coordinates lie in [-1, 1]).
-const FAR: f32 = 1e6;
+pub(crate) const FAR: f32 = 1e6;
 
 impl SetColumns {
     pub fn new(rows: Vec<[f32; CHORDAL]>) -> SetColumns {
@@ -185,7 +185,7 @@ impl SetColumns {
 /// The squared chordal distances from `p` to the [`LANES`] members of one chunk: the arithmetic
 /// every pair kernel shares (plain multiplications and additions, as [`chordal_distance2`]).
 #[inline(always)]
-fn chunk_distances2(p: &[f32; CHORDAL], chunk: &[[f32; LANES]; CHORDAL]) -> [f32; LANES] {
+pub(crate) fn chunk_distances2(p: &[f32; CHORDAL], chunk: &[[f32; LANES]; CHORDAL]) -> [f32; LANES] {
     let mut acc = [0f32; LANES];
     for k in 0..CHORDAL {
         for l in 0..LANES {

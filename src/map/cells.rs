@@ -1,7 +1,7 @@
 //! A spatial index over every member of every kernel set, for the online mapper's flush: which
 //! kept members might be nearer to a new member than its set's current rho to theirs.
 //!
-//! Kernel sets interleave in motor space (a cell of 64 neighbouring members holds ~25 sets), so
+//! Kernel sets interleave in motor space (a cell of 64 neighbouring members holds ~27 sets), so
 //! a bound per set prunes little: the bounding box of a whole set lies within the rho of a new
 //! member's set to it for 97.6% of the pairs (reference sphere, 10^7 samples). A bound per
 //! *place* does: the members are split (k-d, widest chordal coordinate at the median) into
@@ -28,9 +28,7 @@
 //! member) pair strictly nearer than their sets' rho, whatever the cells, and the mapper keeps
 //! per set pair the nearest with ties to the lowest slots.
 
-use crate::metric::{SquareMatrix, CHORDAL};
-
-const LANES: usize = 16;
+use crate::metric::{chunk_distances2, SquareMatrix, CHORDAL, FAR, LANES};
 
 /// Members per cell when the index is built (cells of 33–64).
 pub const CELL_MEMBERS: usize = 64;
@@ -47,9 +45,6 @@ pub const INDEX_MIN_MEMBERS: usize = 100_000;
 
 /// rho entries lowered, per set, before the bounds are recomputed.
 const LOWERED_BEFORE_REFRESH: usize = 64;
-
-/// Padding coordinate of an empty lane (chordal coordinates lie in [-1, 1]).
-const FAR: f32 = 1e6;
 
 #[derive(Debug, Clone)]
 struct Chunk {
@@ -110,8 +105,7 @@ pub struct CellIndex {
     position: Vec<Vec<(u32, u32, u8)>>,
     /// The cells that hold (or held, before a replacement) members of each set, sorted.
     set_cells: Vec<Vec<u32>>,
-    /// Members indexed now, and when the index was last built.
-    members: usize,
+    /// Members indexed when the index was last built.
     built: usize,
     /// Members added (or replaced) since the last build.
     inserted: usize,
@@ -160,7 +154,6 @@ impl Default for CellIndex {
             group_bound: Vec::new(),
             position: Vec::new(),
             set_cells: Vec::new(),
-            members: 0,
             built: 0,
             inserted: 0,
             lowered_since_refresh: 0,
@@ -197,20 +190,6 @@ fn growth(lo: &[f32; CHORDAL], hi: &[f32; CHORDAL], x: &[f32; CHORDAL]) -> f32 {
         g += (lo[k] - x[k]).max(0.0) + (x[k] - hi[k]).max(0.0);
     }
     g
-}
-
-/// Squared distances from `p` to the 16 lanes of a chunk, the arithmetic of `metric`'s kernels
-/// (plain multiplications and additions in coordinate order), so equal to theirs bit for bit.
-#[inline(always)]
-fn chunk_distances2(p: &[f32; CHORDAL], x: &[[f32; LANES]; CHORDAL]) -> [f32; LANES] {
-    let mut acc = [0f32; LANES];
-    for k in 0..CHORDAL {
-        for l in 0..LANES {
-            let d = p[k] - x[k][l];
-            acc[l] += d * d;
-        }
-    }
-    acc
 }
 
 fn split(entries: &mut [Entry], leaves: &mut Vec<(usize, usize)>, base: usize) {
@@ -252,7 +231,6 @@ impl CellIndex {
         let mut leaves = Vec::with_capacity(entries.len() / (CELL_MEMBERS / 2) + 1);
         split(&mut entries, &mut leaves, 0);
         self.n_max = n_max;
-        self.members = entries.len();
         self.built = entries.len();
         self.inserted = 0;
         self.position = vec![Vec::new(); sets];
@@ -444,7 +422,6 @@ impl CellIndex {
                 chunk.x[d][l as usize] = FAR;
             }
             chunk.slot[l as usize] = u32::MAX;
-            self.members -= 1;
         }
         if self.position.len() <= e.set as usize {
             self.position.resize(e.set as usize + 1, Vec::new());
@@ -469,7 +446,6 @@ impl CellIndex {
         let group = &mut self.groups[g];
         widen(&mut group.lo, &mut group.hi, &e.x);
         group.widen_cell(c % CELLS_PER_GROUP, &e.x);
-        self.members += 1;
         self.inserted += 1;
         if new_set {
             // The cell now holds set e.set: every set's bound over it must cover rho(·, e.set)

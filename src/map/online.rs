@@ -656,8 +656,7 @@ impl OnlineMapper {
         if queries.is_empty() {
             return;
         }
-        let members: usize = self.sets.iter().map(|s| s.members.len()).sum();
-        if std::env::var_os("SM_NO_CELLS").is_none() && self.cells.wants_build(members) {
+        if std::env::var_os("SM_NO_CELLS").is_none() && self.cells.wants_build(self.members()) {
             let entries = self.sets.iter().enumerate().flat_map(|(i, s)| s.columns.rows().iter().enumerate().map(move |(slot, x)| Entry { set: i as u32, slot: slot as u32, x: *x })).collect();
             self.cells.build(entries, n, sets, &self.rho);
         } else if self.cells.is_built() {
