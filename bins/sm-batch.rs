@@ -126,6 +126,16 @@ fn run(args: &Args, config: &Config) -> anyhow::Result<()> {
             p.variant, p.start_kernel, p.goal_kernel, p.kernel_path_length, p.steps, 100.0 * p.contact_fraction, p.max_step_mm, p.final_sensation_distance,
             if p.reached { "reached" } else { "NOT reached" }
         );
+        if p.practice_moves > 0 {
+            println!(
+                "  after {} practice moves ({} commands, {:.1}% in contact; {} hops felt in contact, {} that lost it)",
+                p.practice_moves,
+                p.practice_commands,
+                100.0 * (1.0 - p.practice_out_of_contact as f64 / p.practice_commands.max(1) as f64),
+                p.practice_hops_felt,
+                p.practice_hops_lost
+            );
+        }
     }
     let t = &m.timings_s;
     let line: Vec<String> = t.iter().map(|(k, v)| format!("{k} {v:.3}")).collect();

@@ -133,6 +133,10 @@ pub struct RawPlan {
     pub interpolation: i64,
     /// "member-path" (ours, default) | "published" (the paper's Algorithm 2 as printed).
     pub variant: String,
+    /// Member-path: keep what executed hops showed for later moves of the same map.
+    pub remember_hops: bool,
+    /// Member-path: practice moves between random kernel sets before the reported move.
+    pub practice_moves: i64,
 }
 
 impl Default for RawConfig {
@@ -197,7 +201,7 @@ impl Default for RawEmbed {
 }
 impl Default for RawPlan {
     fn default() -> Self {
-        RawPlan { neighbors: 12, interpolation: 10, variant: "member-path".into() }
+        RawPlan { neighbors: 12, interpolation: 10, variant: "member-path".into(), remember_hops: true, practice_moves: 0 }
     }
 }
 
@@ -318,6 +322,12 @@ pub struct PlanSpec {
     /// I: interpolated configurations per segment.
     pub interpolation: usize,
     pub variant: PlanVariant,
+    /// Member-path: a hop executed wholly in contact costs less in later moves of the same
+    /// planning index, one that lost contact is left out of them.
+    pub remember_hops: bool,
+    /// Moves between random kernel sets executed (closed loop, through the body) before the
+    /// reported move, so that it plans on what their hops showed (`plan::Index::practice`).
+    pub practice_moves: usize,
 }
 
 /// A validated scenario.
@@ -596,6 +606,8 @@ fn validate(raw: RawConfig, file: &Path) -> Result<Config, ConfigError> {
         neighbors: c.count("plan.neighbors", raw.plan.neighbors, 1, 1000)? as usize,
         interpolation: c.count("plan.interpolation", raw.plan.interpolation, 0, 10_000)? as usize,
         variant,
+        remember_hops: raw.plan.remember_hops,
+        practice_moves: c.count("plan.practice_moves", raw.plan.practice_moves, 0, 1_000_000)? as usize,
     };
     let mut raw = raw;
     raw.embed.dim = dim as i64;
@@ -644,6 +656,10 @@ mod tests {
         assert_eq!(c.embed.dim, 3);
         assert_eq!(c.map.delta, Delta::Auto);
         assert_eq!(c.explore.samples(), 100_000_000);
+        assert!(c.plan.remember_hops);
+        assert_eq!(c.plan.practice_moves, 0);
+        let c = load("[plan]\nremember_hops = false\npractice_moves = 300\n", &[]).unwrap();
+        assert_eq!((c.plan.remember_hops, c.plan.practice_moves), (false, 300));
     }
 
     #[test]
@@ -673,6 +689,8 @@ mod tests {
         check_err("seed = 1\n[arm]\nforearm = nan\n", &[], &["arm.forearm"]);
         check_err("", &["explore.stepz=3"], &["explore", "stepz"]);
         check_err("", &["novalue"], &["--set novalue"]);
+        check_err("[plan]\npractice_moves = -1\n", &[], &["test.toml", "plan.practice_moves"]);
+        check_err("[plan]\nremember_hops = \"yes\"\n", &[], &["test.toml", "plan.remember_hops"]);
     }
 
     #[test]

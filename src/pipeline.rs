@@ -320,11 +320,18 @@ pub fn plan_and_execute(config: &Config, body: &Body, map: &KernelMap, metric: &
     plan_and_execute_with(config, body, &index, start, goal)
 }
 
+/// Mixed into the scenario's seed for the practice moves' goals (`plan.practice_moves`).
+const PRACTICE_SEED: u64 = 0x7072_6163_7469_6365;
+
 /// Plans from kernel set `start` to `goal` with a planning index built once (see
 /// [`plan::Index`]) and executes the plan through the body with [`plan::Index::execute`]: closed
 /// loop for the member-path variant (retreat and replan on a lost contact), open loop for the
-/// published one. Everything reported describes the commands actually executed.
+/// published one. First, `plan.practice_moves` practice moves between random kernel sets
+/// ([`plan::Index::practice`]): the reported move plans on what their hops showed. Everything
+/// reported describes the commands of the reported move; the practice is summed up in
+/// `practice_*`.
 pub fn plan_and_execute_with(config: &Config, body: &Body, index: &plan::Index, start: usize, goal: usize) -> Result<PlanRun, plan::PlanError> {
+    let practice = index.practice(config.plan.practice_moves, config.seed ^ PRACTICE_SEED, &mut BodyWorld::new(config, body));
     let planned = index.plan(start, goal, 16)?;
     let monitored = index.execute(&planned, goal, &mut BodyWorld::new(config, body));
     let (plan, execution) = (monitored.executed, monitored.execution);
@@ -350,6 +357,11 @@ pub fn plan_and_execute_with(config: &Config, body: &Body, index: &plan::Index, 
         reached: execution.reached,
         recoveries: monitored.recoveries,
         retreat_commands: monitored.retreat_commands,
+        practice_moves: practice.moves,
+        practice_commands: practice.commands,
+        practice_out_of_contact: practice.out_of_contact,
+        practice_hops_felt: practice.hops_felt,
+        practice_hops_lost: practice.hops_lost,
     };
     Ok(PlanRun { plan, execution, tips, metrics })
 }

@@ -48,9 +48,12 @@ use std::borrow::Cow;
 use std::cmp::Reverse;
 use std::collections::{BinaryHeap, HashSet};
 use std::num::NonZero;
+use std::sync::atomic::{AtomicU8, Ordering};
 
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 use crate::body::{Motor, JOINTS};
 use crate::config::{PlanSpec, PlanVariant};
@@ -267,6 +270,12 @@ const LEARN_ROUNDS: usize = 3;
 const HOP_SCALE: f32 = 0.8;
 /// The cost of a hop of length zero: what one more hop costs.
 const HOP_PENALTY: f32 = 1e-3;
+
+/// The share of its cost a hop keeps once it was executed wholly in contact.
+/// Measured on the reference cube at 10^7 samples after 400 practice moves (41 pairs, seed 7):
+/// 0.5 keeps 98.4% of commands in contact, 0.25 99.0%, 0.1 99.7% but with moves 80% longer
+/// (665 commands against 369 without experience) for the detours to hops already felt.
+pub const FELT_HOP_FACTOR: f32 = 0.25;
 /// The most a hop costs (beyond 10⁵ h0 they are all alike: never taken while another way exists).
 const MAX_HOP_COST: f64 = 1e30;
 
@@ -449,6 +458,20 @@ struct MemberGraph {
     /// Edges of member i: `edges[offsets[i]..offsets[i + 1]]`, (neighbour, hop cost), by neighbour.
     offsets: Vec<usize>,
     edges: Vec<(u32, f32)>,
+    /// What executing each edge's hop showed, over every move executed with this graph
+    /// (one entry per edge; see [`HopExperience`]).
+    experience: Vec<AtomicU8>,
+}
+
+/// What the agent felt the last time it executed a hop of the member graph: its every command in
+/// contact (the hop is cheaper from then on), or one of them out of contact (the hop is left out
+/// of later plans: the world answers the same commands the same way).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+enum HopExperience {
+    Untried = 0,
+    Felt = 1,
+    Lost = 2,
 }
 
 /// A k-d tree over members' coordinates, in 12 dimensions or in 10 (one joint left out).
@@ -489,7 +512,7 @@ impl MemberGraph {
                 fill[j as usize] += 1;
             }
         }
-        let mut graph = MemberGraph { metric, kernel, k, offsets: vec![0; n + 1], edges: Vec::with_capacity(edges.len()) };
+        let mut graph = MemberGraph { metric, kernel, k, offsets: vec![0; n + 1], edges: Vec::with_capacity(edges.len()), experience: Vec::new() };
         for i in 0..n {
             let list = &mut edges[offsets[i]..offsets[i + 1]];
             list.sort_unstable_by_key(|e| e.0);
@@ -503,11 +526,38 @@ impl MemberGraph {
             }
             graph.offsets[i + 1] = graph.edges.len();
         }
+        graph.experience = (0..graph.edges.len()).map(|_| AtomicU8::new(HopExperience::Untried as u8)).collect();
         Some(graph)
     }
 
+    #[cfg(test)]
     fn edges(&self, i: usize) -> &[(u32, f32)] {
         &self.edges[self.offsets[i]..self.offsets[i + 1]]
+    }
+
+    /// The hops from member `i` with their cost as experience made it: a hop felt in contact
+    /// costs [`FELT_HOP_FACTOR`] of its cost, one that lost contact is left out.
+    fn hops(&self, i: usize) -> impl Iterator<Item = (u32, f32)> + '_ {
+        let range = self.offsets[i]..self.offsets[i + 1];
+        self.edges[range.clone()].iter().zip(&self.experience[range]).filter_map(|(&(v, cost), seen)| match seen.load(Ordering::Relaxed) {
+            x if x == HopExperience::Lost as u8 => None,
+            x if x == HopExperience::Felt as u8 => Some((v, cost * FELT_HOP_FACTOR)),
+            _ => Some((v, cost)),
+        })
+    }
+
+    /// Records what executing the hop between members `u` and `v` showed (both directions; a
+    /// loss is never overwritten).
+    fn remember(&self, u: usize, v: usize, what: HopExperience) {
+        for (a, b) in [(u, v), (v, u)] {
+            let range = self.offsets[a]..self.offsets[a + 1];
+            if let Ok(at) = self.edges[range.clone()].binary_search_by_key(&(b as u32), |e| e.0) {
+                let slot = &self.experience[range.start + at];
+                if slot.load(Ordering::Relaxed) != HopExperience::Lost as u8 {
+                    slot.store(what as u8, Ordering::Relaxed);
+                }
+            }
+        }
     }
 
     /// The cost of the hop between members `u` and `v` (see the module doc).
@@ -546,7 +596,7 @@ impl MemberGraph {
             if until == Some(self.kernel[u] as usize) {
                 return (dist, next, Some(u));
             }
-            for &(v, cost) in self.edges(u) {
+            for (v, cost) in self.hops(u) {
                 let nd = d + cost;
                 if nd < dist[v as usize] {
                     dist[v as usize] = nd;
@@ -590,7 +640,7 @@ impl MemberGraph {
                 end = Some(u);
                 break;
             }
-            for &(v, cost) in self.edges(u) {
+            for (v, cost) in self.hops(u) {
                 let vi = v as usize;
                 if !to_go[vi].is_finite() || banned.contains(&(u as u32, v)) {
                     continue;
@@ -801,6 +851,48 @@ impl<'a> Index<'a> {
             .collect()
     }
 
+    /// Practice ("goal babbling"): `moves` moves between kernel sets drawn at random (a
+    /// xoshiro256++ stream from `seed`), each planned and executed closed loop in `world` as
+    /// [`Index::plan`] and [`Index::execute`] do, so that what their hops showed is remembered
+    /// for the moves that follow (`plan.remember_hops`). Member-path only (nothing is done for
+    /// the published variant or without `remember_hops`). The agent picks the goals from its own
+    /// map; nothing but its commands and sensations is involved.
+    pub fn practice(&self, moves: usize, seed: u64, world: &mut dyn World) -> Practice {
+        let mut out = Practice::default();
+        let Some(graph) = self.members.as_ref().filter(|_| self.spec.variant == PlanVariant::MemberPath && self.spec.remember_hops) else {
+            return out;
+        };
+        let map = &*self.map;
+        let usable: Vec<usize> = (0..map.len()).filter(|&i| map.set_size(i) > 0).collect();
+        if usable.len() < 2 {
+            return out;
+        }
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        while out.moves < moves {
+            let (start, goal) = (usable[rng.random_range(0..usable.len())], usable[rng.random_range(0..usable.len())]);
+            if start == goal {
+                continue;
+            }
+            out.moves += 1;
+            let Ok(planned) = self.plan(start, goal, 1) else { continue };
+            let run = self.execute(&planned, goal, world);
+            out.commands += run.execution.contact.len();
+            out.out_of_contact += run.execution.contact.iter().filter(|&&c| !c).count();
+            out.reached += run.execution.reached as usize;
+        }
+        for seen in &graph.experience {
+            match seen.load(Ordering::Relaxed) {
+                x if x == HopExperience::Felt as u8 => out.hops_felt += 1,
+                x if x == HopExperience::Lost as u8 => out.hops_lost += 1,
+                _ => {}
+            }
+        }
+        // Each hop is stored in both directions.
+        out.hops_felt /= 2;
+        out.hops_lost /= 2;
+        out
+    }
+
     /// Executes `plan` (made by this index, towards kernel set `goal`) in `world`.
     ///
     /// Member-path plans run closed loop: after every command the sensation is read; when it is
@@ -832,15 +924,21 @@ impl<'a> Index<'a> {
         let mut max_set_jump = 0f64;
         let (mut without_progress, mut closest) = (0usize, f32::INFINITY);
         observer.send(world, Command { q: motor(first), kernel: kernel(first) });
+        // What each hop showed, recorded in the graph once the move is over (the searches of
+        // this move keep the costs they started with).
+        let mut felt: Vec<(usize, usize, HopExperience)> = Vec::new();
         let mut hop = 0;
         'route: while hop + 1 < chain.len() {
             let (from, to) = (chain[hop], chain[hop + 1]);
             max_set_jump = max_set_jump.max(distance(&motor(from), &motor(to)));
+            let mut lost = false;
             for s in 1..=steps {
                 let contact = observer.send(world, Command { q: interpolated(&motor(from), &motor(to), s, steps), kernel: kernel(to) });
+                lost |= !contact;
                 if contact || recoveries >= MAX_RECOVERIES || without_progress >= MAX_RECOVERIES_WITHOUT_PROGRESS {
                     continue;
                 }
+                felt.push((from, to, HopExperience::Lost));
                 recoveries += 1;
                 without_progress += 1;
                 banned.insert((from as u32, to as u32));
@@ -865,6 +963,7 @@ impl<'a> Index<'a> {
                     None => break 'route,
                 }
             }
+            felt.push((from, to, if lost { HopExperience::Lost } else { HopExperience::Felt }));
             // Progress: a member closer to the goal (by the cost to go) than any reached since the
             // first loss.
             if to_go.as_ref().is_some_and(|t| t[to] < closest) {
@@ -872,6 +971,11 @@ impl<'a> Index<'a> {
                 without_progress = 0;
             }
             hop += 1;
+        }
+        if self.spec.remember_hops {
+            for (u, v, what) in felt {
+                graph.remember(u, v, what);
+            }
         }
         let commands = std::mem::take(&mut observer.commands);
         let mut route: Vec<usize> = Vec::new();
@@ -923,6 +1027,20 @@ pub struct Monitored {
     pub recoveries: usize,
     /// Commands of those moves back (in `executed.commands`, counted like any other).
     pub retreat_commands: usize,
+}
+
+/// What [`Index::practice`] did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Practice {
+    pub moves: usize,
+    /// Commands sent over all the practice moves.
+    pub commands: usize,
+    pub out_of_contact: usize,
+    /// Practice moves that ended within δ/2 of their goal's sensation.
+    pub reached: usize,
+    /// Hops of the member graph known, after practice, to keep contact / to lose it.
+    pub hops_felt: usize,
+    pub hops_lost: usize,
 }
 
 /// Sends commands and keeps what came back.
@@ -1021,7 +1139,7 @@ mod tests {
     }
 
     fn spec(variant: PlanVariant, interpolation: usize) -> PlanSpec {
-        PlanSpec { neighbors: 2, interpolation, variant }
+        PlanSpec { neighbors: 2, interpolation, variant, remember_hops: false, practice_moves: 0 }
     }
 
     #[test]
@@ -1029,7 +1147,7 @@ mod tests {
         let map = chain_map();
         let rho = crate::metric::compute(&map, None, 1).rho;
         for variant in [PlanVariant::Published, PlanVariant::MemberPath] {
-            let spec = PlanSpec { neighbors: 2, interpolation: 3, variant };
+            let spec = PlanSpec { neighbors: 2, interpolation: 3, variant, remember_hops: false, practice_moves: 0 };
             let p = plan(&map, &rho, 0, 5, &spec, 3).unwrap();
             // With k = 2 a set links to its two neighbours on each side: the route may skip one set
             // (the chordal distance is shorter than two half steps) but never two.
@@ -1152,6 +1270,68 @@ mod tests {
         assert!(run.execution.reached);
         assert_eq!(run.executed.route.last(), Some(&5));
         assert!(sent.len() > p.commands.len());
+    }
+
+    /// `Line`, except that between q1 = 0.45 and 0.55 contact holds only for q2 ≥ 0.08: of the
+    /// hops from set 2 to set 3, only those between their third members (q2 = 0.1) keep it.
+    struct Ridge;
+    impl World for Ridge {
+        fn execute(&mut self, q: &Motor) -> Vec<f32> {
+            if q[0] > 0.45 && q[0] < 0.55 && q[1] < 0.08 {
+                return vec![0.0, 0.0];
+            }
+            Line.execute(q)
+        }
+    }
+
+    fn out_of_contact(run: &Monitored) -> usize {
+        run.execution.contact.iter().filter(|&&c| !c).count()
+    }
+
+    #[test]
+    fn remembered_hops_shape_the_next_moves() {
+        let map = chain_map();
+        let rho = crate::metric::compute(&map, None, 1).rho;
+        let runs = |remember: bool| {
+            let index = Index::new(&map, &rho, &PlanSpec { remember_hops: remember, ..spec(PlanVariant::MemberPath, 3) });
+            let first = index.execute(&index.plan(0, 5, 1).unwrap(), 5, &mut Ridge);
+            let second = index.execute(&index.plan(0, 5, 1).unwrap(), 5, &mut Ridge);
+            (first, second)
+        };
+        let (first, second) = runs(true);
+        assert!(out_of_contact(&first) >= 1, "the first move should meet the ridge");
+        assert!(first.execution.reached && second.execution.reached);
+        // The second move plans around every hop the first lost contact on, over hops it felt.
+        assert_eq!(out_of_contact(&second), 0);
+        assert_eq!(second.recoveries, 0);
+        // Without memory the second move is the first again.
+        let (first, second) = runs(false);
+        assert_eq!(first, second);
+        assert!(out_of_contact(&second) >= 1);
+    }
+
+    #[test]
+    fn practice_is_seeded_and_remembers_what_it_felt() {
+        let map = chain_map();
+        let rho = crate::metric::compute(&map, None, 1).rho;
+        let practised = |seed: u64| {
+            let index = Index::new(&map, &rho, &PlanSpec { remember_hops: true, ..spec(PlanVariant::MemberPath, 3) });
+            let practice = index.practice(12, seed, &mut Ridge);
+            let after = index.execute(&index.plan(0, 5, 1).unwrap(), 5, &mut Ridge);
+            (practice, after)
+        };
+        let (practice, after) = practised(3);
+        assert_eq!(practice.moves, 12);
+        assert!(practice.commands > 0 && practice.hops_felt > 0);
+        assert!(practice.reached <= practice.moves);
+        assert_eq!(practised(3), (practice, after.clone()));
+        // Nothing is practised without memory, nor for the published variant.
+        for spec in [spec(PlanVariant::MemberPath, 3), PlanSpec { remember_hops: true, ..spec(PlanVariant::Published, 3) }] {
+            assert_eq!(Index::new(&map, &rho, &spec).practice(12, 3, &mut Ridge), Practice::default());
+        }
+        if practice.hops_lost > 0 {
+            assert_eq!(out_of_contact(&after), 0);
+        }
     }
 
     #[test]

@@ -92,6 +92,14 @@ pub struct PlanMetrics {
     pub recoveries: usize,
     /// Commands of those moves back (counted in `steps`).
     pub retreat_commands: usize,
+    /// Practice moves before this one (`plan.practice_moves`), the commands they sent, how many
+    /// of those found no contact, and the member graph's hops they left known to keep contact /
+    /// to lose it.
+    pub practice_moves: usize,
+    pub practice_commands: usize,
+    pub practice_out_of_contact: usize,
+    pub practice_hops_felt: usize,
+    pub practice_hops_lost: usize,
 }
 
 /// metrics.json.

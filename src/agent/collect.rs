@@ -494,6 +494,7 @@ fn plan_run_of(config: &Config, body: &Body, h: &PlanResultHeader, steps: &[Plan
         reached: h.status == plan_status::REACHED,
         recoveries: 0,
         retreat_commands: 0,
+        ..PlanMetrics::default()
     };
     let _ = JOINTS;
     PlanRun { plan, execution, tips, metrics }
