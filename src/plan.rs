@@ -474,6 +474,61 @@ enum HopExperience {
     Lost = 2,
 }
 
+/// A monotone priority queue for Dijkstra's costs (a radix heap, Ahuja, Mehlhorn, Orlin & Tarjan
+/// 1990): the bit patterns of non-negative finite f32 order as their values, and Dijkstra never
+/// pushes a key below the last one popped, so entries sit in 33 buckets by the highest bit in
+/// which they differ from it; a pop empties the lowest non-empty bucket into lower ones. Against
+/// `BinaryHeap`, whose pops were 39% of a practice run's time, it touches each entry O(32) times
+/// at most, in sequential memory. Entries of equal cost leave in no particular order.
+#[derive(Debug)]
+struct RadixHeap {
+    last: u32,
+    len: usize,
+    buckets: [Vec<(u32, u32)>; 33],
+}
+
+impl Default for RadixHeap {
+    fn default() -> RadixHeap {
+        RadixHeap { last: 0, len: 0, buckets: std::array::from_fn(|_| Vec::new()) }
+    }
+}
+
+impl RadixHeap {
+    fn bucket(&self, key: u32) -> usize {
+        (u32::BITS - (key ^ self.last).leading_zeros()) as usize
+    }
+
+    /// Pushes `item` at `cost` (≥ 0, and not below the cost last popped).
+    fn push(&mut self, cost: f32, item: u32) {
+        debug_assert!(cost >= 0.0 && cost.to_bits() >= self.last, "radix heap: {cost} pushed below the last pop");
+        let key = cost.to_bits().max(self.last);
+        let b = self.bucket(key);
+        self.buckets[b].push((key, item));
+        self.len += 1;
+    }
+
+    /// The entry of least cost, or None when empty.
+    fn pop(&mut self) -> Option<(f32, u32)> {
+        if self.len == 0 {
+            return None;
+        }
+        if self.buckets[0].is_empty() {
+            let i = (1..self.buckets.len()).find(|&i| !self.buckets[i].is_empty())?;
+            let mut moved = std::mem::take(&mut self.buckets[i]);
+            self.last = moved.iter().map(|e| e.0).min()?;
+            for &e in &moved {
+                let b = self.bucket(e.0);
+                self.buckets[b].push(e);
+            }
+            // Every entry went to a lower bucket: keep the allocation.
+            moved.clear();
+            self.buckets[i] = moved;
+        }
+        self.len -= 1;
+        self.buckets[0].pop().map(|(key, item)| (f32::from_bits(key), item))
+    }
+}
+
 /// A k-d tree over members' coordinates, in 12 dimensions or in 10 (one joint left out).
 enum MemberTree {
     Full(ImmutableKdTree<f32, u32, CHORDAL, 32>),
@@ -587,8 +642,11 @@ impl MemberGraph {
         let mut next = vec![u32::MAX; n];
         let goal_members = map.set_offsets[goal]..map.set_offsets[goal + 1];
         dist[goal_members.clone()].fill(0.0);
-        let mut heap: BinaryHeap<_> = goal_members.map(|i| Reverse((OrdF32(0.0), i as u32))).collect();
-        while let Some(Reverse((OrdF32(d), u))) = heap.pop() {
+        let mut heap = RadixHeap::default();
+        for i in goal_members {
+            heap.push(0.0, i as u32);
+        }
+        while let Some((d, u)) = heap.pop() {
             let u = u as usize;
             if d > dist[u] {
                 continue;
@@ -601,7 +659,7 @@ impl MemberGraph {
                 if nd < dist[v as usize] {
                     dist[v as usize] = nd;
                     next[v as usize] = u as u32;
-                    heap.push(Reverse((OrdF32(nd), v)));
+                    heap.push(nd, v);
                 }
             }
         }
@@ -893,6 +951,29 @@ impl<'a> Index<'a> {
         out
     }
 
+    /// Records what an open-loop execution of `plan` (a member-path plan of this index) showed:
+    /// each hop whose commands all came back in contact as felt, each with one that did not as
+    /// lost (`contact`: one flag per command of `plan`). Returns the hops recorded (0 for a plan
+    /// this index did not make, the published variant, or without `plan.remember_hops`). The
+    /// planner process, which executes open loop, learns this way from the body's answers.
+    pub fn remember_open_loop(&self, plan: &Plan, contact: &[bool]) -> usize {
+        let Some(graph) = self.members.as_ref().filter(|_| self.spec.variant == PlanVariant::MemberPath && self.spec.remember_hops) else {
+            return 0;
+        };
+        let Some(chain) = self.chain_of(plan) else { return 0 };
+        if contact.len() != plan.commands.len() {
+            return 0;
+        }
+        let stride = self.spec.interpolation + 1;
+        let mut recorded = 0;
+        for (h, w) in chain.windows(2).enumerate() {
+            let felt = contact[1 + h * stride..1 + (h + 1) * stride].iter().all(|&c| c);
+            graph.remember(w[0], w[1], if felt { HopExperience::Felt } else { HopExperience::Lost });
+            recorded += 1;
+        }
+        recorded
+    }
+
     /// Executes `plan` (made by this index, towards kernel set `goal`) in `world`.
     ///
     /// Member-path plans run closed loop: after every command the sensation is read; when it is
@@ -1165,6 +1246,35 @@ mod tests {
     }
 
     #[test]
+    fn the_radix_heap_pops_in_cost_order() {
+        let mut heap = RadixHeap::default();
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut popped = Vec::new();
+        let mut last = 0f32;
+        // Dijkstra-like: every push at or above the last pop.
+        for round in 0..2000u32 {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            let cost = last + (state >> 40) as f32 * 1e-4;
+            heap.push(cost, round);
+            if round % 3 == 2 {
+                let (c, _) = heap.pop().unwrap();
+                assert!(c >= last, "{c} popped after {last}");
+                last = c;
+                popped.push(c);
+            }
+        }
+        while let Some((c, _)) = heap.pop() {
+            assert!(c >= last);
+            last = c;
+            popped.push(c);
+        }
+        assert_eq!(popped.len(), 2000);
+        assert!(heap.pop().is_none());
+    }
+
+    #[test]
     fn interpolation_takes_the_short_way_round() {
         let mut out = Vec::new();
         interpolate(&[3.0, 0.0, 0.0, 0.0, 0.0, 0.0], &[-3.0, 0.0, 0.0, 0.0, 0.0, 0.0], 3, 0, &mut out);
@@ -1308,6 +1418,39 @@ mod tests {
         let (first, second) = runs(false);
         assert_eq!(first, second);
         assert!(out_of_contact(&second) >= 1);
+    }
+
+    #[test]
+    fn open_loop_answers_are_remembered_too() {
+        let map = chain_map();
+        let rho = crate::metric::compute(&map, None, 1).rho;
+        let index = Index::new(&map, &rho, &PlanSpec { remember_hops: true, ..spec(PlanVariant::MemberPath, 3) });
+        let first = index.plan(0, 5, 1).unwrap();
+        let ex = execute(&first, &map, 5, &mut Ridge);
+        assert!(ex.contact.iter().any(|&c| !c), "the first plan should meet the ridge");
+        // Answers that do not match the plan are not recorded, nor by an index that forgets.
+        assert_eq!(index.remember_open_loop(&first, &ex.contact[1..]), 0);
+        assert_eq!(Index::new(&map, &rho, &spec(PlanVariant::MemberPath, 3)).remember_open_loop(&first, &ex.contact), 0);
+        // Goal after goal, open loop: no plan goes over a hop already lost, and the planner ends
+        // up on the one way over the ridge that keeps contact.
+        let hops = |p: &Plan| index.chain_of(p).unwrap().windows(2).map(|w| (w[0], w[1])).collect::<Vec<_>>();
+        let mut lost: Vec<(usize, usize)> = Vec::new();
+        let (mut p, mut ex) = (first, ex);
+        for _ in 0..12 {
+            assert_eq!(index.remember_open_loop(&p, &ex.contact), hops(&p).len());
+            for (h, &(u, v)) in hops(&p).iter().enumerate() {
+                if ex.contact[1 + h * 4..1 + (h + 1) * 4].iter().any(|&c| !c) {
+                    lost.extend([(u, v), (v, u)]);
+                }
+            }
+            p = index.plan(0, 5, 1).unwrap();
+            assert!(hops(&p).iter().all(|h| !lost.contains(h)), "a lost hop planned again");
+            ex = execute(&p, &map, 5, &mut Ridge);
+            if ex.contact.iter().all(|&c| c) {
+                break;
+            }
+        }
+        assert!(ex.contact.iter().all(|&c| c) && ex.reached);
     }
 
     #[test]

@@ -32,6 +32,12 @@ impl PlanIndex {
     pub fn plan(&self, start: usize, goal: usize, starts: usize) -> Result<Plan, PlanError> {
         self.index.plan(start, goal, starts)
     }
+
+    /// Records what the body's answers to a plan of this index showed of its hops
+    /// (`plan::Index::remember_open_loop`): the next goals on this index plan on it.
+    pub fn remember_open_loop(&self, plan: &Plan, contact: &[bool]) -> usize {
+        self.index.remember_open_loop(plan, contact)
+    }
 }
 
 #[cfg(test)]

@@ -86,11 +86,15 @@ struct Active {
     sent: Instant,
     /// The body's answer: (index, sensation) of each contact.
     feedback: Option<Vec<(u32, Vec<f32>)>>,
+    /// The version of the planning index that made `plan`.
+    index_version: u64,
 }
 
 /// Counters of the planner.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct PlannerCounters {
+    /// Hops of the member graph whose outcome the body's answers recorded (`plan.remember_hops`).
+    pub hops_remembered: u64,
     pub babble_batches: u64,
     pub babble_samples: u64,
     pub command_batches: u64,
@@ -282,7 +286,14 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
             if a.feedback.is_some() || timed_out {
                 let Some(a) = active.take() else { continue };
                 busy = true;
-                finish_plan(&rt, a, fields, config, &results, &mut result_sequence, &mut c, &mut last_plan);
+                let version = a.index_version;
+                if let Some((plan, contact)) = finish_plan(&rt, a, fields, config, &results, &mut result_sequence, &mut c, &mut last_plan) {
+                    // What the body's answers showed of each hop, for the next goals planned on
+                    // the same index (`plan.remember_hops`).
+                    if let Some(ix) = index.as_ref().filter(|i| i.version == version) {
+                        c.hops_remembered += ix.remember_open_loop(&plan, &contact) as u64;
+                    }
+                }
                 wake_collect.notify();
             }
         }
@@ -352,7 +363,7 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
                                 last_commanded = p.commands.last().map(|c| c.q);
                                 c.command_batches += 1;
                                 agent_log!(DEBUG, "planner", "goal {}: {s} -> {t}, {} commands, planned in {:.2} ms", g.request_id, p.commands.len(), plan_ns as f64 / 1e6);
-                                active = Some(Active { goal: g, map, plan: p, start: s, target: t, command_sequence: sequence, plan_ns, first_command_ns, sent: Instant::now(), feedback: None });
+                                active = Some(Active { goal: g, map, plan: p, start: s, target: t, command_sequence: sequence, plan_ns, first_command_ns, sent: Instant::now(), feedback: None, index_version: ix.version });
                                 sequence += 1;
                             } else {
                                 c.failed_sends += 1;
@@ -442,6 +453,7 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
                 ("failed_sends", c.failed_sends),
                 ("last_plan_ns", last_plan.0),
                 ("index_builds", c.index_builds),
+                ("hops_remembered", c.hops_remembered),
                 ("babble_ns", c.babble_ns),
                 ("map_ns", c.map_ns),
                 ("last_index_build_ns", c.last_index_build_ns),
@@ -481,7 +493,9 @@ fn publish_no_plan(rt: &Runtime, g: &Goal, results: &iceoryx2::port::publisher::
 }
 
 #[allow(clippy::too_many_arguments)]
-fn finish_plan(rt: &Runtime, a: Active, fields: usize, config: &Config, results: &iceoryx2::port::publisher::Publisher<service::Srv, [PlanStep], PlanResultHeader>, result_sequence: &mut u64, c: &mut PlannerCounters, last_plan: &mut (u64, u64)) {
+/// Publishes the result of a planned move; returns the plan and the contact flag of each of its
+/// commands when the body answered.
+fn finish_plan(rt: &Runtime, a: Active, fields: usize, config: &Config, results: &iceoryx2::port::publisher::Publisher<service::Srv, [PlanStep], PlanResultHeader>, result_sequence: &mut u64, c: &mut PlannerCounters, last_plan: &mut (u64, u64)) -> Option<(Plan, Vec<bool>)> {
     let execute_ns = a.sent.elapsed().as_nanos() as u64;
     let n = a.plan.commands.len();
     let mut header = PlanResultHeader {
@@ -507,6 +521,7 @@ fn finish_plan(rt: &Runtime, a: Active, fields: usize, config: &Config, results:
     *result_sequence += 1;
     c.plans += 1;
     *last_plan = (a.plan_ns, a.first_command_ns);
+    let mut contact_flags = None;
     let mut steps: Vec<PlanStep> = a.plan.commands.iter().map(|cmd| PlanStep { kernel: cmd.kernel as u32, q: cmd.q, ..Default::default() }).collect();
     match a.feedback {
         Some(contacts) => {
@@ -522,6 +537,7 @@ fn finish_plan(rt: &Runtime, a: Active, fields: usize, config: &Config, results:
                 step.goal_distance = execution.goal_distance[k] as f32;
             }
             header.contact_fraction = execution.contact_fraction;
+            contact_flags = Some(execution.contact.clone());
             header.final_sensation_distance = execution.final_sensation_distance;
             header.status = if execution.reached { plan_status::REACHED } else { plan_status::NOT_REACHED };
             if execution.reached {
@@ -551,4 +567,5 @@ fn finish_plan(rt: &Runtime, a: Active, fields: usize, config: &Config, results:
         c.failed_sends += 1;
     }
     let _ = wire::now_unix_ns();
+    contact_flags.map(|flags| (a.plan, flags))
 }
