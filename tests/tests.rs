@@ -202,3 +202,21 @@ fn reference_cube_map_is_a_faithful_image_of_the_body() {
     assert!(e["trustworthiness"].as_f64().unwrap() >= 0.99, "{e}");
     assert!(e["continuity"].as_f64().unwrap() >= 0.99, "{e}");
 }
+
+#[test]
+fn practice_moves_are_reported_and_the_move_after_them_loses_contact_less() {
+    let naive = reference("config/cube-one-finger.toml", &["--set", "plan.practice_moves=0"]);
+    let practised = reference("config/cube-one-finger.toml", &["--set", "plan.practice_moves=100"]);
+    let (n, p) = (&naive["plan"], &practised["plan"]);
+    assert_eq!(n["practice_moves"], 0, "{n}");
+    assert_eq!(n["practice_commands"], 0, "{n}");
+    assert_eq!(p["practice_moves"], 100, "{p}");
+    let commands = p["practice_commands"].as_u64().unwrap();
+    assert!(commands >= 100 && p["practice_out_of_contact"].as_u64().unwrap() < commands, "{p}");
+    assert!(p["practice_hops_felt"].as_u64().unwrap() > 0 && p["practice_hops_lost"].as_u64().unwrap() > 0, "{p}");
+    assert_eq!(p["reached"], true, "{p}");
+    // Same map, same start and goal: what practice taught shows in the reported move.
+    assert_eq!((n["start_kernel"].clone(), n["goal_kernel"].clone()), (p["start_kernel"].clone(), p["goal_kernel"].clone()));
+    let out = |m: &serde_json::Value| m["commands_out_of_contact"].as_u64().unwrap();
+    assert!(out(p) < out(n), "out of contact after practice {} against {} before", out(p), out(n));
+}
