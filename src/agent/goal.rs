@@ -147,6 +147,13 @@ pub fn report(answers: &[Answer]) -> String {
     let sets = answers.first().map_or(0, |a| a.header.map_kernel_sets);
     let members = answers.first().map_or(0, |a| a.header.map_members);
     out.push_str(&format!("{} goals on a map of {sets} kernel sets, {members} members: {reached} reached, mean contact fraction {:.3}\n", answers.len(), contact));
+    if answers.len() >= 8 {
+        // The planner remembers what its hops felt (`plan.remember_hops`): later goals on the
+        // same map keep contact more.
+        let quarter = answers.len() / 4;
+        let mean = |a: &[Answer]| a.iter().map(|a| a.header.contact_fraction).sum::<f64>() / a.len() as f64;
+        out.push_str(&format!("mean contact fraction, first {quarter} goals {:.3}, last {quarter} {:.3}\n", mean(&answers[..quarter]), mean(&answers[answers.len() - quarter..])));
+    }
     out.push_str("                          p50 ms    p99 ms    max ms\n");
     out.push_str(&format!("goal -> first command  {:>8.2}  {:>8.2}  {:>8.2}\n", first.quantile(0.5) as f64 / 1e6, first.quantile(0.99) as f64 / 1e6, first.quantile(1.0) as f64 / 1e6));
     out.push_str(&format!("planning               {:>8.2}  {:>8.2}  {:>8.2}\n", plan.quantile(0.5) as f64 / 1e6, plan.quantile(0.99) as f64 / 1e6, plan.quantile(1.0) as f64 / 1e6));
