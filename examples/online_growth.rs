@@ -1,8 +1,8 @@
 //! The online mapper's batch cost as its map grows, without a member cap: explores the reference
 //! sphere (one tip), then feeds the contacts to `OnlineMapper::ingest_batch` in 4096-contact
 //! batches on one core, printing the cost of a batch each time the members kept grew by a
-//! quarter, and the ingest rate over the last tenth of the contacts (a capped map's steady
-//! state).
+//! quarter (and the mean and largest cost of the batches since the previous row), and the
+//! ingest rate over the last tenth of the contacts (a capped map's steady state).
 //!
 //! ```text
 //! cargo run --release --example online_growth -- 3400000 [KEY=VALUE ...]
@@ -36,8 +36,9 @@ fn main() -> anyhow::Result<()> {
     // The cost of the batches in the last tenth of the contacts (a capped map's steady state).
     let tail_from = n - n / 10;
     let mut tail = (0usize, 0f64);
-    println!("| batch | members kept | batch cost | elapsed |");
-    println!("|---|---|---|---|");
+    println!("| batch | members kept | batch cost | mean (max) since the last row | elapsed |");
+    println!("|---|---|---|---|---|");
+    let mut window = (0usize, 0f64, 0f64);
     for (b, first) in (0..n).step_by(BATCH).enumerate() {
         let end = (first + BATCH).min(n);
         let t = Instant::now();
@@ -46,9 +47,11 @@ fn main() -> anyhow::Result<()> {
         if first >= tail_from {
             tail = (tail.0 + (end - first), tail.1 + cost);
         }
+        window = (window.0 + 1, window.1 + cost, window.2.max(cost));
         if mapper.members() >= next_report {
-            println!("| {b} | {} | {:.1} ms | {:.1} s |", mapper.members(), cost * 1e3, start.elapsed().as_secs_f64());
+            println!("| {b} | {} | {:.1} ms | {:.1} ms ({:.1}) | {:.1} s |", mapper.members(), cost * 1e3, window.1 / window.0 as f64 * 1e3, window.2 * 1e3, start.elapsed().as_secs_f64());
             next_report = mapper.members() * 5 / 4 + 1;
+            window = (0, 0.0, 0.0);
         }
     }
     let total = start.elapsed().as_secs_f64();
