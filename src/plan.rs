@@ -34,7 +34,12 @@
 //!      than it has been (where every way through a sparse stretch of the map loses contact,
 //!      crossing on the best one costs less than trying them all), [`MAX_RECOVERIES`] in all. Every
 //!      command sent — the one that found no contact and the moves back included — is returned
-//!      and counted.
+//!      and counted;
+//!   5. remembers, per hop of the member graph, what executing it showed (`plan.remember_hops`):
+//!      a hop felt wholly in contact costs [`FELT_HOP_FACTOR`] of its cost in later moves, one
+//!      that lost contact is left out of them. [`Index::practice`] runs moves between random
+//!      kernel sets to learn this before a move that counts (`plan.practice_moves`: goal
+//!      babbling); [`Index::remember_open_loop`] learns it from an open-loop execution's answers.
 //!
 //! Planning reads only the map (members, rho, target sensations); execution sends commands to a
 //! [`World`] and reads back sensations. No truth is involved.
@@ -271,10 +276,10 @@ const HOP_SCALE: f32 = 0.8;
 /// The cost of a hop of length zero: what one more hop costs.
 const HOP_PENALTY: f32 = 1e-3;
 
-/// The share of its cost a hop keeps once it was executed wholly in contact.
-/// Measured on the reference cube at 10^7 samples after 400 practice moves (41 pairs, seed 7):
-/// 0.5 keeps 98.4% of commands in contact, 0.25 99.0%, 0.1 99.7% but with moves 80% longer
-/// (665 commands against 369 without experience) for the detours to hops already felt.
+/// The share of its cost a hop keeps once it was executed wholly in contact. Measured on the
+/// reference cube at 10^7 samples after 400 practice moves (41 pairs, seed 7): 0.5 keeps 98.4%
+/// of commands in contact, 0.25 99.0%, 0.1 99.7% but with moves 80% longer (665 commands
+/// against 369 without experience) for the detours to hops already felt.
 pub const FELT_HOP_FACTOR: f32 = 0.25;
 /// The most a hop costs (beyond 10⁵ h0 they are all alike: never taken while another way exists).
 const MAX_HOP_COST: f64 = 1e30;
