@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Reproduces the README's results table: every scenario through sm-batch, one line each.
-# Usage: scripts/results.sh [OUT_ROOT]   (default runs/results). Takes ~12 minutes on 2 cores.
+# Usage: scripts/results.sh [OUT_ROOT]   (default runs/results). Takes ~15 minutes on 2 cores.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root="${1:-runs/results}"
@@ -37,6 +37,10 @@ run paper-cube-1e7 config/paper/cube-one-finger.toml batch explore.steps=100000
 run sphere-two-1e9 config/sphere-two-fingers.toml batch
 run sphere-two-1e9-online config/sphere-two-fingers.toml online
 run cube-two-1e9 config/cube-two-fingers.toml batch
+run cube-two-1e9-no-practice config/cube-two-fingers.toml batch plan.practice_moves=0
+# Practice before the reported move (plan.practice_moves; README, Planning).
+run cube-1e7-practice300 config/cube-one-finger.toml batch explore.steps=100000 plan.practice_moves=300
+run sphere-1e8-skin0.5-practice2000 config/sphere-one-finger.toml batch body.skin=0.5 plan.practice_moves=2000
 # Scenarios written in the schema that are not ours: another cube, another gain and arm, and a
 # smaller sphere with an explicit field layout, a thinner skin and other link lengths.
 run schema-cube-moved-1e7 config/cube-one-finger.toml batch explore.steps=100000 'body.center=[80.0, -30.0, 60.0]' body.size=120.0 body.skin=4.0
