@@ -53,7 +53,7 @@ use std::borrow::Cow;
 use std::cmp::Reverse;
 use std::collections::{BinaryHeap, HashSet};
 use std::num::NonZero;
-use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::atomic::{AtomicU32, AtomicU8, Ordering};
 
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
@@ -460,12 +460,26 @@ struct MemberGraph {
     /// The kernel set of each member.
     kernel: Vec<u32>,
     k: usize,
-    /// Edges of member i: `edges[offsets[i]..offsets[i + 1]]`, (neighbour, hop cost), by neighbour.
+    /// Edges of member i: `edges[offsets[i]..offsets[i + 1]]`, by neighbour.
     offsets: Vec<usize>,
-    edges: Vec<(u32, f32)>,
+    edges: Vec<Edge>,
     /// What executing each edge's hop showed, over every move executed with this graph
     /// (one entry per edge; see [`HopExperience`]).
     experience: Vec<AtomicU8>,
+}
+
+/// An edge of the member graph: the neighbour and the hop's cost as experience made it (f32
+/// bits: the cost, a quarter of it once felt, +∞ once lost), read by the searches in one pass.
+#[derive(Debug)]
+struct Edge {
+    to: u32,
+    cost: AtomicU32,
+}
+
+impl Edge {
+    fn cost(&self) -> f32 {
+        f32::from_bits(self.cost.load(Ordering::Relaxed))
+    }
 }
 
 /// What the agent felt the last time it executed a hop of the member graph: its every command in
@@ -580,7 +594,7 @@ impl MemberGraph {
             for &(j, _) in list.iter() {
                 if j != last {
                     let cost = graph.hop_cost(map, i, j as usize);
-                    graph.edges.push((j, cost));
+                    graph.edges.push(Edge { to: j, cost: AtomicU32::new(cost.to_bits()) });
                     last = j;
                 }
             }
@@ -591,19 +605,14 @@ impl MemberGraph {
     }
 
     #[cfg(test)]
-    fn edges(&self, i: usize) -> &[(u32, f32)] {
-        &self.edges[self.offsets[i]..self.offsets[i + 1]]
+    fn edges(&self, i: usize) -> Vec<(u32, f32)> {
+        self.edges[self.offsets[i]..self.offsets[i + 1]].iter().map(|e| (e.to, e.cost())).collect()
     }
 
     /// The hops from member `i` with their cost as experience made it: a hop felt in contact
     /// costs [`FELT_HOP_FACTOR`] of its cost, one that lost contact is left out.
     fn hops(&self, i: usize) -> impl Iterator<Item = (u32, f32)> + '_ {
-        let range = self.offsets[i]..self.offsets[i + 1];
-        self.edges[range.clone()].iter().zip(&self.experience[range]).filter_map(|(&(v, cost), seen)| match seen.load(Ordering::Relaxed) {
-            x if x == HopExperience::Lost as u8 => None,
-            x if x == HopExperience::Felt as u8 => Some((v, cost * FELT_HOP_FACTOR)),
-            _ => Some((v, cost)),
-        })
+        self.edges[self.offsets[i]..self.offsets[i + 1]].iter().map(|e| (e.to, e.cost())).filter(|e| e.1 != f32::INFINITY)
     }
 
     /// Records what executing the hop between members `u` and `v` showed (both directions; a
@@ -611,11 +620,17 @@ impl MemberGraph {
     fn remember(&self, u: usize, v: usize, what: HopExperience) {
         for (a, b) in [(u, v), (v, u)] {
             let range = self.offsets[a]..self.offsets[a + 1];
-            if let Ok(at) = self.edges[range.clone()].binary_search_by_key(&(b as u32), |e| e.0) {
-                let slot = &self.experience[range.start + at];
-                if slot.load(Ordering::Relaxed) != HopExperience::Lost as u8 {
-                    slot.store(what as u8, Ordering::Relaxed);
-                }
+            if let Ok(at) = self.edges[range.clone()].binary_search_by_key(&(b as u32), |e| e.to) {
+                let (slot, edge) = (&self.experience[range.start + at], &self.edges[range.start + at]);
+                let before = slot.load(Ordering::Relaxed);
+                let cost = match (before, what) {
+                    (x, _) if x == HopExperience::Lost as u8 => continue,
+                    (_, HopExperience::Lost) => f32::INFINITY,
+                    (x, HopExperience::Felt) if x == HopExperience::Untried as u8 => edge.cost() * FELT_HOP_FACTOR,
+                    _ => continue,
+                };
+                slot.store(what as u8, Ordering::Relaxed);
+                edge.cost.store(cost.to_bits(), Ordering::Relaxed);
             }
         }
     }
@@ -1357,7 +1372,7 @@ mod tests {
         assert!(graph.hop_cost(&map, 0, 0) >= HOP_PENALTY);
         // The graph is symmetric.
         for i in 0..map.members.len() {
-            for &(j, c) in graph.edges(i) {
+            for (j, c) in graph.edges(i) {
                 assert!(graph.edges(j as usize).iter().any(|&(back, cb)| back as usize == i && cb == c));
             }
         }
