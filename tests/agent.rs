@@ -182,3 +182,29 @@ fn launcher_signals_stop_the_agent() {
     assert_eq!(metrics(&dir.path().join("again"))["lost"], 0);
     assert_nothing_left(&agent);
 }
+
+/// Goal after goal, the planner process records what the body's answers showed of each hop of
+/// its plans (`plan.remember_hops`), and says so in its status.
+#[test]
+fn the_planner_remembers_what_the_body_answered() {
+    let mut p = Procs::new("planner-memory");
+    let args = common_args(&p.agent, SMALL);
+    p.spawn("sm-body", &args, "body");
+    p.spawn("sm-mapper", &args, "mapper");
+    p.spawn("sm-planner", &args, "planner");
+    wait_ready(&p, &[Role::Body, Role::Mapper, Role::Planner]);
+    wait_until(&p, "the end of the exploration", Duration::from_secs(60), |s| counter(s, "mapper", "exploration_complete") == 1 && counter(s, "mapper", "pending") == 0);
+    let mut goal_args = args.clone();
+    goal_args.extend(["--random".into(), "12".into(), "--seed".into(), "3".into()]);
+    let o = Command::new(bin("sm-goal")).args(&goal_args).output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{stdout}\n{}\n{}", String::from_utf8_lossy(&o.stderr), p.logs());
+    assert!(stdout.contains("12 goals") && stdout.contains("first 3 goals"), "{stdout}");
+    let st = wait_until(&p, "the last result counted", Duration::from_secs(10), |s| counter(s, "planner", "plans") >= 12);
+    // Every plan has at least one hop, and each was recorded once its answers came back.
+    assert!(counter(&st, "planner", "hops_remembered") >= 12, "{st:?}");
+    for (role, status) in p.stop_all() {
+        assert!(status.is_some_and(|s| s.success()), "{role}: {status:?}");
+    }
+    assert_nothing_left(&p.agent);
+}
