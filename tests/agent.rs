@@ -193,7 +193,15 @@ fn the_planner_remembers_what_the_body_answered() {
     p.spawn("sm-mapper", &args, "mapper");
     p.spawn("sm-planner", &args, "planner");
     wait_ready(&p, &[Role::Body, Role::Mapper, Role::Planner]);
-    wait_until(&p, "the end of the exploration", Duration::from_secs(60), |s| counter(s, "mapper", "exploration_complete") == 1 && counter(s, "mapper", "pending") == 0);
+    // The exploration is over and the planner's copy of the map holds all of it (sm-goal draws
+    // its goals from the planner's map).
+    wait_until(&p, "the end of the exploration, in the planner's map", Duration::from_secs(60), |s| {
+        counter(s, "mapper", "exploration_complete") == 1
+            && counter(s, "mapper", "pending") == 0
+            && counter(s, "planner", "map_synced") == 1
+            && counter(s, "planner", "map_kernel_sets") == counter(s, "mapper", "kernel_sets")
+            && counter(s, "planner", "map_members") == counter(s, "mapper", "members")
+    });
     let mut goal_args = args.clone();
     goal_args.extend(["--random".into(), "12".into(), "--seed".into(), "3".into()]);
     let o = Command::new(bin("sm-goal")).args(&goal_args).output().unwrap();
