@@ -37,8 +37,8 @@ struct Args {
     /// One line per pair.
     #[arg(long)]
     rows: bool,
-    /// Moves between random pairs executed closed loop before the measured ones (with
-    /// `plan.remember_hops`, the measured moves plan on what these showed).
+    /// Practice moves (`plan::Index::practice`, goals from `--seed`) executed before the measured
+    /// ones, which then plan on what their hops showed.
     #[arg(long, default_value_t = 0)]
     practice: usize,
 }
@@ -110,26 +110,9 @@ fn main() -> anyhow::Result<()> {
             pairs.push((s, g));
         }
     }
-    let mut practice_state = (args.seed ^ 0x5bd1_e995).wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
-    let mut practice_out = 0usize;
-    let mut practice_commands = 0usize;
-    for _ in 0..args.practice {
-        practice_state ^= practice_state << 13;
-        practice_state ^= practice_state >> 7;
-        practice_state ^= practice_state << 17;
-        let s = usable[(practice_state % usable.len() as u64) as usize];
-        let g = usable[((practice_state >> 32) % usable.len() as u64) as usize];
-        if s == g {
-            continue;
-        }
-        if let Ok(planned) = index.plan(s, g, 16) {
-            let run = index.execute(&planned, g, &mut BodyWorld::new(&config, &body));
-            practice_out += run.execution.contact.iter().filter(|&&c| !c).count();
-            practice_commands += run.execution.contact.len();
-        }
-    }
     if args.practice > 0 {
-        println!("practice: {} moves, {practice_commands} commands, {practice_out} out of contact", args.practice);
+        let p = index.practice(args.practice, args.seed ^ 0x5bd1_e995, &mut BodyWorld::new(&config, &body));
+        println!("practice: {} moves, {} commands, {} out of contact; {} hops felt in contact, {} that lost it", p.moves, p.commands, p.out_of_contact, p.hops_felt, p.hops_lost);
     }
     let (mut open, mut closed) = (Vec::new(), Vec::new());
     let mut failed = 0;

@@ -277,9 +277,10 @@ const HOP_SCALE: f32 = 0.8;
 const HOP_PENALTY: f32 = 1e-3;
 
 /// The share of its cost a hop keeps once it was executed wholly in contact. Measured on the
-/// reference cube at 10^7 samples after 400 practice moves (41 pairs, seed 7): 0.5 keeps 98.4%
-/// of commands in contact, 0.25 99.0%, 0.1 99.7% but with moves 80% longer (665 commands
-/// against 369 without experience) for the detours to hops already felt.
+/// reference cube at 10^7 samples after 400 practice moves (41 pairs, seed 7, practice goals of
+/// a first draw): 0.5 keeps 98.4% of commands in contact, 0.25 99.0%, 0.1 99.7% but with moves
+/// 80% longer (665 commands against 369 without experience) for the detours to hops already
+/// felt.
 pub const FELT_HOP_FACTOR: f32 = 0.25;
 /// The most a hop costs (beyond 10⁵ h0 they are all alike: never taken while another way exists).
 const MAX_HOP_COST: f64 = 1e30;
@@ -929,6 +930,12 @@ impl<'a> Index<'a> {
             .collect()
     }
 
+    /// The member graph, when this index remembers what its hops showed (member-path variant with
+    /// `plan.remember_hops`).
+    fn memory(&self) -> Option<&MemberGraph> {
+        self.members.as_ref().filter(|_| self.spec.variant == PlanVariant::MemberPath && self.spec.remember_hops)
+    }
+
     /// Practice ("goal babbling"): `moves` moves between kernel sets drawn at random (a
     /// xoshiro256++ stream from `seed`), each planned and executed closed loop in `world` as
     /// [`Index::plan`] and [`Index::execute`] do, so that what their hops showed is remembered
@@ -937,7 +944,7 @@ impl<'a> Index<'a> {
     /// map; nothing but its commands and sensations is involved.
     pub fn practice(&self, moves: usize, seed: u64, world: &mut dyn World) -> Practice {
         let mut out = Practice::default();
-        let Some(graph) = self.members.as_ref().filter(|_| self.spec.variant == PlanVariant::MemberPath && self.spec.remember_hops) else {
+        let Some(graph) = self.memory() else {
             return out;
         };
         let map = &*self.map;
@@ -977,7 +984,7 @@ impl<'a> Index<'a> {
     /// this index did not make, the published variant, or without `plan.remember_hops`). The
     /// planner process, which executes open loop, learns this way from the body's answers.
     pub fn remember_open_loop(&self, plan: &Plan, contact: &[bool]) -> usize {
-        let Some(graph) = self.members.as_ref().filter(|_| self.spec.variant == PlanVariant::MemberPath && self.spec.remember_hops) else {
+        let Some(graph) = self.memory() else {
             return 0;
         };
         let Some(chain) = self.chain_of(plan) else { return 0 };
@@ -1243,6 +1250,11 @@ mod tests {
         PlanSpec { neighbors: 2, interpolation, variant, remember_hops: false, practice_moves: 0 }
     }
 
+    /// [`spec`] with `remember_hops` on.
+    fn remembering(variant: PlanVariant) -> PlanSpec {
+        PlanSpec { remember_hops: true, ..spec(variant, 3) }
+    }
+
     #[test]
     fn routes_follow_the_chain_and_reach_the_goal() {
         let map = chain_map();
@@ -1444,7 +1456,7 @@ mod tests {
     fn open_loop_answers_are_remembered_too() {
         let map = chain_map();
         let rho = crate::metric::compute(&map, None, 1).rho;
-        let index = Index::new(&map, &rho, &PlanSpec { remember_hops: true, ..spec(PlanVariant::MemberPath, 3) });
+        let index = Index::new(&map, &rho, &remembering(PlanVariant::MemberPath));
         let first = index.plan(0, 5, 1).unwrap();
         let ex = execute(&first, &map, 5, &mut Ridge);
         assert!(ex.contact.iter().any(|&c| !c), "the first plan should meet the ridge");
@@ -1478,7 +1490,7 @@ mod tests {
         let map = chain_map();
         let rho = crate::metric::compute(&map, None, 1).rho;
         let practised = |seed: u64| {
-            let index = Index::new(&map, &rho, &PlanSpec { remember_hops: true, ..spec(PlanVariant::MemberPath, 3) });
+            let index = Index::new(&map, &rho, &remembering(PlanVariant::MemberPath));
             let practice = index.practice(12, seed, &mut Ridge);
             let after = index.execute(&index.plan(0, 5, 1).unwrap(), 5, &mut Ridge);
             (practice, after)
@@ -1489,7 +1501,7 @@ mod tests {
         assert!(practice.reached <= practice.moves);
         assert_eq!(practised(3), (practice, after.clone()));
         // Nothing is practised without memory, nor for the published variant.
-        for spec in [spec(PlanVariant::MemberPath, 3), PlanSpec { remember_hops: true, ..spec(PlanVariant::Published, 3) }] {
+        for spec in [spec(PlanVariant::MemberPath, 3), remembering(PlanVariant::Published)] {
             assert_eq!(Index::new(&map, &rho, &spec).practice(12, 3, &mut Ridge), Practice::default());
         }
         if practice.hops_lost > 0 {
