@@ -303,10 +303,122 @@ unsafe fn nearest_members_avx2(queries: &[[f32; CHORDAL]], b: &SetColumns, out: 
     nearest_members_body(queries, b, out)
 }
 
+/// The squared chordal distances from `p` to the 16 members of one chunk in one AVX-512
+/// register: the same multiplications and additions, in the same order, as
+/// [`chunk_distances2`] (never fused), so the same numbers.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+pub(crate) unsafe fn chunk_distances2_avx512(p: &[f32; CHORDAL], chunk: &[[f32; LANES]; CHORDAL]) -> std::arch::x86_64::__m512 {
+    use std::arch::x86_64::*;
+    let mut acc = _mm512_setzero_ps();
+    for k in 0..CHORDAL {
+        // SAFETY: each row of a chunk is 16 contiguous f32.
+        let d = _mm512_sub_ps(_mm512_set1_ps(p[k]), unsafe { _mm512_loadu_ps(chunk[k].as_ptr()) });
+        acc = _mm512_add_ps(acc, _mm512_mul_ps(d, d));
+    }
+    acc
+}
+
+/// Chordal points lie on a product of circles, |x|² = [`JOINTS`] each, so d² = 2·JOINTS − 2·p·x:
+/// a member can be nearer than `bound2` (squared) only if its dot product with p is at least
+/// this. [`DOT_MARGIN`] covers the rounding of both forms (|x|² is 6 to ~1e-6, the fused dot
+/// product to ~4e-6, the canonical d² to ~1e-6 relative), so the filter never drops a member
+/// the exact test would keep; the members it keeps are then tested exactly.
+#[inline(always)]
+pub(crate) fn dot_floor(bound2: f32) -> f32 {
+    (2.0 * JOINTS as f32 - bound2 - DOT_MARGIN) * 0.5
+}
+
+/// See [`dot_floor`]: ten times the worst rounding of the two forms at chordal scale.
+pub(crate) const DOT_MARGIN: f32 = 1e-4;
+
+/// [`nearest_members_body`] behind the dot-product filter: a chunk whose members all have dot
+/// products below a query's [`dot_floor`] costs 12 fused multiply-adds and one mask; the others
+/// are measured exactly as [`chunk_distances2`] does, so the answers are the same.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
 unsafe fn nearest_members_avx512(queries: &[[f32; CHORDAL]], b: &SetColumns, out: &mut [(f32, u32)]) {
-    nearest_members_body(queries, b, out)
+    use std::arch::x86_64::*;
+    let mut floor: Vec<f32> = out.iter().map(|o| dot_floor(o.0)).collect();
+    let last = b.chunks.len().saturating_sub(1);
+    let tail = b.rows.len() - last * LANES;
+    for (c, chunk) in b.chunks.iter().enumerate() {
+        let valid: u16 = if c == last { ((1u32 << tail) - 1) as u16 } else { u16::MAX };
+        let mut blocks = queries.chunks_exact(4);
+        let mut r = 0;
+        for block in &mut blocks {
+            // SAFETY: AVX-512F is enabled on this function; the block holds four queries.
+            let dots = unsafe { chunk_dots4_avx512(block, chunk) };
+            for (b, d) in dots.iter().enumerate() {
+                if _mm512_mask_cmp_ps_mask::<_CMP_GE_OQ>(valid, *d, _mm512_set1_ps(floor[r + b])) != 0 {
+                    // SAFETY: as above.
+                    unsafe { nearest_exact_avx512(&block[b], chunk, c, valid, &mut out[r + b], &mut floor[r + b]) };
+                }
+            }
+            r += 4;
+        }
+        for (b, q) in blocks.remainder().iter().enumerate() {
+            // SAFETY: as above.
+            unsafe { nearest_exact_avx512(q, chunk, c, valid, &mut out[r + b], &mut floor[r + b]) };
+        }
+    }
+}
+
+/// The dot products of four queries with the 16 members of one chunk: four independent chains
+/// of fused multiply-adds over each row, loaded once (one chain alone waits on its latency).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+pub(crate) unsafe fn chunk_dots4_avx512(q: &[[f32; CHORDAL]], chunk: &[[f32; LANES]; CHORDAL]) -> [std::arch::x86_64::__m512; 4] {
+    // SAFETY: the caller's AVX-512F.
+    unsafe { chunk_dots4_of_avx512([&q[0], &q[1], &q[2], &q[3]], chunk) }
+}
+
+/// [`chunk_dots4_avx512`] for four queries anywhere.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+pub(crate) unsafe fn chunk_dots4_of_avx512(q: [&[f32; CHORDAL]; 4], chunk: &[[f32; LANES]; CHORDAL]) -> [std::arch::x86_64::__m512; 4] {
+    use std::arch::x86_64::*;
+    let [q0, q1, q2, q3] = q;
+    let (mut d0, mut d1, mut d2, mut d3) = (_mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps());
+    for k in 0..CHORDAL {
+        // SAFETY: each row of a chunk is 16 contiguous f32.
+        let row = unsafe { _mm512_loadu_ps(chunk[k].as_ptr()) };
+        d0 = _mm512_fmadd_ps(_mm512_set1_ps(q0[k]), row, d0);
+        d1 = _mm512_fmadd_ps(_mm512_set1_ps(q1[k]), row, d1);
+        d2 = _mm512_fmadd_ps(_mm512_set1_ps(q2[k]), row, d2);
+        d3 = _mm512_fmadd_ps(_mm512_set1_ps(q3[k]), row, d3);
+    }
+    [d0, d1, d2, d3]
+}
+
+/// The exact half of [`nearest_members_avx512`]: the chunk's squared distances as
+/// [`chunk_distances2`] computes them, the nearest valid lane if it beats the bound.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+unsafe fn nearest_exact_avx512(q: &[f32; CHORDAL], chunk: &[[f32; LANES]; CHORDAL], c: usize, valid: u16, o: &mut (f32, u32), f: &mut f32) {
+    use std::arch::x86_64::*;
+    // SAFETY: AVX-512F is enabled on this function.
+    let acc = unsafe { chunk_distances2_avx512(q, chunk) };
+    if _mm512_mask_cmp_ps_mask::<_CMP_LT_OQ>(valid, acc, _mm512_set1_ps(o.0)) == 0 {
+        return;
+    }
+    let mut lanes = [0f32; LANES];
+    // SAFETY: `lanes` holds 16 f32.
+    unsafe { _mm512_storeu_ps(lanes.as_mut_ptr(), acc) };
+    let mut lane_best = (lanes[0], 0usize);
+    for (l, &v) in lanes.iter().enumerate().skip(1) {
+        if v < lane_best.0 {
+            lane_best = (v, l);
+        }
+    }
+    if lane_best.0 < o.0 {
+        *o = (lane_best.0, (c * LANES + lane_best.1) as u32);
+        *f = dot_floor(o.0);
+    }
 }
 
 /// For each query row r, on entry `out[r].0` is a bound (a squared chordal distance, +∞ for
@@ -847,7 +959,16 @@ mod tests {
         let mut draw = |n: usize| SetColumns::new((0..n).map(|_| chordal(&std::array::from_fn(|_| rng.random_range(-3.1f32..3.1)))).collect());
         let (a, b) = (draw(37), draw(53));
         let queries: Vec<[f32; CHORDAL]> = a.rows().to_vec();
-        let bounded: Vec<(f32, u32)> = (0..queries.len()).map(|r| (if r % 3 == 0 { f32::INFINITY } else { 2.0 }, u32::MAX)).collect();
+        // No bound, a loose one, and one a float above the nearest member's distance (the fast
+        // filters' rounding must not drop it).
+        let bounded: Vec<(f32, u32)> = queries
+            .iter()
+            .enumerate()
+            .map(|(r, q)| {
+                let nearest = b.rows().iter().map(|x| chordal_distance2(q, x)).fold(f32::INFINITY, f32::min);
+                (if r % 3 == 0 { f32::INFINITY } else if r % 3 == 1 { 2.0 } else { f32::from_bits(nearest.to_bits() + 1) }, u32::MAX)
+            })
+            .collect();
         let portable = {
             let mut out = bounded.clone();
             nearest_members_body(&queries, &b, &mut out);
@@ -873,6 +994,7 @@ mod tests {
             assert_eq!(portable, got, "avx512");
         }
         assert!(portable.3.iter().any(|o| o.1 == u32::MAX) && portable.3.iter().any(|o| o.1 != u32::MAX));
+        assert!(portable.3.iter().skip(2).step_by(3).all(|o| o.1 != u32::MAX), "the member a float inside its bound is found");
     }
 
     #[test]

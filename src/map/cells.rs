@@ -28,7 +28,7 @@
 //! member) pair strictly nearer than their sets' rho, whatever the cells, and the mapper keeps
 //! per set pair the nearest with ties to the lowest slots.
 
-use crate::metric::{chunk_distances2, SquareMatrix, CHORDAL, FAR, LANES};
+use crate::metric::{chunk_distances2, PairIsa, SquareMatrix, CHORDAL, FAR, LANES};
 
 /// Members per cell when the index is built (cells of 33–64).
 pub const CELL_MEMBERS: usize = 64;
@@ -45,6 +45,30 @@ pub const INDEX_MIN_MEMBERS: usize = 100_000;
 
 /// rho entries lowered, per set, before the bounds are recomputed.
 const LOWERED_BEFORE_REFRESH: usize = 64;
+
+/// 256 increasing levels of squared chordal distance, log-spaced from 1e-5 to 48 (chordal
+/// distances in R^12 are at most √48), then +∞: [`RhoLevels::code`] rounds up onto them.
+struct RhoLevels([f32; 256]);
+
+impl RhoLevels {
+    fn get() -> &'static RhoLevels {
+        static LEVELS: std::sync::OnceLock<RhoLevels> = std::sync::OnceLock::new();
+        LEVELS.get_or_init(|| {
+            let mut v = [f32::INFINITY; 256];
+            let ratio = (48.0f64 / 1e-5).powf(1.0 / 254.0);
+            for (k, x) in v.iter_mut().enumerate().take(255) {
+                *x = (1e-5 * ratio.powi(k as i32)) as f32;
+            }
+            v[254] = v[254].max(48.0);
+            RhoLevels(v)
+        })
+    }
+
+    /// The lowest level ≥ `w` (255, +∞, for anything above 48 and for NaN).
+    fn code(&self, w: f32) -> u8 {
+        self.0.partition_point(|&x| x < w).min(255) as u8
+    }
+}
 
 #[derive(Debug, Clone)]
 struct Chunk {
@@ -80,6 +104,16 @@ struct Group {
     cell_hi: [[f32; CELLS_PER_GROUP]; CHORDAL],
 }
 
+/// The boxes of [`GROUP_BLOCK`] consecutive groups, coordinate-major (absent groups at
+/// [`FAR`]), for the AVX-512 passes over the groups.
+#[derive(Debug, Clone)]
+struct GroupBlock {
+    lo: [[f32; GROUP_BLOCK]; CHORDAL],
+    hi: [[f32; GROUP_BLOCK]; CHORDAL],
+}
+
+const GROUP_BLOCK: usize = 16;
+
 /// One member as the index sees it.
 #[derive(Debug, Clone, Copy)]
 pub struct Entry {
@@ -96,6 +130,8 @@ pub struct CellIndex {
     n_max: usize,
     cells: Vec<Cell>,
     groups: Vec<Group>,
+    /// The groups' boxes again, [`GROUP_BLOCK`] at a time.
+    group_blocks: Vec<GroupBlock>,
     /// `cell_bound[i * cells + c]`, `group_bound[i * groups + g]`: for set i, at least the
     /// largest rho(i, j)² over the sets j in cell c (group g), widened by a few ulps as the
     /// candidates' test is (so that rounding cannot hide a pair).
@@ -111,8 +147,13 @@ pub struct CellIndex {
     inserted: usize,
     /// rho entries lowered since the last refresh (bounds only looser).
     lowered_since_refresh: usize,
-    /// (cell, query) pairs of the last [`CellIndex::candidates`] (kept for its allocation).
-    visits: Vec<(u32, u32)>,
+    /// (cell, query, the query's bound over the cell) of the last [`CellIndex::candidates`]
+    /// (kept for its allocation).
+    visits: Vec<(u32, u32, f32)>,
+    /// `rho_code[i * n_max + j]`: the widened rho(i, j)² rounded up to one of the 256 levels of
+    /// [`RhoLevels`] (a quarter of rho's size, so that it stays in cache: the candidates' lane
+    /// test reads it first and reads rho itself only for the lanes it does not rule out).
+    rho_code: Vec<u8>,
     /// (cell, group, set) of cells that took a set in the current [`CellIndex::upsert_all`].
     new_sets: Vec<(u32, u32, u32)>,
 }
@@ -150,6 +191,7 @@ impl Default for CellIndex {
             n_max: 0,
             cells: Vec::new(),
             groups: Vec::new(),
+            group_blocks: Vec::new(),
             cell_bound: Vec::new(),
             group_bound: Vec::new(),
             position: Vec::new(),
@@ -158,6 +200,7 @@ impl Default for CellIndex {
             inserted: 0,
             lowered_since_refresh: 0,
             visits: Vec::new(),
+            rho_code: Vec::new(),
             new_sets: Vec::new(),
         }
     }
@@ -266,7 +309,26 @@ impl CellIndex {
                 group
             })
             .collect();
+        self.group_blocks = (0..self.groups.len().div_ceil(GROUP_BLOCK)).map(|_| GroupBlock { lo: [[FAR; GROUP_BLOCK]; CHORDAL], hi: [[FAR; GROUP_BLOCK]; CHORDAL] }).collect();
+        for g in 0..self.groups.len() {
+            self.sync_group_block(g);
+        }
+        let levels = RhoLevels::get();
+        self.rho_code = vec![255; n_max * n_max];
+        for i in 0..n_max.min(rho.n) {
+            for j in 0..n_max.min(rho.n) {
+                self.rho_code[i * n_max + j] = levels.code(Self::widened(rho.get(i, j)));
+            }
+        }
         self.refresh_bounds(rho);
+    }
+
+    fn sync_group_block(&mut self, g: usize) {
+        let (group, block) = (&self.groups[g], &mut self.group_blocks[g / GROUP_BLOCK]);
+        for k in 0..CHORDAL {
+            block.lo[k][g % GROUP_BLOCK] = group.lo[k];
+            block.hi[k][g % GROUP_BLOCK] = group.hi[k];
+        }
     }
 
     fn place(cell: &mut Cell, position: &mut [Vec<(u32, u32, u8)>], set_cells: &mut [Vec<u32>], c: usize, e: &Entry) {
@@ -388,6 +450,9 @@ impl CellIndex {
         if !self.is_built() {
             return;
         }
+        let code = RhoLevels::get().code(Self::widened(new));
+        self.rho_code[i * self.n_max + j] = code;
+        self.rho_code[j * self.n_max + i] = code;
         if new > old {
             if self.set_cells.len() <= i.max(j) {
                 self.set_cells.resize(i.max(j) + 1, Vec::new());
@@ -427,25 +492,13 @@ impl CellIndex {
             self.position.resize(e.set as usize + 1, Vec::new());
             self.set_cells.resize(e.set as usize + 1, Vec::new());
         }
-        // The group, then the cell, whose box it widens least.
-        let pick = |boxes: &mut dyn Iterator<Item = (usize, &[f32; CHORDAL], &[f32; CHORDAL])>| {
-            let mut best = (f32::INFINITY, 0usize);
-            for (i, lo, hi) in boxes {
-                let g = growth(lo, hi, &e.x);
-                if g < best.0 {
-                    best = (g, i);
-                }
-            }
-            best.1
-        };
-        let g = pick(&mut self.groups.iter().enumerate().map(|(i, g)| (i, &g.lo, &g.hi)));
-        let range = self.groups[g].cells.clone();
-        let c = pick(&mut range.clone().map(|c| (c, &self.cells[c].lo, &self.cells[c].hi)));
+        let (g, c) = self.pick_on(crate::metric::pair_isa(), &e.x);
         let new_set = self.cells[c].sets.binary_search(&e.set).is_err();
         Self::place(&mut self.cells[c], &mut self.position, &mut self.set_cells, c, &e);
         let group = &mut self.groups[g];
         widen(&mut group.lo, &mut group.hi, &e.x);
         group.widen_cell(c % CELLS_PER_GROUP, &e.x);
+        self.sync_group_block(g);
         self.inserted += 1;
         if new_set {
             // The cell now holds set e.set: every set's bound over it must cover rho(·, e.set)
@@ -486,36 +539,52 @@ impl CellIndex {
     /// b). Two passes keep the memory traffic low: each query lists the cells its bounds do not
     /// rule out (boxes only), then each listed cell is loaded once for all its queries.
     pub fn candidates(&mut self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, out: &mut Vec<(u32, u32, f32, u32)>) {
-        use crate::metric::{pair_isa, PairIsa};
-        match pair_isa() {
-            // SAFETY: each is only taken when the CPU reports its instructions.
-            #[cfg(target_arch = "x86_64")]
-            PairIsa::Avx512 => unsafe { self.candidates_avx512(queries, set_of, rho, out) },
-            #[cfg(target_arch = "x86_64")]
-            PairIsa::Avx2 => unsafe { self.candidates_avx2(queries, set_of, rho, out) },
-            _ => self.candidates_body(queries, set_of, rho, out),
-        }
+        self.candidates_on(crate::metric::pair_isa(), queries, set_of, rho, out)
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn candidates_avx2(&mut self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, out: &mut Vec<(u32, u32, f32, u32)>) {
-        self.candidates_body(queries, set_of, rho, out)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn candidates_avx512(&mut self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, out: &mut Vec<(u32, u32, f32, u32)>) {
-        self.candidates_body(queries, set_of, rho, out)
-    }
-
-    #[inline(always)]
-    fn candidates_body(&mut self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, out: &mut Vec<(u32, u32, f32, u32)>) {
-        let (cells, groups) = (self.cells.len(), self.groups.len());
+    /// [`CellIndex::candidates`] on the instructions `isa` (at most what the CPU has; tests
+    /// compare the levels on one index).
+    pub(crate) fn candidates_on(&mut self, isa: PairIsa, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, out: &mut Vec<(u32, u32, f32, u32)>) {
+        let cells = self.cells.len();
         // Pass 1: the cells each query must visit, counted per cell.
         let mut visits = std::mem::take(&mut self.visits);
         visits.clear();
         let mut count = vec![0u32; cells + 1];
+        match isa {
+            // SAFETY: the callers pass at most what pair_isa found the CPU has.
+            #[cfg(target_arch = "x86_64")]
+            PairIsa::Avx512 => unsafe { self.pass1_avx512(queries, set_of, &mut visits, &mut count) },
+            #[cfg(target_arch = "x86_64")]
+            PairIsa::Avx2 => unsafe { self.pass1_avx2(queries, set_of, &mut visits, &mut count) },
+            _ => self.pass1_body(queries, set_of, &mut visits, &mut count),
+        }
+        // Grouped by cell (a counting sort, queries in order within a cell).
+        let mut start = vec![0u32; cells + 1];
+        for c in 0..cells {
+            start[c + 1] = start[c] + count[c];
+        }
+        let mut fill = start.clone();
+        let mut by_cell = vec![(0u32, 0f32); visits.len()];
+        for &(c, r, u) in &visits {
+            by_cell[fill[c as usize] as usize] = (r, u);
+            fill[c as usize] += 1;
+        }
+        self.visits = visits;
+        match isa {
+            // SAFETY: as above.
+            #[cfg(target_arch = "x86_64")]
+            PairIsa::Avx512 => unsafe { self.pass2_avx512(queries, set_of, rho, &start, &by_cell, out) },
+            #[cfg(target_arch = "x86_64")]
+            PairIsa::Avx2 => unsafe { self.pass2_avx2(queries, set_of, rho, &start, &by_cell, out) },
+            _ => self.pass2_body(queries, set_of, rho, &start, &by_cell, out),
+        }
+    }
+
+    /// Pass 1 of [`CellIndex::candidates`]: for each query, the cells whose box lies within its
+    /// bound, as (cell, query, bound), counted per cell.
+    #[inline(always)]
+    fn pass1_body(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], visits: &mut Vec<(u32, u32, f32)>, count: &mut [u32]) {
+        let (cells, groups) = (self.cells.len(), self.groups.len());
         for (r, p) in queries.iter().enumerate() {
             let own = set_of[r] as usize;
             let cell_bound = &self.cell_bound[own * cells..(own + 1) * cells];
@@ -527,52 +596,46 @@ impl CellIndex {
                 let lb = cell_distances2(p, &group.cell_lo, &group.cell_hi);
                 for (at, c) in group.cells.clone().enumerate() {
                     if lb[at] <= cell_bound[c] {
-                        visits.push((c as u32, r as u32));
+                        visits.push((c as u32, r as u32, cell_bound[c]));
                         count[c] += 1;
                     }
                 }
             }
         }
-        // Grouped by cell (a counting sort, queries in order within a cell).
-        let mut start = vec![0u32; cells + 1];
-        for c in 0..cells {
-            start[c + 1] = start[c] + count[c];
-        }
-        let mut fill = start.clone();
-        let mut by_cell = vec![0u32; visits.len()];
-        for &(c, r) in &visits {
-            by_cell[fill[c as usize] as usize] = r;
-            fill[c as usize] += 1;
-        }
-        self.visits = visits;
-        // Pass 2: each cell once, against its queries; lanes under the cell's bound are then
-        // tested against their own set's.
-        for c in 0..cells {
-            let list = &by_cell[start[c] as usize..start[c + 1] as usize];
-            if list.is_empty() {
-                continue;
-            }
-            let cell = &self.cells[c];
-            for &r in list {
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn pass1_avx2(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], visits: &mut Vec<(u32, u32, f32)>, count: &mut [u32]) {
+        self.pass1_body(queries, set_of, visits, count)
+    }
+
+    /// Pass 2 of [`CellIndex::candidates`]: each listed cell once, against its queries; lanes
+    /// under the cell's bound are then tested against their own set's level in `rho_code`, and
+    /// only then against rho itself.
+    #[inline(always)]
+    fn pass2_body(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], out: &mut Vec<(u32, u32, f32, u32)>) {
+        let levels = RhoLevels::get();
+        for (c, cell) in self.cells.iter().enumerate() {
+            for &(r, u) in &by_cell[start[c] as usize..start[c + 1] as usize] {
                 let p = &queries[r as usize];
                 let own = set_of[r as usize] as usize;
-                let u = self.cell_bound[own * cells + c];
+                let codes = &self.rho_code[own * self.n_max..(own + 1) * self.n_max];
                 for chunk in &cell.chunks {
                     let acc = chunk_distances2(p, &chunk.x);
                     let mut near = 0u32;
-                    for l in 0..LANES {
-                        near |= ((acc[l] <= u) as u32) << l;
+                    for (l, &d) in acc.iter().enumerate() {
+                        near |= ((d <= u) as u32) << l;
                     }
                     near &= (1u32 << chunk.fill) - 1;
                     while near != 0 {
                         let l = near.trailing_zeros() as usize;
                         near &= near - 1;
                         let j = chunk.set[l] as usize;
-                        if j == own || chunk.slot[l] == u32::MAX {
+                        if j == own || chunk.slot[l] == u32::MAX || acc[l] >= levels.0[codes[j] as usize] {
                             continue;
                         }
-                        let v = rho.values[own * rho.n + j];
-                        if acc[l] < Self::widened(v) {
+                        if acc[l] < Self::widened(rho.values[own * rho.n + j]) {
                             out.push((r, j as u32, acc[l], chunk.slot[l]));
                         }
                     }
@@ -580,4 +643,190 @@ impl CellIndex {
             }
         }
     }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn pass2_avx2(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], out: &mut Vec<(u32, u32, f32, u32)>) {
+        self.pass2_body(queries, set_of, rho, start, by_cell, out)
+    }
+
+    /// Pass 2 of [`CellIndex::candidates`] on AVX-512, four visits of a cell at a time: the
+    /// dot-product filter ([`crate::metric::dot_floor`]) against the cell's bound, then against
+    /// the lane's own set's level in `rho_code`, and only then the exact distance and rho.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn pass2_avx512(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], out: &mut Vec<(u32, u32, f32, u32)>) {
+        use crate::metric::{chordal_distance2, chunk_dots4_of_avx512, dot_floor};
+        use std::arch::x86_64::*;
+        let levels = RhoLevels::get();
+        let n = self.n_max;
+        for (c, cell) in self.cells.iter().enumerate() {
+            let list = &by_cell[start[c] as usize..start[c + 1] as usize];
+            for visits in list.chunks(4) {
+                let q: [&[f32; CHORDAL]; 4] = std::array::from_fn(|b| &queries[visits[b.min(visits.len() - 1)].0 as usize]);
+                for chunk in &cell.chunks {
+                    // SAFETY: AVX-512F is enabled on this function.
+                    let dots = unsafe { chunk_dots4_of_avx512(q, &chunk.x) };
+                    let valid = ((1u32 << chunk.fill) - 1) as u16;
+                    for (b, &(r, u)) in visits.iter().enumerate() {
+                        let mut near = _mm512_mask_cmp_ps_mask::<_CMP_GE_OQ>(valid, dots[b], _mm512_set1_ps(dot_floor(u))) as u32;
+                        if near == 0 {
+                            continue;
+                        }
+                        let mut lanes = [0f32; LANES];
+                        // SAFETY: `lanes` holds 16 f32.
+                        unsafe { _mm512_storeu_ps(lanes.as_mut_ptr(), dots[b]) };
+                        let own = set_of[r as usize] as usize;
+                        let codes = &self.rho_code[own * n..(own + 1) * n];
+                        while near != 0 {
+                            let l = near.trailing_zeros() as usize;
+                            near &= near - 1;
+                            let j = chunk.set[l] as usize;
+                            if j == own || chunk.slot[l] == u32::MAX || lanes[l] < dot_floor(levels.0[codes[j] as usize]) {
+                                continue;
+                            }
+                            let x: [f32; CHORDAL] = std::array::from_fn(|k| chunk.x[k][l]);
+                            let d2 = chordal_distance2(q[b], &x);
+                            if d2 < Self::widened(rho.values[own * rho.n + j]) {
+                                out.push((r, j as u32, d2, chunk.slot[l]));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// [`CellIndex::upsert`]'s choice: the group, then the cell in it, whose box `x` widens
+    /// least (the first of the least).
+    pub(crate) fn pick_on(&self, isa: PairIsa, x: &[f32; CHORDAL]) -> (usize, usize) {
+        match isa {
+            // SAFETY: the callers pass at most what pair_isa found the CPU has.
+            #[cfg(target_arch = "x86_64")]
+            PairIsa::Avx512 => unsafe { self.pick_avx512(x) },
+            _ => {
+                let first_least = |boxes: &mut dyn Iterator<Item = (usize, &[f32; CHORDAL], &[f32; CHORDAL])>| {
+                    let mut best = (f32::INFINITY, 0usize);
+                    for (i, lo, hi) in boxes {
+                        let g = growth(lo, hi, x);
+                        if g < best.0 {
+                            best = (g, i);
+                        }
+                    }
+                    best.1
+                };
+                let g = first_least(&mut self.groups.iter().enumerate().map(|(i, g)| (i, &g.lo, &g.hi)));
+                let c = first_least(&mut self.groups[g].cells.clone().map(|c| (c, &self.cells[c].lo, &self.cells[c].hi)));
+                (g, c)
+            }
+        }
+    }
+
+    /// [`CellIndex::upsert`]'s choice on AVX-512: the group, then the cell, whose box `x` widens
+    /// least, first of the least (the same sums in the same order as [`growth`], so the same
+    /// choice).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn pick_avx512(&self, x: &[f32; CHORDAL]) -> (usize, usize) {
+        let mut best = (f32::INFINITY, 0usize);
+        for (b, block) in self.group_blocks.iter().enumerate() {
+            let grow = lane_growth::<GROUP_BLOCK>(&block.lo, &block.hi, x);
+            let len = (self.groups.len() - b * GROUP_BLOCK).min(GROUP_BLOCK);
+            for (l, &v) in grow.iter().enumerate().take(len) {
+                if v < best.0 {
+                    best = (v, b * GROUP_BLOCK + l);
+                }
+            }
+        }
+        let g = best.1;
+        let group = &self.groups[g];
+        let grow = lane_growth::<CELLS_PER_GROUP>(&group.cell_lo, &group.cell_hi, x);
+        let mut best = (f32::INFINITY, group.cells.start);
+        for (l, &v) in grow.iter().enumerate().take(group.cells.len()) {
+            if v < best.0 {
+                best = (v, group.cells.start + l);
+            }
+        }
+        (g, best.1)
+    }
+
+    /// Pass 1 of [`CellIndex::candidates`] on AVX-512: sixteen group boxes, then sixteen cell
+    /// boxes, a comparison (the same lower bounds as [`box_distance2`], so the same visits).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn pass1_avx512(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], visits: &mut Vec<(u32, u32, f32)>, count: &mut [u32]) {
+        use std::arch::x86_64::*;
+        let (cells, groups) = (self.cells.len(), self.groups.len());
+        for (r, p) in queries.iter().enumerate() {
+            let own = set_of[r] as usize;
+            let cell_bound = &self.cell_bound[own * cells..(own + 1) * cells];
+            let group_bound = &self.group_bound[own * groups..(own + 1) * groups];
+            for (b, block) in self.group_blocks.iter().enumerate() {
+                let base = b * GROUP_BLOCK;
+                let valid = ((1u32 << (groups - base).min(GROUP_BLOCK)) - 1) as u16;
+                // SAFETY: AVX-512F is enabled here; the masked load reads only groups that exist.
+                let mut pass = unsafe {
+                    let lb = box_distances2_avx512(p, &block.lo, &block.hi, 0);
+                    let bound = _mm512_maskz_loadu_ps(valid, group_bound.as_ptr().add(base));
+                    _mm512_mask_cmp_ps_mask::<_CMP_LE_OQ>(valid, lb, bound) as u32
+                };
+                while pass != 0 {
+                    let group = &self.groups[base + pass.trailing_zeros() as usize];
+                    pass &= pass - 1;
+                    for half in 0..CELLS_PER_GROUP / LANES {
+                        let first = group.cells.start + half * LANES;
+                        let len = group.cells.end.saturating_sub(first).min(LANES);
+                        if len == 0 {
+                            break;
+                        }
+                        let valid = ((1u32 << len) - 1) as u16;
+                        // SAFETY: as above; the masked load reads only cells that exist.
+                        let mut near = unsafe {
+                            let lb = box_distances2_avx512(p, &group.cell_lo, &group.cell_hi, half * LANES);
+                            let bound = _mm512_maskz_loadu_ps(valid, cell_bound.as_ptr().add(first));
+                            _mm512_mask_cmp_ps_mask::<_CMP_LE_OQ>(valid, lb, bound) as u32
+                        };
+                        while near != 0 {
+                            let c = first + near.trailing_zeros() as usize;
+                            near &= near - 1;
+                            visits.push((c as u32, r as u32, cell_bound[c]));
+                            count[c] += 1;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// How much each of `W` boxes (coordinate-major) grows, in the sum of its sides, to take `x`:
+/// [`growth`] lane by lane.
+#[inline(always)]
+fn lane_growth<const W: usize>(lo: &[[f32; W]; CHORDAL], hi: &[[f32; W]; CHORDAL], x: &[f32; CHORDAL]) -> [f32; W] {
+    let mut g = [0f32; W];
+    for k in 0..CHORDAL {
+        for l in 0..W {
+            g[l] += (lo[k][l] - x[k]).max(0.0) + (x[k] - hi[k][l]).max(0.0);
+        }
+    }
+    g
+}
+
+/// Squared distances from `p` to the 16 boxes at lanes `at..at + 16` of `W` (coordinate-major):
+/// [`box_distance2`] lane by lane, in one register.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+unsafe fn box_distances2_avx512<const W: usize>(p: &[f32; CHORDAL], lo: &[[f32; W]; CHORDAL], hi: &[[f32; W]; CHORDAL], at: usize) -> std::arch::x86_64::__m512 {
+    use std::arch::x86_64::*;
+    let zero = _mm512_setzero_ps();
+    let mut acc = zero;
+    for k in 0..CHORDAL {
+        let pk = _mm512_set1_ps(p[k]);
+        // SAFETY: lanes at..at + 16 lie within each row of W (the callers' W is 16 or 32).
+        let (l, h) = unsafe { (_mm512_loadu_ps(lo[k].as_ptr().add(at)), _mm512_loadu_ps(hi[k].as_ptr().add(at))) };
+        let g = _mm512_max_ps(_mm512_max_ps(_mm512_sub_ps(l, pk), _mm512_sub_ps(pk, h)), zero);
+        acc = _mm512_add_ps(acc, _mm512_mul_ps(g, g));
+    }
+    acc
 }

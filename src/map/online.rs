@@ -707,8 +707,10 @@ impl OnlineMapper {
             // Each query need only beat its set's current rho to set j (squared, widened by a
             // few ulps so that rounding cannot hide a pair that lowers it; the test below is the
             // exact one). Its own set is skipped with a bound of 0.
+            // (rho is symmetric: row j, read in the queries' order, is read in order.)
+            let row_j = self.rho.row(j);
             for (o, &(i, _)) in nearest.iter_mut().zip(owner) {
-                let r = self.rho.get(i as usize, j);
+                let r = row_j[i as usize];
                 *o = (if i as usize == j { 0.0 } else { r * r * (1.0 + 4.0 * f32::EPSILON) }, u32::MAX);
             }
             nearest_members(queries, &self.sets[j].columns, &mut nearest);
@@ -1091,6 +1093,48 @@ mod tests {
             }
             let counts = m.tilde_counts();
             assert!(counts.full >= 1 && counts.incremental >= 10, "{cap}: {counts:?}");
+        }
+    }
+
+    /// The cell index's passes give the same candidates and choose the same cells at every
+    /// instruction level, also for queries within rounding of a member or of a bound (the
+    /// AVX-512 passes filter by dot products first: they must drop nothing the exact test keeps).
+    #[test]
+    fn cell_index_passes_agree_across_instruction_sets() {
+        use crate::metric::{pair_isa, PairIsa};
+        let config = scenario(&["explore.walks=4", "explore.steps=50000", "map.targets=120", "map.calibration_contacts=400"]);
+        let mut m = OnlineMapper::new(&config).unwrap();
+        m.set_cell_index_min_members(300);
+        m.ingest_contacts(&contacts(&config), 97).unwrap();
+        assert!(m.cells.is_built());
+        // Queries: every 7th member as it is (distance 0 to it) and moved by 1e-4 and by -3e-5 on
+        // one coordinate (pairs within the filters' rounding margin), asked for another set.
+        let mut queries = Vec::new();
+        let mut set_of = Vec::new();
+        for (i, s) in m.sets.iter().enumerate() {
+            for row in s.columns.rows().iter().step_by(7) {
+                for shift in [0.0f32, 1e-4, -3e-5] {
+                    let mut q = *row;
+                    q[(i + queries.len()) % CHORDAL] += shift;
+                    queries.push(q);
+                    set_of.push(((i + 1) % m.sets.len()) as u32);
+                }
+            }
+        }
+        let rho = m.rho.clone();
+        let mut run = |isa| {
+            let mut out = Vec::new();
+            m.cells.candidates_on(isa, &queries, &set_of, &rho, &mut out);
+            out.sort_by(|a, b| (a.0, a.1, a.3).cmp(&(b.0, b.1, b.3)));
+            let picks: Vec<(usize, usize)> = queries.iter().map(|q| m.cells.pick_on(isa, q)).collect();
+            (out, picks)
+        };
+        let portable = run(PairIsa::Portable);
+        assert!(!portable.0.is_empty(), "some queries lie nearer than their sets' rho");
+        for isa in [PairIsa::Avx2, PairIsa::Avx512] {
+            if pair_isa() == isa || (isa == PairIsa::Avx2 && pair_isa() == PairIsa::Avx512) {
+                assert_eq!(run(isa), portable, "{isa:?}");
+            }
         }
     }
 
