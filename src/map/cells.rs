@@ -227,12 +227,17 @@ fn widen(lo: &mut [f32; CHORDAL], hi: &mut [f32; CHORDAL], x: &[f32; CHORDAL]) {
     }
 }
 
-fn growth(lo: &[f32; CHORDAL], hi: &[f32; CHORDAL], x: &[f32; CHORDAL]) -> f32 {
-    let mut g = 0f32;
+/// How much a box grows, in the sum of its sides, to take `x`, and the sum of its sides: a new
+/// member joins the box it widens least, and of the boxes that already hold it the tightest (the
+/// first of those, the cells that happened to come first would take every new member inside
+/// them and grow without bound).
+fn growth(lo: &[f32; CHORDAL], hi: &[f32; CHORDAL], x: &[f32; CHORDAL]) -> (f32, f32) {
+    let (mut g, mut size) = (0f32, 0f32);
     for k in 0..CHORDAL {
         g += (lo[k] - x[k]).max(0.0) + (x[k] - hi[k]).max(0.0);
+        size += hi[k] - lo[k];
     }
-    g
+    (g, size)
 }
 
 fn split(entries: &mut [Entry], leaves: &mut Vec<(usize, usize)>, base: usize) {
@@ -706,7 +711,7 @@ impl CellIndex {
             PairIsa::Avx512 => unsafe { self.pick_avx512(x) },
             _ => {
                 let first_least = |boxes: &mut dyn Iterator<Item = (usize, &[f32; CHORDAL], &[f32; CHORDAL])>| {
-                    let mut best = (f32::INFINITY, 0usize);
+                    let mut best = ((f32::INFINITY, f32::INFINITY), 0usize);
                     for (i, lo, hi) in boxes {
                         let g = growth(lo, hi, x);
                         if g < best.0 {
@@ -728,23 +733,23 @@ impl CellIndex {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx2,fma")]
     unsafe fn pick_avx512(&self, x: &[f32; CHORDAL]) -> (usize, usize) {
-        let mut best = (f32::INFINITY, 0usize);
+        let mut best = ((f32::INFINITY, f32::INFINITY), 0usize);
         for (b, block) in self.group_blocks.iter().enumerate() {
-            let grow = lane_growth::<GROUP_BLOCK>(&block.lo, &block.hi, x);
+            let (grow, size) = lane_growth::<GROUP_BLOCK>(&block.lo, &block.hi, x);
             let len = (self.groups.len() - b * GROUP_BLOCK).min(GROUP_BLOCK);
-            for (l, &v) in grow.iter().enumerate().take(len) {
-                if v < best.0 {
-                    best = (v, b * GROUP_BLOCK + l);
+            for l in 0..len {
+                if (grow[l], size[l]) < best.0 {
+                    best = ((grow[l], size[l]), b * GROUP_BLOCK + l);
                 }
             }
         }
         let g = best.1;
         let group = &self.groups[g];
-        let grow = lane_growth::<CELLS_PER_GROUP>(&group.cell_lo, &group.cell_hi, x);
-        let mut best = (f32::INFINITY, group.cells.start);
-        for (l, &v) in grow.iter().enumerate().take(group.cells.len()) {
-            if v < best.0 {
-                best = (v, group.cells.start + l);
+        let (grow, size) = lane_growth::<CELLS_PER_GROUP>(&group.cell_lo, &group.cell_hi, x);
+        let mut best = ((f32::INFINITY, f32::INFINITY), group.cells.start);
+        for l in 0..group.cells.len() {
+            if (grow[l], size[l]) < best.0 {
+                best = ((grow[l], size[l]), group.cells.start + l);
             }
         }
         (g, best.1)
@@ -802,14 +807,15 @@ impl CellIndex {
 /// How much each of `W` boxes (coordinate-major) grows, in the sum of its sides, to take `x`:
 /// [`growth`] lane by lane.
 #[inline(always)]
-fn lane_growth<const W: usize>(lo: &[[f32; W]; CHORDAL], hi: &[[f32; W]; CHORDAL], x: &[f32; CHORDAL]) -> [f32; W] {
-    let mut g = [0f32; W];
+fn lane_growth<const W: usize>(lo: &[[f32; W]; CHORDAL], hi: &[[f32; W]; CHORDAL], x: &[f32; CHORDAL]) -> ([f32; W], [f32; W]) {
+    let (mut g, mut size) = ([0f32; W], [0f32; W]);
     for k in 0..CHORDAL {
         for l in 0..W {
             g[l] += (lo[k][l] - x[k]).max(0.0) + (x[k] - hi[k][l]).max(0.0);
+            size[l] += hi[k][l] - lo[k][l];
         }
     }
-    g
+    (g, size)
 }
 
 /// Squared distances from `p` to the 16 boxes at lanes `at..at + 16` of `W` (coordinate-major):
