@@ -156,6 +156,11 @@ pub struct CellIndex {
     rho_code: Vec<u8>,
     /// (cell, group, set) of cells that took a set in the current [`CellIndex::upsert_all`].
     new_sets: Vec<(u32, u32, u32)>,
+    /// (cell, group, set) of every cell that took a set since the bounds were last computed,
+    /// and for each set i how many of them its row of bounds covers (see
+    /// [`CellIndex::apply_pending`]).
+    pending: Vec<(u32, u32, u32)>,
+    applied: Vec<u32>,
 }
 
 impl Group {
@@ -202,6 +207,8 @@ impl Default for CellIndex {
             visits: Vec::new(),
             rho_code: Vec::new(),
             new_sets: Vec::new(),
+            pending: Vec::new(),
+            applied: Vec::new(),
         }
     }
 }
@@ -382,6 +389,8 @@ impl CellIndex {
             _ => self.refresh_body(rho),
         }
         self.lowered_since_refresh = 0;
+        self.pending.clear();
+        self.applied = vec![0; self.n_max];
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -519,24 +528,30 @@ impl CellIndex {
         for e in entries {
             self.upsert(e);
         }
-        if self.new_sets.is_empty() {
+        let _ = rho;
+        self.pending.append(&mut self.new_sets);
+    }
+
+    /// Brings set i's bounds up to date with the cells that took a set since its row was last
+    /// read: each row is raised only when a query of set i is about to read it (then it is read
+    /// at once, from cache), instead of every row for every cell that took a set (N scattered
+    /// writes each). rho as it stands is what the bound must cover.
+    fn apply_pending(&mut self, i: usize, rho: &SquareMatrix) {
+        let from = self.applied[i] as usize;
+        if from == self.pending.len() {
             return;
         }
-        let n = self.n_max;
         let (cells, groups) = (self.cells.len(), self.groups.len());
-        let added = std::mem::take(&mut self.new_sets);
-        for i in 0..n {
-            let r = &rho.values[i * rho.n..i * rho.n + n];
-            for &(c, g, j) in &added {
-                let w = Self::widened(r[j as usize]);
-                let b = &mut self.cell_bound[i * cells + c as usize];
-                *b = if w > *b { w } else { *b };
-                let b = &mut self.group_bound[i * groups + g as usize];
-                *b = if w > *b { w } else { *b };
-            }
+        let r = &rho.values[i * rho.n..(i + 1) * rho.n];
+        let (cell_bound, group_bound) = (&mut self.cell_bound[i * cells..(i + 1) * cells], &mut self.group_bound[i * groups..(i + 1) * groups]);
+        for &(c, g, j) in &self.pending[from..] {
+            let w = Self::widened(r[j as usize]);
+            let b = &mut cell_bound[c as usize];
+            *b = if w > *b { w } else { *b };
+            let b = &mut group_bound[g as usize];
+            *b = if w > *b { w } else { *b };
         }
-        self.new_sets = added;
-        self.new_sets.clear();
+        self.applied[i] = self.pending.len() as u32;
     }
 
     /// Every pair (query r, kept member b of another set j) with d(query, b)² strictly below
@@ -551,6 +566,9 @@ impl CellIndex {
     /// compare the levels on one index).
     pub(crate) fn candidates_on(&mut self, isa: PairIsa, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, out: &mut Vec<(u32, u32, f32, u32)>) {
         let cells = self.cells.len();
+        for &i in set_of {
+            self.apply_pending(i as usize, rho);
+        }
         // Pass 1: the cells each query must visit, counted per cell.
         let mut visits = std::mem::take(&mut self.visits);
         visits.clear();
