@@ -245,10 +245,58 @@ unsafe fn closest_pair_avx2(a: &SetColumns, a_slots: Option<&[u32]>, b: &SetColu
     closest_pair_body(a, a_slots, b)
 }
 
+/// [`closest_pair_body`] behind the dot-product filter ([`dot_floor`] of the best pair so far),
+/// four members of `a` per load of a chunk of `b`. The pairs are visited in another order, so
+/// the best is kept as the lexicographic least (d², index in a, index in b): the pair
+/// [`closest_pair_body`] returns.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
 unsafe fn closest_pair_avx512(a: &SetColumns, a_slots: Option<&[u32]>, b: &SetColumns) -> (f32, u32, u32) {
-    closest_pair_body(a, a_slots, b)
+    use std::arch::x86_64::*;
+    let all: Vec<u32>;
+    let slots = match a_slots {
+        Some(s) => s,
+        None => {
+            all = (0..a.rows.len() as u32).collect();
+            &all
+        }
+    };
+    let last = b.chunks.len() - 1;
+    let tail = b.rows.len() - last * LANES;
+    let mut best = (f32::INFINITY, u32::MAX, u32::MAX);
+    let mut floor = f32::NEG_INFINITY;
+    for block in slots.chunks(4) {
+        let q: [&[f32; CHORDAL]; 4] = std::array::from_fn(|k| &a.rows[block[k.min(block.len() - 1)] as usize]);
+        for (c, chunk) in b.chunks.iter().enumerate() {
+            let valid: u16 = if c == last { ((1u32 << tail) - 1) as u16 } else { u16::MAX };
+            // SAFETY: AVX-512F is enabled on this function.
+            let dots = unsafe { chunk_dots4_of_avx512(q, chunk) };
+            for (k, &ia) in block.iter().enumerate() {
+                if _mm512_mask_cmp_ps_mask::<_CMP_GE_OQ>(valid, dots[k], _mm512_set1_ps(floor)) == 0 {
+                    continue;
+                }
+                // SAFETY: as above.
+                let acc = unsafe { chunk_distances2_avx512(q[k], chunk) };
+                let mut near = _mm512_mask_cmp_ps_mask::<_CMP_LE_OQ>(valid, acc, _mm512_set1_ps(best.0)) as u32;
+                if near == 0 {
+                    continue;
+                }
+                let mut lanes = [0f32; LANES];
+                // SAFETY: `lanes` holds 16 f32.
+                unsafe { _mm512_storeu_ps(lanes.as_mut_ptr(), acc) };
+                while near != 0 {
+                    let l = near.trailing_zeros() as usize;
+                    near &= near - 1;
+                    let pair = (lanes[l], ia, (c * LANES + l) as u32);
+                    if pair.0 < best.0 || (pair.0 == best.0 && (pair.1, pair.2) < (best.1, best.2)) {
+                        best = pair;
+                        floor = dot_floor(best.0);
+                    }
+                }
+            }
+        }
+    }
+    best
 }
 
 /// The closest pair between members of `a` (only `a_slots`, if given) and of `b`:
@@ -956,8 +1004,13 @@ mod tests {
     #[test]
     fn pair_kernels_agree_across_instruction_sets() {
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(17);
-        let mut draw = |n: usize| SetColumns::new((0..n).map(|_| chordal(&std::array::from_fn(|_| rng.random_range(-3.1f32..3.1)))).collect());
-        let (a, b) = (draw(37), draw(53));
+        let mut draw = |n: usize| -> Vec<[f32; CHORDAL]> { (0..n).map(|_| chordal(&std::array::from_fn(|_| rng.random_range(-3.1f32..3.1)))).collect() };
+        let (mut a, mut b) = (draw(37), draw(53));
+        // Ties: two members of b at the same place, met by two members of a.
+        b[50] = b[7];
+        a[30] = b[7];
+        a[9] = b[7];
+        let (a, b) = (SetColumns::new(a), SetColumns::new(b));
         let queries: Vec<[f32; CHORDAL]> = a.rows().to_vec();
         // No bound, a loose one, and one a float above the nearest member's distance (the fast
         // filters' rounding must not drop it).

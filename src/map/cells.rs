@@ -14,15 +14,21 @@
 //! [`CellIndex::candidates`] works on a whole batch in two passes, so that memory is read in
 //! order: first each new member lists the cells it must visit (boxes only, a few KB per group),
 //! then each listed cell is read once for all the new members that listed it, every member
-//! against the cell's bound and, if under it, against its own set's.
+//! against the cell's bound, then against a byte-sized level of its own set's rho (`rho_code`,
+//! a quarter of rho's size, so that it stays in cache), and only then exactly. On AVX-512 both
+//! passes test 16 boxes a comparison, and the second filters members by dot products first
+//! ([`crate::metric::dot_floor`]: 12 fused multiply-adds per 16 members, four new members per
+//! load of a chunk), then measures the few it keeps exactly; every level gives the same
+//! candidates (tested).
 //!
 //! Bounds only need to stay upper bounds. rho falls as members arrive, which leaves them valid
 //! but looser: they are recomputed once [`LOWERED_BEFORE_REFRESH`] × N entries fell. When an
 //! entry rises (a reservoir replacement of a closest member), the bounds of the cells that hold
-//! either set are raised at once; when a cell takes a set it did not hold, its bounds are raised
-//! to cover that set's rho. Members added between two builds join the cell whose box they widen
-//! least (group first, then cell); the whole index is built again once the members have grown
-//! by half.
+//! either set are raised at once; when a cell takes a set it did not hold, each set's row of
+//! bounds is raised to cover that set's rho when a new member of its set is next about to read
+//! it (one row, just before it is read, instead of N rows at every insert). Members added
+//! between two builds join the cell whose box they widen least, of those the tightest (group
+//! first, then cell); the whole index is built again once the members have grown by half.
 //!
 //! Results do not depend on the index's history: the candidates are every (new member, kept
 //! member) pair strictly nearer than their sets' rho, whatever the cells, and the mapper keeps
