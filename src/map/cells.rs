@@ -609,15 +609,19 @@ impl CellIndex {
         }
     }
 
+    /// Set i's rows of bounds: over every cell, over every group.
+    #[inline(always)]
+    fn bounds_of(&self, i: usize) -> (&[f32], &[f32]) {
+        let (cells, groups) = (self.cells.len(), self.groups.len());
+        (&self.cell_bound[i * cells..(i + 1) * cells], &self.group_bound[i * groups..(i + 1) * groups])
+    }
+
     /// Pass 1 of [`CellIndex::candidates`]: for each query, the cells whose box lies within its
     /// bound, as (cell, query, bound), counted per cell.
     #[inline(always)]
     fn pass1_body(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], visits: &mut Vec<(u32, u32, f32)>, count: &mut [u32]) {
-        let (cells, groups) = (self.cells.len(), self.groups.len());
         for (r, p) in queries.iter().enumerate() {
-            let own = set_of[r] as usize;
-            let cell_bound = &self.cell_bound[own * cells..(own + 1) * cells];
-            let group_bound = &self.group_bound[own * groups..(own + 1) * groups];
+            let (cell_bound, group_bound) = self.bounds_of(set_of[r] as usize);
             for (g, group) in self.groups.iter().enumerate() {
                 if box_distance2(p, &group.lo, &group.hi) > group_bound[g] {
                     continue;
@@ -785,11 +789,9 @@ impl CellIndex {
     #[target_feature(enable = "avx512f,avx2,fma")]
     unsafe fn pass1_avx512(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], visits: &mut Vec<(u32, u32, f32)>, count: &mut [u32]) {
         use std::arch::x86_64::*;
-        let (cells, groups) = (self.cells.len(), self.groups.len());
+        let groups = self.groups.len();
         for (r, p) in queries.iter().enumerate() {
-            let own = set_of[r] as usize;
-            let cell_bound = &self.cell_bound[own * cells..(own + 1) * cells];
-            let group_bound = &self.group_bound[own * groups..(own + 1) * groups];
+            let (cell_bound, group_bound) = self.bounds_of(set_of[r] as usize);
             for (b, block) in self.group_blocks.iter().enumerate() {
                 let base = b * GROUP_BLOCK;
                 let valid = ((1u32 << (groups - base).min(GROUP_BLOCK)) - 1) as u16;
