@@ -370,15 +370,15 @@ pub(crate) unsafe fn chunk_distances2_avx512(p: &[f32; CHORDAL], chunk: &[[f32; 
 
 /// Chordal points lie on a product of circles, |x|² = [`JOINTS`] each, so d² = 2·JOINTS − 2·p·x:
 /// a member can be nearer than `bound2` (squared) only if its dot product with p is at least
-/// this. [`DOT_MARGIN`] covers the rounding of both forms (|x|² is 6 to ~1e-6, the fused dot
-/// product to ~4e-6, the canonical d² to ~1e-6 relative), so the filter never drops a member
-/// the exact test would keep; the members it keeps are then tested exactly.
+/// this. [`DOT_MARGIN`] covers the rounding of both forms (|x|² is 6 to ~7e-7, twice the fused
+/// dot product to ~6e-6, the canonical d² to ~1.4e-5 at its largest, 24), so the filter never
+/// drops a member the exact test would keep; the members it keeps are then tested exactly.
 #[inline(always)]
 pub(crate) fn dot_floor(bound2: f32) -> f32 {
     (2.0 * JOINTS as f32 - bound2 - DOT_MARGIN) * 0.5
 }
 
-/// See [`dot_floor`]: ten times the worst rounding of the two forms at chordal scale.
+/// See [`dot_floor`]: about five times the worst rounding of the two forms together (~2e-5).
 pub(crate) const DOT_MARGIN: f32 = 1e-4;
 
 /// [`nearest_members_body`] behind the dot-product filter: a chunk whose members all have dot

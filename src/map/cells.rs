@@ -70,7 +70,7 @@ impl RhoLevels {
         })
     }
 
-    /// The lowest level ≥ `w` (255, +∞, for anything above 48 and for NaN).
+    /// The lowest level ≥ `w` (255, +∞, for anything above 48).
     fn code(&self, w: f32) -> u8 {
         self.0.partition_point(|&x| x < w).min(255) as u8
     }
@@ -522,19 +522,17 @@ impl CellIndex {
         self.inserted += 1;
         if new_set {
             // The cell now holds set e.set: every set's bound over it must cover rho(·, e.set)
-            // (done for all such cells at once by `cover_new_sets`).
+            // (logged for the rows of bounds, see `apply_pending`).
             self.new_sets.push((c as u32, g as u32, e.set));
         }
     }
 
-    /// Adds new members (or follows replacements, see [`CellIndex::upsert`]), then raises the
-    /// bounds of the cells that took a set they did not hold: set by set, so that each pass
-    /// reads one row of rho and writes one row of bounds.
-    pub fn upsert_all(&mut self, entries: impl Iterator<Item = Entry>, rho: &SquareMatrix) {
+    /// Adds new members (or follows replacements, see [`CellIndex::upsert`]); the cells that took
+    /// a set they did not hold are logged for the rows of bounds ([`CellIndex::apply_pending`]).
+    pub fn upsert_all(&mut self, entries: impl Iterator<Item = Entry>) {
         for e in entries {
             self.upsert(e);
         }
-        let _ = rho;
         self.pending.append(&mut self.new_sets);
     }
 

@@ -660,7 +660,7 @@ impl OnlineMapper {
             let entries = self.sets.iter().enumerate().flat_map(|(i, s)| s.columns.rows().iter().enumerate().map(move |(slot, x)| Entry { set: i as u32, slot: slot as u32, x: *x })).collect();
             self.cells.build(entries, n, sets, &self.rho);
         } else if self.cells.is_built() {
-            self.cells.upsert_all(owner.iter().zip(&queries).map(|(&(set, slot), x)| Entry { set, slot, x: *x }), &self.rho);
+            self.cells.upsert_all(owner.iter().zip(&queries).map(|(&(set, slot), x)| Entry { set, slot, x: *x }));
             self.cells.refresh_if_needed(&self.rho);
         }
         if !self.cells.is_built() {
