@@ -726,7 +726,8 @@ impl OnlineMapper {
                     r += 1;
                 }
                 let i = i as usize;
-                if i != j && best.0.sqrt() < self.rho.get(i, j) {
+                // (Most sets have no query nearer than their rho: nothing to read.)
+                if best.1 != u32::MAX && i != j && best.0.sqrt() < self.rho.get(j, i) {
                     self.set_rho(i, j, best.0, best.1, best.2);
                 }
             }
