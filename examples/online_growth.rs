@@ -30,6 +30,10 @@ fn main() -> anyhow::Result<()> {
     let config = Config::load(&path, &sets)?;
     let contacts = explore::explore(&Body::new(&config), config.seed, &config.explore, explore::default_threads(), &AtomicU64::new(0));
     let mut mapper = OnlineMapper::new(&config)?;
+    // No change feed, as in `sm-batch` and the bench (recording and draining it each batch
+    // measured the same, 27–31 ms a batch at 1.3·10^4–2.2·10^4 members; never drained, its
+    // events would pile up: ~4·10^6 by 3·10^5 members).
+    mapper.set_record_events(false);
     let start = Instant::now();
     let n = contacts.len();
     let mut next_report = 0usize;

@@ -451,21 +451,12 @@ unsafe fn nearest_exact_avx512(q: &[f32; CHORDAL], chunk: &[[f32; LANES]; CHORDA
     use std::arch::x86_64::*;
     // SAFETY: AVX-512F is enabled on this function.
     let acc = unsafe { chunk_distances2_avx512(q, chunk) };
-    if _mm512_mask_cmp_ps_mask::<_CMP_LT_OQ>(valid, acc, _mm512_set1_ps(o.0)) == 0 {
-        return;
-    }
-    let mut lanes = [0f32; LANES];
-    // SAFETY: `lanes` holds 16 f32.
-    unsafe { _mm512_storeu_ps(lanes.as_mut_ptr(), acc) };
-    let mut lane_best = (lanes[0], 0usize);
-    for (l, &v) in lanes.iter().enumerate().skip(1) {
-        if v < lane_best.0 {
-            lane_best = (v, l);
-        }
-    }
-    if lane_best.0 < o.0 {
-        *o = (lane_best.0, (c * LANES + lane_best.1) as u32);
-        *f = dot_floor(o.0);
+    // The least valid lane, the first of them (padding lanes are farther than any member).
+    let least = _mm512_mask_reduce_min_ps(valid, acc);
+    if least < o.0 {
+        let lane = _mm512_mask_cmp_ps_mask::<_CMP_EQ_OQ>(valid, acc, _mm512_set1_ps(least)).trailing_zeros();
+        *o = (least, c as u32 * LANES as u32 + lane);
+        *f = dot_floor(least);
     }
 }
 
