@@ -700,6 +700,15 @@ impl OnlineMapper {
     fn flush_plain(&mut self, queries: &[[f32; CHORDAL]], owner: &[(u32, u32)]) {
         let sets = self.sets.len();
         let mut nearest = vec![(f32::INFINITY, u32::MAX); queries.len()];
+        let mut hits: Vec<usize> = Vec::new();
+        // (set, first query, end) of each run of queries of one set.
+        let mut groups: Vec<(u32, usize, usize)> = Vec::new();
+        for (r, &(i, _)) in owner.iter().enumerate() {
+            match groups.last_mut() {
+                Some(g) if g.0 == i => g.2 = r + 1,
+                _ => groups.push((i, r, r + 1)),
+            }
+        }
         for j in 0..sets {
             if self.sets[j].members.is_empty() {
                 continue;
@@ -709,24 +718,28 @@ impl OnlineMapper {
             // exact one). Its own set is skipped with a bound of 0.
             // (rho is symmetric: row j, read in the queries' order, is read in order.)
             let row_j = self.rho.row(j);
-            for (o, &(i, _)) in nearest.iter_mut().zip(owner) {
+            for &(i, from, to) in &groups {
                 let r = row_j[i as usize];
-                *o = (if i as usize == j { 0.0 } else { r * r * (1.0 + 4.0 * f32::EPSILON) }, u32::MAX);
+                let bound = if i as usize == j { 0.0 } else { r * r * (1.0 + 4.0 * f32::EPSILON) };
+                nearest[from..to].fill((bound, u32::MAX));
             }
             nearest_members(queries, &self.sets[j].columns, &mut nearest);
-            // The best query of each set i (queries are grouped by set).
-            let mut r = 0;
-            while r < queries.len() {
-                let i = owner[r].0;
+            // The best query of each set i (queries are grouped by set), over the few queries
+            // that found a member nearer than their bound (in order: ties to the first).
+            hits.clear();
+            hits.extend(nearest.iter().enumerate().filter(|(_, o)| o.1 != u32::MAX).map(|(r, _)| r));
+            let mut h = 0;
+            while h < hits.len() {
+                let i = owner[hits[h]].0;
                 let mut best = (f32::INFINITY, u32::MAX, u32::MAX);
-                while r < queries.len() && owner[r].0 == i {
-                    if nearest[r].1 != u32::MAX && nearest[r].0 < best.0 {
+                while h < hits.len() && owner[hits[h]].0 == i {
+                    let r = hits[h];
+                    if nearest[r].0 < best.0 {
                         best = (nearest[r].0, owner[r].1, nearest[r].1);
                     }
-                    r += 1;
+                    h += 1;
                 }
                 let i = i as usize;
-                // (Most sets have no query nearer than their rho: nothing to read.)
                 if best.1 != u32::MAX && i != j && best.0.sqrt() < self.rho.get(j, i) {
                     self.set_rho(i, j, best.0, best.1, best.2);
                 }
