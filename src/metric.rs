@@ -161,6 +161,13 @@ impl SetColumns {
         &self.rows
     }
 
+    /// The lanes of chunk `c` that hold members (all but the padding of the last chunk).
+    #[inline(always)]
+    fn valid_lanes(&self, c: usize) -> u16 {
+        let held = (self.rows.len() - c * LANES).min(LANES);
+        ((1u32 << held) - 1) as u16
+    }
+
     pub fn push(&mut self, row: [f32; CHORDAL]) {
         let m = self.rows.len();
         if m % LANES == 0 {
@@ -253,24 +260,20 @@ unsafe fn closest_pair_avx2(a: &SetColumns, a_slots: Option<&[u32]>, b: &SetColu
 #[target_feature(enable = "avx512f,avx2,fma")]
 unsafe fn closest_pair_avx512(a: &SetColumns, a_slots: Option<&[u32]>, b: &SetColumns) -> (f32, u32, u32) {
     use std::arch::x86_64::*;
-    let all: Vec<u32>;
-    let slots = match a_slots {
-        Some(s) => s,
-        None => {
-            all = (0..a.rows.len() as u32).collect();
-            &all
-        }
-    };
-    let last = b.chunks.len() - 1;
-    let tail = b.rows.len() - last * LANES;
+    let count = a_slots.map_or(a.rows.len(), |s| s.len());
+    let slot = |t: usize| a_slots.map_or(t as u32, |s| s[t]);
     let mut best = (f32::INFINITY, u32::MAX, u32::MAX);
     let mut floor = f32::NEG_INFINITY;
-    for block in slots.chunks(4) {
-        let q: [&[f32; CHORDAL]; 4] = std::array::from_fn(|k| &a.rows[block[k.min(block.len() - 1)] as usize]);
+    for first in (0..count).step_by(4) {
+        // Four members of a (the last repeated to fill a short block; only `len` count).
+        let len = (count - first).min(4);
+        let members: [u32; 4] = std::array::from_fn(|k| slot(first + k.min(len - 1)));
+        let block = &members[..len];
+        let q: [&[f32; CHORDAL]; 4] = std::array::from_fn(|k| &a.rows[members[k] as usize]);
         for (c, chunk) in b.chunks.iter().enumerate() {
-            let valid: u16 = if c == last { ((1u32 << tail) - 1) as u16 } else { u16::MAX };
+            let valid = b.valid_lanes(c);
             // SAFETY: AVX-512F is enabled on this function.
-            let dots = unsafe { chunk_dots4_of_avx512(q, chunk) };
+            let dots = unsafe { chunk_dots4_avx512(q, chunk) };
             for (k, &ia) in block.iter().enumerate() {
                 if _mm512_mask_cmp_ps_mask::<_CMP_GE_OQ>(valid, dots[k], _mm512_set1_ps(floor)) == 0 {
                     continue;
@@ -389,15 +392,13 @@ pub(crate) const DOT_MARGIN: f32 = 1e-4;
 unsafe fn nearest_members_avx512(queries: &[[f32; CHORDAL]], b: &SetColumns, out: &mut [(f32, u32)]) {
     use std::arch::x86_64::*;
     let mut floor: Vec<f32> = out.iter().map(|o| dot_floor(o.0)).collect();
-    let last = b.chunks.len().saturating_sub(1);
-    let tail = b.rows.len() - last * LANES;
     for (c, chunk) in b.chunks.iter().enumerate() {
-        let valid: u16 = if c == last { ((1u32 << tail) - 1) as u16 } else { u16::MAX };
+        let valid = b.valid_lanes(c);
         let mut blocks = queries.chunks_exact(4);
         let mut r = 0;
         for block in &mut blocks {
             // SAFETY: AVX-512F is enabled on this function; the block holds four queries.
-            let dots = unsafe { chunk_dots4_avx512(block, chunk) };
+            let dots = unsafe { chunk_dots4_avx512([&block[0], &block[1], &block[2], &block[3]], chunk) };
             for (b, d) in dots.iter().enumerate() {
                 if _mm512_mask_cmp_ps_mask::<_CMP_GE_OQ>(valid, *d, _mm512_set1_ps(floor[r + b])) != 0 {
                     // SAFETY: as above.
@@ -418,16 +419,7 @@ unsafe fn nearest_members_avx512(queries: &[[f32; CHORDAL]], b: &SetColumns, out
 #[cfg(target_arch = "x86_64")]
 #[inline]
 #[target_feature(enable = "avx512f")]
-pub(crate) unsafe fn chunk_dots4_avx512(q: &[[f32; CHORDAL]], chunk: &[[f32; LANES]; CHORDAL]) -> [std::arch::x86_64::__m512; 4] {
-    // SAFETY: the caller's AVX-512F.
-    unsafe { chunk_dots4_of_avx512([&q[0], &q[1], &q[2], &q[3]], chunk) }
-}
-
-/// [`chunk_dots4_avx512`] for four queries anywhere.
-#[cfg(target_arch = "x86_64")]
-#[inline]
-#[target_feature(enable = "avx512f")]
-pub(crate) unsafe fn chunk_dots4_of_avx512(q: [&[f32; CHORDAL]; 4], chunk: &[[f32; LANES]; CHORDAL]) -> [std::arch::x86_64::__m512; 4] {
+pub(crate) unsafe fn chunk_dots4_avx512(q: [&[f32; CHORDAL]; 4], chunk: &[[f32; LANES]; CHORDAL]) -> [std::arch::x86_64::__m512; 4] {
     use std::arch::x86_64::*;
     let [q0, q1, q2, q3] = q;
     let (mut d0, mut d1, mut d2, mut d3) = (_mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps());

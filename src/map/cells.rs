@@ -687,7 +687,7 @@ impl CellIndex {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx2,fma")]
     unsafe fn pass2_avx512(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], out: &mut Vec<(u32, u32, f32, u32)>) {
-        use crate::metric::{chordal_distance2, chunk_dots4_of_avx512, dot_floor};
+        use crate::metric::{chordal_distance2, chunk_dots4_avx512, dot_floor};
         use std::arch::x86_64::*;
         let levels = RhoLevels::get();
         let n = self.n_max;
@@ -695,12 +695,13 @@ impl CellIndex {
             let list = &by_cell[start[c] as usize..start[c + 1] as usize];
             for visits in list.chunks(4) {
                 let q: [&[f32; CHORDAL]; 4] = std::array::from_fn(|b| &queries[visits[b.min(visits.len() - 1)].0 as usize]);
+                let floors: [f32; 4] = std::array::from_fn(|b| dot_floor(visits[b.min(visits.len() - 1)].1));
                 for chunk in &cell.chunks {
                     // SAFETY: AVX-512F is enabled on this function.
-                    let dots = unsafe { chunk_dots4_of_avx512(q, &chunk.x) };
+                    let dots = unsafe { chunk_dots4_avx512(q, &chunk.x) };
                     let valid = ((1u32 << chunk.fill) - 1) as u16;
-                    for (b, &(r, u)) in visits.iter().enumerate() {
-                        let mut near = _mm512_mask_cmp_ps_mask::<_CMP_GE_OQ>(valid, dots[b], _mm512_set1_ps(dot_floor(u))) as u32;
+                    for (b, &(r, _)) in visits.iter().enumerate() {
+                        let mut near = _mm512_mask_cmp_ps_mask::<_CMP_GE_OQ>(valid, dots[b], _mm512_set1_ps(floors[b])) as u32;
                         if near == 0 {
                             continue;
                         }
