@@ -49,6 +49,10 @@ const CELLS_PER_GROUP: usize = 32;
 /// members (0.15 against 0.09 M contacts/s) and slower at 1.8·10^5 (0.04 against 0.06).
 pub const INDEX_MIN_MEMBERS: usize = 100_000;
 
+/// Sets i per pass of [`CellIndex::refresh_bounds`] over the cells: 128 columns of rho (512 KB at
+/// N = 1000) stay in a core's cache while every cell reads them.
+const REFRESH_TILE: usize = 128;
+
 /// rho entries lowered, per set, before the bounds are recomputed.
 const LOWERED_BEFORE_REFRESH: usize = 64;
 
@@ -412,7 +416,9 @@ impl CellIndex {
     }
 
     /// Cell by cell, the largest widened rho row over the cell's sets (rows of rho are
-    /// contiguous: rho(j, ·) = rho(·, j)), 64 cells at a time, then written out set by set.
+    /// contiguous: rho(j, ·) = rho(·, j)), 64 cells at a time, then written out set by set; a
+    /// [`REFRESH_TILE`] of the sets i at a time, so that the columns of rho read stay in cache
+    /// (whole rows, 4 MB at N = 1000, came from memory again for every cell).
     #[inline(always)]
     fn refresh_body(&mut self, rho: &SquareMatrix) {
         const BLOCK: usize = 64;
@@ -420,24 +426,28 @@ impl CellIndex {
         let (cells, groups) = (self.cells.len(), self.groups.len());
         self.cell_bound = vec![0.0; n * cells];
         self.group_bound = vec![0.0; n * groups];
-        let mut block = vec![0f32; BLOCK * n];
-        for start in (0..cells).step_by(BLOCK) {
-            let len = BLOCK.min(cells - start);
-            block[..len * n].fill(0.0);
-            for b in 0..len {
-                let t = &mut block[b * n..(b + 1) * n];
-                for &j in &self.cells[start + b].sets {
-                    let r = &rho.values[j as usize * rho.n..j as usize * rho.n + n];
-                    for (t, &v) in t.iter_mut().zip(r) {
-                        let w = v * v * (1.0 + 4.0 * f32::EPSILON);
-                        *t = if w > *t { w } else { *t };
+        let mut block = vec![0f32; BLOCK * REFRESH_TILE];
+        for first in (0..n).step_by(REFRESH_TILE) {
+            let tile = REFRESH_TILE.min(n - first);
+            for start in (0..cells).step_by(BLOCK) {
+                let len = BLOCK.min(cells - start);
+                block[..len * REFRESH_TILE].fill(0.0);
+                for b in 0..len {
+                    let t = &mut block[b * REFRESH_TILE..b * REFRESH_TILE + tile];
+                    for &j in &self.cells[start + b].sets {
+                        let at = j as usize * rho.n + first;
+                        // (`max`, not a comparison and a select: the compiler made that a
+                        // masked store, microcoded and slow on some CPUs; rho is never NaN.)
+                        for (t, &v) in t.iter_mut().zip(&rho.values[at..at + tile]) {
+                            *t = t.max(v * v * (1.0 + 4.0 * f32::EPSILON));
+                        }
                     }
                 }
-            }
-            for i in 0..n {
-                let row = &mut self.cell_bound[i * cells + start..i * cells + start + len];
-                for (b, u) in row.iter_mut().enumerate() {
-                    *u = block[b * n + i];
+                for i in 0..tile {
+                    let row = &mut self.cell_bound[(first + i) * cells + start..(first + i) * cells + start + len];
+                    for (b, u) in row.iter_mut().enumerate() {
+                        *u = block[b * REFRESH_TILE + i];
+                    }
                 }
             }
         }
@@ -533,6 +543,9 @@ impl CellIndex {
         for e in entries {
             self.upsert(e);
         }
+        // In cell order, so that each row of bounds is then written in address order (a row is
+        // 4 bytes a cell, ~20 KB at 3·10^5 members, and each set's row is written once a batch).
+        self.new_sets.sort_unstable();
         self.pending.append(&mut self.new_sets);
     }
 
@@ -635,10 +648,54 @@ impl CellIndex {
         }
     }
 
+    /// Pass 1 on AVX2: [`CellIndex::pass1_avx512`] with 8 boxes a comparison (the same lower
+    /// bounds, so the same visits).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn pass1_avx2(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], visits: &mut Vec<(u32, u32, f32)>, count: &mut [u32]) {
-        self.pass1_body(queries, set_of, visits, count)
+        let groups = self.groups.len();
+        let mut passed: Vec<u32> = Vec::with_capacity(groups);
+        for (r, p) in queries.iter().enumerate() {
+            let (cell_bound, group_bound) = self.bounds_of(set_of[r] as usize);
+            passed.clear();
+            for (b, block) in self.group_blocks.iter().enumerate() {
+                let base = b * GROUP_BLOCK;
+                let mut pass = 0u32;
+                for half in 0..GROUP_BLOCK / 8 {
+                    let len = groups.saturating_sub(base + half * 8).min(8);
+                    if len == 0 {
+                        break;
+                    }
+                    // SAFETY: AVX2 is enabled here; the masked load reads only groups that exist.
+                    pass |= unsafe { within_avx2(box_distances2_avx2(p, &block.lo, &block.hi, half * 8), group_bound.as_ptr().add(base + half * 8), len) } << (half * 8);
+                }
+                while pass != 0 {
+                    passed.push((base + pass.trailing_zeros() as usize) as u32);
+                    pass &= pass - 1;
+                }
+            }
+            prefetch_bounds(&self.groups, &passed, cell_bound);
+            for &g in &passed {
+                let group = &self.groups[g as usize];
+                {
+                    for part in 0..CELLS_PER_GROUP / 8 {
+                        let first = group.cells.start + part * 8;
+                        let len = group.cells.end.saturating_sub(first).min(8);
+                        if len == 0 {
+                            break;
+                        }
+                        // SAFETY: as above; the masked load reads only cells that exist.
+                        let mut near = unsafe { within_avx2(box_distances2_avx2(p, &group.cell_lo, &group.cell_hi, part * 8), cell_bound.as_ptr().add(first), len) };
+                        while near != 0 {
+                            let c = first + near.trailing_zeros() as usize;
+                            near &= near - 1;
+                            visits.push((c as u32, r as u32, cell_bound[c]));
+                            count[c] += 1;
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// Pass 2 of [`CellIndex::candidates`]: each listed cell once, against its queries; lanes
@@ -675,10 +732,55 @@ impl CellIndex {
         }
     }
 
+    /// Pass 2 on AVX2: [`CellIndex::pass2_avx512`] with a chunk as two registers of 8.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn pass2_avx2(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], out: &mut Vec<(u32, u32, f32, u32)>) {
-        self.pass2_body(queries, set_of, rho, start, by_cell, out)
+        use crate::metric::{any_at_least4_avx2, at_least_avx2, chordal_distance2, chunk_dots4_avx2, dot_floor};
+        let levels = RhoLevels::get();
+        let n = self.n_max;
+        for (c, cell) in self.cells.iter().enumerate() {
+            let list = &by_cell[start[c] as usize..start[c + 1] as usize];
+            for visits in list.chunks(4) {
+                let q: [&[f32; CHORDAL]; 4] = std::array::from_fn(|b| &queries[visits[b.min(visits.len() - 1)].0 as usize]);
+                let floors: [f32; 4] = std::array::from_fn(|b| dot_floor(visits[b.min(visits.len() - 1)].1));
+                for chunk in &cell.chunks {
+                    // SAFETY: AVX2 and FMA are enabled on this function.
+                    let dots = unsafe { chunk_dots4_avx2(q, &chunk.x) };
+                    let valid = (1u32 << chunk.fill) - 1;
+                    // SAFETY: as above.
+                    let mut any = unsafe { any_at_least4_avx2(&dots, floors, valid) } & ((1 << visits.len()) - 1);
+                    while any != 0 {
+                        let b = any.trailing_zeros() as usize;
+                        any &= any - 1;
+                        let r = visits[b].0;
+                        // SAFETY: as above.
+                        let mut near = unsafe { at_least_avx2(dots[b], floors[b]) } & valid;
+                        let mut lanes = [0f32; LANES];
+                        // SAFETY: `lanes` holds 16 f32.
+                        unsafe {
+                            std::arch::x86_64::_mm256_storeu_ps(lanes.as_mut_ptr(), dots[b][0]);
+                            std::arch::x86_64::_mm256_storeu_ps(lanes.as_mut_ptr().add(8), dots[b][1]);
+                        }
+                        let own = set_of[r as usize] as usize;
+                        let codes = &self.rho_code[own * n..(own + 1) * n];
+                        while near != 0 {
+                            let l = near.trailing_zeros() as usize;
+                            near &= near - 1;
+                            let j = chunk.set[l] as usize;
+                            if j == own || chunk.slot[l] == u32::MAX || lanes[l] < dot_floor(levels.0[codes[j] as usize]) {
+                                continue;
+                            }
+                            let x: [f32; CHORDAL] = std::array::from_fn(|k| chunk.x[k][l]);
+                            let d2 = chordal_distance2(q[b], &x);
+                            if d2 < Self::widened(rho.values[own * rho.n + j]) {
+                                out.push((r, j as u32, d2, chunk.slot[l]));
+                            }
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// Pass 2 of [`CellIndex::candidates`] on AVX-512, four visits of a cell at a time: the
@@ -736,6 +838,8 @@ impl CellIndex {
             // SAFETY: the callers pass at most what pair_isa found the CPU has.
             #[cfg(target_arch = "x86_64")]
             PairIsa::Avx512 => unsafe { self.pick_avx512(x) },
+            #[cfg(target_arch = "x86_64")]
+            PairIsa::Avx2 => unsafe { self.pick_avx2(x) },
             _ => {
                 let first_least = |boxes: &mut dyn Iterator<Item = (usize, &[f32; CHORDAL], &[f32; CHORDAL])>| {
                     let mut best = ((f32::INFINITY, f32::INFINITY), 0usize);
@@ -760,6 +864,20 @@ impl CellIndex {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx2,fma")]
     unsafe fn pick_avx512(&self, x: &[f32; CHORDAL]) -> (usize, usize) {
+        self.pick_lanes(x)
+    }
+
+    /// [`CellIndex::pick_avx512`] on AVX2 (the same lanes, 8 to a register).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn pick_avx2(&self, x: &[f32; CHORDAL]) -> (usize, usize) {
+        self.pick_lanes(x)
+    }
+
+    /// The choice of [`CellIndex::pick_on`] over the boxes in lanes (groups [`GROUP_BLOCK`] at a
+    /// time, then the group's cells), for the vector levels to compile.
+    #[inline(always)]
+    fn pick_lanes(&self, x: &[f32; CHORDAL]) -> (usize, usize) {
         let mut best = ((f32::INFINITY, f32::INFINITY), 0usize);
         for (b, block) in self.group_blocks.iter().enumerate() {
             let (grow, size) = lane_growth::<GROUP_BLOCK>(&block.lo, &block.hi, x);
@@ -841,6 +959,54 @@ fn lane_growth<const W: usize>(lo: &[[f32; W]; CHORDAL], hi: &[[f32; W]; CHORDAL
         }
     }
     (g, size)
+}
+
+/// Asks for the bounds of the cells of the groups `passed` (one query's row, a cache line or
+/// two a group, read next), so that their misses overlap instead of coming one at a time.
+#[inline(always)]
+fn prefetch_bounds(groups: &[Group], passed: &[u32], cell_bound: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    for &g in passed {
+        let cells = &groups[g as usize].cells;
+        for c in cells.clone().step_by(16) {
+            // SAFETY: prefetching has no effect on memory; the address lies within the row.
+            unsafe { std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(cell_bound.as_ptr().add(c) as *const i8) };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (groups, passed, cell_bound);
+}
+
+/// Squared distances from `p` to the 8 boxes at lanes `at..at + 8` of `W` (coordinate-major):
+/// [`box_distance2`] lane by lane, in one AVX2 register.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn box_distances2_avx2<const W: usize>(p: &[f32; CHORDAL], lo: &[[f32; W]; CHORDAL], hi: &[[f32; W]; CHORDAL], at: usize) -> std::arch::x86_64::__m256 {
+    use std::arch::x86_64::*;
+    let zero = _mm256_setzero_ps();
+    let mut acc = zero;
+    for k in 0..CHORDAL {
+        let pk = _mm256_set1_ps(p[k]);
+        // SAFETY: lanes at..at + 8 lie within each row of W (the callers' W is 16 or 32).
+        let (l, h) = unsafe { (_mm256_loadu_ps(lo[k].as_ptr().add(at)), _mm256_loadu_ps(hi[k].as_ptr().add(at))) };
+        let g = _mm256_max_ps(_mm256_max_ps(_mm256_sub_ps(l, pk), _mm256_sub_ps(pk, h)), zero);
+        acc = _mm256_add_ps(acc, _mm256_mul_ps(g, g));
+    }
+    acc
+}
+
+/// The lanes (of the first `len`) of `lb` at most the bounds at `bound..bound + len`, which
+/// are the only ones read.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn within_avx2(lb: std::arch::x86_64::__m256, bound: *const f32, len: usize) -> u32 {
+    use std::arch::x86_64::*;
+    let mask = _mm256_cmpgt_epi32(_mm256_set1_epi32(len as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+    // SAFETY: the caller's `len` bounds are readable; the others are masked out and not read.
+    let b = unsafe { _mm256_maskload_ps(bound, mask) };
+    (_mm256_movemask_ps(_mm256_and_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(lb, b), _mm256_castsi256_ps(mask))) as u32) & ((1u32 << len) - 1)
 }
 
 /// Squared distances from `p` to the 16 boxes at lanes `at..at + 16` of `W` (coordinate-major):
