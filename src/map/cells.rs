@@ -41,6 +41,7 @@ pub const CELL_MEMBERS: usize = 64;
 
 /// Cells per group.
 const CELLS_PER_GROUP: usize = 32;
+const _: () = assert!(CELLS_PER_GROUP / PART_CELLS <= 8 && PART_CELLS == 8, "pass 1 on AVX2 tests a group's parts in one register of 8, and a part's cells in another");
 
 /// The index is built once the map holds this many members: below, the plain pass over each
 /// set's members (one set in L1 for all the batch's queries) costs less. Measured on the
@@ -112,7 +113,15 @@ struct Group {
     /// The cells' boxes, coordinate-major (absent cells at [`FAR`]): one pass tests them all.
     cell_lo: [[f32; CELLS_PER_GROUP]; CHORDAL],
     cell_hi: [[f32; CELLS_PER_GROUP]; CHORDAL],
+    /// The boxes of the group's parts of [`PART_CELLS`] cells (lanes `0..CELLS_PER_GROUP /
+    /// PART_CELLS`; absent parts at [`FAR`]): pass 1 on AVX2 tests a part's cells only if the
+    /// part's box lies within the group's bound.
+    part_lo: [[f32; 8]; CHORDAL],
+    part_hi: [[f32; 8]; CHORDAL],
 }
+
+/// Cells per part of a group (see `Group::part_lo`).
+const PART_CELLS: usize = 8;
 
 /// The boxes of [`GROUP_BLOCK`] consecutive groups, coordinate-major (absent groups at
 /// [`FAR`]), for the AVX-512 passes over the groups.
@@ -178,6 +187,8 @@ impl Group {
         for k in 0..CHORDAL {
             self.cell_lo[k][at] = self.cell_lo[k][at].min(x[k]);
             self.cell_hi[k][at] = self.cell_hi[k][at].max(x[k]);
+            self.part_lo[k][at / PART_CELLS] = self.part_lo[k][at / PART_CELLS].min(x[k]);
+            self.part_hi[k][at / PART_CELLS] = self.part_hi[k][at / PART_CELLS].max(x[k]);
         }
     }
 }
@@ -319,13 +330,20 @@ impl CellIndex {
                     cells: g * CELLS_PER_GROUP..g * CELLS_PER_GROUP + cells.len(),
                     cell_lo: [[FAR; CELLS_PER_GROUP]; CHORDAL],
                     cell_hi: [[FAR; CELLS_PER_GROUP]; CHORDAL],
+                    part_lo: [[FAR; 8]; CHORDAL],
+                    part_hi: [[FAR; 8]; CHORDAL],
                 };
                 for (at, c) in cells.iter().enumerate() {
                     widen(&mut group.lo, &mut group.hi, &c.lo);
                     widen(&mut group.lo, &mut group.hi, &c.hi);
+                    let part = at / PART_CELLS;
                     for k in 0..CHORDAL {
                         group.cell_lo[k][at] = c.lo[k];
                         group.cell_hi[k][at] = c.hi[k];
+                        // A part's first cell sets its box (absent parts stay at FAR).
+                        let first = at % PART_CELLS == 0;
+                        group.part_lo[k][part] = if first { c.lo[k] } else { group.part_lo[k][part].min(c.lo[k]) };
+                        group.part_hi[k][part] = if first { c.hi[k] } else { group.part_hi[k][part].max(c.hi[k]) };
                     }
                 }
                 group
@@ -677,21 +695,30 @@ impl CellIndex {
             prefetch_bounds(&self.groups, &passed, cell_bound);
             for &g in &passed {
                 let group = &self.groups[g as usize];
-                {
-                    for part in 0..CELLS_PER_GROUP / 8 {
-                        let first = group.cells.start + part * 8;
-                        let len = group.cells.end.saturating_sub(first).min(8);
-                        if len == 0 {
-                            break;
-                        }
-                        // SAFETY: as above; the masked load reads only cells that exist.
-                        let mut near = unsafe { within_avx2(box_distances2_avx2(p, &group.cell_lo, &group.cell_hi, part * 8), cell_bound.as_ptr().add(first), len) };
-                        while near != 0 {
-                            let c = first + near.trailing_zeros() as usize;
-                            near &= near - 1;
-                            visits.push((c as u32, r as u32, cell_bound[c]));
-                            count[c] += 1;
-                        }
+                // The parts whose box lies within the group's bound (a part's cells lie in its
+                // box and have bounds at most the group's: the others would visit none).
+                // SAFETY: as above.
+                let mut parts = unsafe {
+                    use std::arch::x86_64::*;
+                    let lb = box_distances2_avx2(p, &group.part_lo, &group.part_hi, 0);
+                    _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(lb, _mm256_set1_ps(group_bound[g as usize]))) as u32 & ((1 << (CELLS_PER_GROUP / PART_CELLS)) - 1)
+                };
+                while parts != 0 {
+                    let part = parts.trailing_zeros() as usize;
+                    parts &= parts - 1;
+                    // (A part with no cells lies at FAR, which an infinite bound still takes.)
+                    let first = group.cells.start + part * PART_CELLS;
+                    if first >= group.cells.end {
+                        break;
+                    }
+                    let len = (group.cells.end - first).min(PART_CELLS);
+                    // SAFETY: as above; the masked load reads only cells that exist.
+                    let mut near = unsafe { within_avx2(box_distances2_avx2(p, &group.cell_lo, &group.cell_hi, part * PART_CELLS), cell_bound.as_ptr().add(first), len) };
+                    while near != 0 {
+                        let c = first + near.trailing_zeros() as usize;
+                        near &= near - 1;
+                        visits.push((c as u32, r as u32, cell_bound[c]));
+                        count[c] += 1;
                     }
                 }
             }
