@@ -296,6 +296,27 @@ impl CellIndex {
         !self.cells.is_empty()
     }
 
+    /// Cells in the index (tests).
+    #[cfg(test)]
+    pub(crate) fn cell_count(&self) -> usize {
+        self.cells.len()
+    }
+
+    /// The visits of the last [`CellIndex::candidates`], (cell, query) in order (tests: every
+    /// instruction set must visit the same cells).
+    #[cfg(test)]
+    pub(crate) fn last_visits(&self) -> Vec<(u32, u32)> {
+        let mut v: Vec<(u32, u32)> = self.visits.iter().map(|&(c, r, _)| (c, r)).collect();
+        v.sort_unstable();
+        v
+    }
+
+    /// Groups of cells in the index (tests).
+    #[cfg(test)]
+    pub(crate) fn group_count(&self) -> usize {
+        self.groups.len()
+    }
+
     /// Whether the map holds enough members to index, and the index is missing or has taken,
     /// since it was built, half as many members again (new ones or replacements).
     pub fn wants_build(&self, members: usize) -> bool {

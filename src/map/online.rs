@@ -1116,39 +1116,44 @@ mod tests {
     #[test]
     fn cell_index_passes_agree_across_instruction_sets() {
         use crate::metric::{pair_isa, PairIsa};
-        let config = scenario(&["explore.walks=4", "explore.steps=50000", "map.targets=120", "map.calibration_contacts=400"]);
-        let mut m = OnlineMapper::new(&config).unwrap();
-        m.set_cell_index_min_members(300);
-        m.ingest_contacts(&contacts(&config), 97).unwrap();
-        assert!(m.cells.is_built());
-        // Queries: every 7th member as it is (distance 0 to it) and moved by 1e-4 and by -3e-5 on
-        // one coordinate (pairs within the filters' rounding margin), asked for another set.
-        let mut queries = Vec::new();
-        let mut set_of = Vec::new();
-        for (i, s) in m.sets.iter().enumerate() {
-            for row in s.columns.rows().iter().step_by(7) {
-                for shift in [0.0f32, 1e-4, -3e-5] {
-                    let mut q = *row;
-                    q[(i + queries.len()) % CHORDAL] += shift;
-                    queries.push(q);
-                    set_of.push(((i + 1) % m.sets.len()) as u32);
+        // One group of cells partly filled (parts of it without cells), then several groups.
+        for (steps, groups) in [(50_000, 1..2), (700_000, 3..usize::MAX)] {
+            let config = scenario(&["explore.walks=4", &format!("explore.steps={steps}"), "map.targets=120", "map.calibration_contacts=400"]);
+            let mut m = OnlineMapper::new(&config).unwrap();
+            m.set_cell_index_min_members(300);
+            m.ingest_contacts(&contacts(&config), 97).unwrap();
+            assert!(groups.contains(&m.cells.group_count()) && (steps > 50_000 || m.cells.cell_count() < 32), "{} cells", m.cells.cell_count());
+            // Queries: every 7th member as it is (distance 0 to it) and moved by 1e-4 and by -3e-5 on
+            // one coordinate (pairs within the filters' rounding margin), asked for another set.
+            let mut queries = Vec::new();
+            let mut set_of = Vec::new();
+            for (i, s) in m.sets.iter().enumerate() {
+                for row in s.columns.rows().iter().step_by(7) {
+                    for shift in [0.0f32, 1e-4, -3e-5] {
+                        let mut q = *row;
+                        q[(i + queries.len()) % CHORDAL] += shift;
+                        queries.push(q);
+                        set_of.push(((i + 1) % m.sets.len()) as u32);
+                    }
                 }
             }
-        }
-        let rho = m.rho.clone();
-        let mut run = |isa| {
-            let mut out = Vec::new();
-            m.cells.candidates_on(isa, &queries, &set_of, &rho, &mut out);
-            out.sort_by(|a, b| (a.0, a.1, a.3).cmp(&(b.0, b.1, b.3)));
-            let picks: Vec<(usize, usize)> = queries.iter().map(|q| m.cells.pick_on(isa, q)).collect();
-            (out, picks)
-        };
-        let portable = run(PairIsa::Portable);
-        assert!(!portable.0.is_empty(), "some queries lie nearer than their sets' rho");
-        for isa in [PairIsa::Avx2, PairIsa::Avx512] {
-            if pair_isa() == isa || (isa == PairIsa::Avx2 && pair_isa() == PairIsa::Avx512) {
-                assert_eq!(run(isa), portable, "{isa:?}");
+            let rho = m.rho.clone();
+            let mut run = |isa| {
+                let mut out = Vec::new();
+                m.cells.candidates_on(isa, &queries, &set_of, &rho, &mut out);
+                out.sort_by(|a, b| (a.0, a.1, a.3).cmp(&(b.0, b.1, b.3)));
+                let visits = m.cells.last_visits();
+                let picks: Vec<(usize, usize)> = queries.iter().map(|q| m.cells.pick_on(isa, q)).collect();
+                (out, visits, picks)
+            };
+            let portable = run(PairIsa::Portable);
+            assert!(!portable.0.is_empty(), "some queries lie nearer than their sets' rho");
+            for isa in [PairIsa::Avx2, PairIsa::Avx512] {
+                if pair_isa() == isa || (isa == PairIsa::Avx2 && pair_isa() == PairIsa::Avx512) {
+                    assert_eq!(run(isa), portable, "{isa:?}");
+                }
             }
+    
         }
     }
 
