@@ -16,10 +16,11 @@
 //! then each listed cell is read once for all the new members that listed it, every member
 //! against the cell's bound, then against a byte-sized level of its own set's rho (`rho_code`,
 //! a quarter of rho's size, so that it stays in cache), and only then exactly. On AVX-512 both
-//! passes test 16 boxes a comparison, and the second filters members by dot products first
-//! ([`crate::metric::dot_floor`]: 12 fused multiply-adds per 16 members, four new members per
-//! load of a chunk), then measures the few it keeps exactly; every level gives the same
-//! candidates (tested).
+//! passes test 16 boxes a comparison (on AVX2 8, and pass 1 tests a group's cells only in the
+//! parts of [`PART_CELLS`] whose own box lies within the group's bound), and the second filters
+//! members by dot products first ([`crate::metric::dot_floor`]: 12 fused multiply-adds per 16
+//! members, four new members per load of a chunk), then measures the few it keeps exactly;
+//! every level visits the same cells and gives the same candidates (tested).
 //!
 //! Bounds only need to stay upper bounds. rho falls as members arrive, which leaves them valid
 //! but looser: they are recomputed once [`LOWERED_BEFORE_REFRESH`] × N entries fell. When an
