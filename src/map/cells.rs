@@ -781,13 +781,35 @@ impl CellIndex {
         }
     }
 
+    /// The vector passes 2's test of the lanes `near` of `chunk` that passed a visit's cell
+    /// bound (their dot products with the query `p` in `dots`): against the level of their own
+    /// set's rho in `rho_code` first, then exactly; the pairs nearer than rho go to `out`.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn check_lanes(&self, chunk: &Chunk, mut near: u32, dots: &[f32; LANES], r: u32, own: usize, p: &[f32; CHORDAL], rho: &SquareMatrix, out: &mut Vec<(u32, u32, f32, u32)>) {
+        use crate::metric::{chordal_distance2, dot_floor};
+        let levels = RhoLevels::get();
+        let codes = &self.rho_code[own * self.n_max..(own + 1) * self.n_max];
+        while near != 0 {
+            let l = near.trailing_zeros() as usize;
+            near &= near - 1;
+            let j = chunk.set[l] as usize;
+            if j == own || chunk.slot[l] == u32::MAX || dots[l] < dot_floor(levels.0[codes[j] as usize]) {
+                continue;
+            }
+            let x: [f32; CHORDAL] = std::array::from_fn(|k| chunk.x[k][l]);
+            let d2 = chordal_distance2(p, &x);
+            if d2 < Self::widened(rho.values[own * rho.n + j]) {
+                out.push((r, j as u32, d2, chunk.slot[l]));
+            }
+        }
+    }
+
     /// Pass 2 on AVX2: [`CellIndex::pass2_avx512`] with a chunk as two registers of 8.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn pass2_avx2(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], out: &mut Vec<(u32, u32, f32, u32)>) {
-        use crate::metric::{any_at_least4_avx2, at_least_avx2, chordal_distance2, chunk_dots4_avx2, dot_floor};
-        let levels = RhoLevels::get();
-        let n = self.n_max;
+        use crate::metric::{any_at_least4_avx2, at_least_avx2, chunk_dots4_avx2, dot_floor};
         for (c, cell) in self.cells.iter().enumerate() {
             let list = &by_cell[start[c] as usize..start[c + 1] as usize];
             for visits in list.chunks(4) {
@@ -804,28 +826,14 @@ impl CellIndex {
                         any &= any - 1;
                         let r = visits[b].0;
                         // SAFETY: as above.
-                        let mut near = unsafe { at_least_avx2(dots[b], floors[b]) } & valid;
+                        let near = unsafe { at_least_avx2(dots[b], floors[b]) } & valid;
                         let mut lanes = [0f32; LANES];
                         // SAFETY: `lanes` holds 16 f32.
                         unsafe {
                             std::arch::x86_64::_mm256_storeu_ps(lanes.as_mut_ptr(), dots[b][0]);
                             std::arch::x86_64::_mm256_storeu_ps(lanes.as_mut_ptr().add(8), dots[b][1]);
                         }
-                        let own = set_of[r as usize] as usize;
-                        let codes = &self.rho_code[own * n..(own + 1) * n];
-                        while near != 0 {
-                            let l = near.trailing_zeros() as usize;
-                            near &= near - 1;
-                            let j = chunk.set[l] as usize;
-                            if j == own || chunk.slot[l] == u32::MAX || lanes[l] < dot_floor(levels.0[codes[j] as usize]) {
-                                continue;
-                            }
-                            let x: [f32; CHORDAL] = std::array::from_fn(|k| chunk.x[k][l]);
-                            let d2 = chordal_distance2(q[b], &x);
-                            if d2 < Self::widened(rho.values[own * rho.n + j]) {
-                                out.push((r, j as u32, d2, chunk.slot[l]));
-                            }
-                        }
+                        self.check_lanes(chunk, near, &lanes, r, set_of[r as usize] as usize, q[b], rho, out);
                     }
                 }
             }
@@ -838,10 +846,8 @@ impl CellIndex {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx2,fma")]
     unsafe fn pass2_avx512(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], out: &mut Vec<(u32, u32, f32, u32)>) {
-        use crate::metric::{chordal_distance2, chunk_dots4_avx512, dot_floor};
+        use crate::metric::{chunk_dots4_avx512, dot_floor};
         use std::arch::x86_64::*;
-        let levels = RhoLevels::get();
-        let n = self.n_max;
         for (c, cell) in self.cells.iter().enumerate() {
             let list = &by_cell[start[c] as usize..start[c + 1] as usize];
             for visits in list.chunks(4) {
@@ -852,28 +858,14 @@ impl CellIndex {
                     let dots = unsafe { chunk_dots4_avx512(q, &chunk.x) };
                     let valid = ((1u32 << chunk.fill) - 1) as u16;
                     for (b, &(r, _)) in visits.iter().enumerate() {
-                        let mut near = _mm512_mask_cmp_ps_mask::<_CMP_GE_OQ>(valid, dots[b], _mm512_set1_ps(floors[b])) as u32;
+                        let near = _mm512_mask_cmp_ps_mask::<_CMP_GE_OQ>(valid, dots[b], _mm512_set1_ps(floors[b])) as u32;
                         if near == 0 {
                             continue;
                         }
                         let mut lanes = [0f32; LANES];
                         // SAFETY: `lanes` holds 16 f32.
                         unsafe { _mm512_storeu_ps(lanes.as_mut_ptr(), dots[b]) };
-                        let own = set_of[r as usize] as usize;
-                        let codes = &self.rho_code[own * n..(own + 1) * n];
-                        while near != 0 {
-                            let l = near.trailing_zeros() as usize;
-                            near &= near - 1;
-                            let j = chunk.set[l] as usize;
-                            if j == own || chunk.slot[l] == u32::MAX || lanes[l] < dot_floor(levels.0[codes[j] as usize]) {
-                                continue;
-                            }
-                            let x: [f32; CHORDAL] = std::array::from_fn(|k| chunk.x[k][l]);
-                            let d2 = chordal_distance2(q[b], &x);
-                            if d2 < Self::widened(rho.values[own * rho.n + j]) {
-                                out.push((r, j as u32, d2, chunk.slot[l]));
-                            }
-                        }
+                        self.check_lanes(chunk, near, &lanes, r, set_of[r as usize] as usize, q[b], rho, out);
                     }
                 }
             }
@@ -1055,7 +1047,7 @@ unsafe fn within_avx2(lb: std::arch::x86_64::__m256, bound: *const f32, len: usi
     let mask = _mm256_cmpgt_epi32(_mm256_set1_epi32(len as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
     // SAFETY: the caller's `len` bounds are readable; the others are masked out and not read.
     let b = unsafe { _mm256_maskload_ps(bound, mask) };
-    (_mm256_movemask_ps(_mm256_and_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(lb, b), _mm256_castsi256_ps(mask))) as u32) & ((1u32 << len) - 1)
+    (_mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(lb, b)) as u32) & ((1u32 << len) - 1)
 }
 
 /// Squared distances from `p` to the 16 boxes at lanes `at..at + 16` of `W` (coordinate-major):
