@@ -155,19 +155,26 @@ impl TargetIndex {
 /// Axes of the projection of [`ProjectedTargets`].
 const PROJECTED_AXES: usize = 4;
 
+/// Targets per block of [`ProjectedTargets`]: one AVX2 register of each projected axis.
+const PROJECTED_BLOCK: usize = 8;
+
 /// The targets projected on their first principal axes, sorted along the first: a query within
 /// radius r only looks at targets within r on every axis of the projection (an orthonormal
-/// projection never lengthens a distance), then takes the full distance of those.
+/// projection never lengthens a distance), then takes the full distance of those. The window
+/// on the first axis holds ~80 of the reference sphere's 1000 targets and the bound on four
+/// axes keeps ~1.4 of them, so the window is tested a block of [`PROJECTED_BLOCK`] targets at a
+/// time without a branch per target.
 #[derive(Debug, Clone)]
 struct ProjectedTargets {
     fields: usize,
     mean: Vec<f32>,
-    /// PROJECTED_AXES rows of `fields` values, orthonormal.
-    axes: Vec<f32>,
-    /// Target ids sorted by their first coordinate, with their coordinates.
+    /// `fields` rows of PROJECTED_AXES values: field f's weight on each axis (orthonormal axes).
+    weights: Vec<[f32; PROJECTED_AXES]>,
+    /// Target ids sorted by their first coordinate.
     order: Vec<u32>,
-    first: Vec<f32>,
-    coords: Vec<[f32; PROJECTED_AXES]>,
+    /// The sorted targets' coordinates, a block of PROJECTED_BLOCK per axis; the last block is
+    /// padded with +∞ (never within any radius).
+    blocks: Vec<[[f32; PROJECTED_BLOCK]; PROJECTED_AXES]>,
 }
 
 impl ProjectedTargets {
@@ -190,56 +197,144 @@ impl ProjectedTargets {
         let eig = nalgebra::SymmetricEigen::new(cov);
         let mut by_value: Vec<usize> = (0..fields).collect();
         by_value.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
-        let mut axes = vec![0f32; PROJECTED_AXES * fields];
+        let mut weights = vec![[0f32; PROJECTED_AXES]; fields];
         for (k, &e) in by_value.iter().take(PROJECTED_AXES).enumerate() {
-            for f in 0..fields {
-                axes[k * fields + f] = eig.eigenvectors[(f, e)] as f32;
+            for (f, w) in weights.iter_mut().enumerate() {
+                w[k] = eig.eigenvectors[(f, e)] as f32;
             }
         }
         let mean: Vec<f32> = mean.iter().map(|&m| m as f32).collect();
-        let mut p = ProjectedTargets { fields, mean, axes, order: Vec::new(), first: Vec::new(), coords: Vec::new() };
+        let mut p = ProjectedTargets { fields, mean, weights, order: Vec::new(), blocks: Vec::new() };
         let projected: Vec<[f32; PROJECTED_AXES]> = targets.chunks_exact(fields).map(|t| p.project(t)).collect();
         let mut order: Vec<u32> = (0..n as u32).collect();
         order.sort_by(|&a, &b| projected[a as usize][0].total_cmp(&projected[b as usize][0]).then(a.cmp(&b)));
-        p.first = order.iter().map(|&i| projected[i as usize][0]).collect();
-        p.coords = order.iter().map(|&i| projected[i as usize]).collect();
+        p.blocks = vec![[[f32::INFINITY; PROJECTED_BLOCK]; PROJECTED_AXES]; n.div_ceil(PROJECTED_BLOCK)];
+        for (k, &id) in order.iter().enumerate() {
+            for a in 0..PROJECTED_AXES {
+                p.blocks[k / PROJECTED_BLOCK][a][k % PROJECTED_BLOCK] = projected[id as usize][a];
+            }
+        }
         p.order = order;
         p
     }
 
-    fn project(&self, s: &[f32]) -> [f32; PROJECTED_AXES] {
-        std::array::from_fn(|k| {
-            let axis = &self.axes[k * self.fields..(k + 1) * self.fields];
-            axis.iter().zip(s).zip(&self.mean).map(|((a, v), m)| a * (v - m)).sum()
-        })
+    /// The sorted first coordinate of target k (in `order`).
+    fn first(&self, k: usize) -> f32 {
+        self.blocks[k / PROJECTED_BLOCK][0][k % PROJECTED_BLOCK]
     }
 
-    /// The nearest target within `radius` of `s` (id, squared distance), if any. The squared
-    /// distance is summed in order as kiddo sums it, so decisions match the k-d tree's.
+    /// The first target (in `order`) whose first coordinate is not below `key`, by a binary
+    /// search without branches (the window's start is unpredictable).
+    #[inline(always)]
+    fn window_start(&self, key: f32) -> usize {
+        let n = self.order.len();
+        let (mut base, mut len) = (0usize, n);
+        while len > 1 {
+            let half = len / 2;
+            base = if self.first(base + half - 1) < key { base + half } else { base };
+            len -= half;
+        }
+        if n > 0 && self.first(base) < key { base + 1 } else { base }
+    }
+
+    /// Coordinates on the axes. Rounding may differ with the order of the sums (and between
+    /// instruction sets); `within`'s window has a slack far above it.
+    #[inline(always)]
+    fn project(&self, s: &[f32]) -> [f32; PROJECTED_AXES] {
+        let mut c = [0f32; PROJECTED_AXES];
+        for ((w, v), m) in self.weights.iter().zip(s).zip(&self.mean) {
+            let d = v - m;
+            for a in 0..PROJECTED_AXES {
+                c[a] += w[a] * d;
+            }
+        }
+        c
+    }
+
+    /// The nearest target within `radius` of `s` (id, squared distance), if any, ties to the
+    /// lowest id. The squared distance is summed in order as kiddo sums it, so decisions match
+    /// the k-d tree's.
     fn within(&self, s: &[f32], targets: &[f32], radius: f64) -> Option<(usize, f32)> {
+        #[cfg(target_arch = "x86_64")]
+        if crate::metric::pair_isa() != crate::metric::PairIsa::Portable {
+            // SAFETY: pair_isa() reports AVX2 and FMA only when the CPU has both.
+            return unsafe { self.within_avx2(s, targets, radius) };
+        }
+        self.within_body(s, targets, radius)
+    }
+
+    /// As `within_body`, with the window's blocks tested in one register per axis.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn within_avx2(&self, s: &[f32], targets: &[f32], radius: f64) -> Option<(usize, f32)> {
+        use std::arch::x86_64::*;
+        let p = self.project(s);
+        let r = (radius * (1.0 + 1e-3) + 1e-6) as f32;
+        let r2 = _mm256_set1_ps(r * r);
+        let lo = self.window_start(p[0] - r);
+        let pv: [__m256; PROJECTED_AXES] = std::array::from_fn(|a| _mm256_set1_ps(p[a]));
+        let mut best: Option<(usize, f32)> = None;
+        for b in lo / PROJECTED_BLOCK..self.blocks.len() {
+            let block = &self.blocks[b];
+            if block[0][0] > p[0] + r {
+                break;
+            }
+            let mut partial = _mm256_setzero_ps();
+            for a in 0..PROJECTED_AXES {
+                // SAFETY: a block row is PROJECTED_BLOCK = 8 f32s; unaligned load.
+                let d = _mm256_sub_ps(unsafe { _mm256_loadu_ps(block[a].as_ptr()) }, pv[a]);
+                partial = _mm256_fmadd_ps(d, d, partial);
+            }
+            let mut near = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(partial, r2)) as u32;
+            while near != 0 {
+                let k = b * PROJECTED_BLOCK + near.trailing_zeros() as usize;
+                near &= near - 1;
+                let id = self.order[k] as usize;
+                let t = &targets[id * self.fields..(id + 1) * self.fields];
+                let d2 = crate::map::sensation_distance2(t, s);
+                if best.is_none_or(|(bid, bd)| d2 < bd || (d2 == bd && id < bid)) {
+                    best = Some((id, d2));
+                }
+            }
+        }
+        best.filter(|&(_, d2)| (d2 as f64).sqrt() <= radius)
+    }
+
+    #[inline(always)]
+    fn within_body(&self, s: &[f32], targets: &[f32], radius: f64) -> Option<(usize, f32)> {
         let p = self.project(s);
         // Slack for rounding in the projection (it can only make the window wider).
         let r = (radius * (1.0 + 1e-3) + 1e-6) as f32;
         let r2 = r * r;
-        let start = self.first.partition_point(|&v| v < p[0] - r);
+        let lo = self.window_start(p[0] - r);
         let mut best: Option<(usize, f32)> = None;
-        for (k, c) in self.coords[start..].iter().enumerate() {
-            if c[0] > p[0] + r {
+        // Whole blocks from the one holding `lo`: a target before `lo` or past p[0] + r fails
+        // the bound on the first axis anyway, or at worst (rounding) gets its full distance.
+        for b in lo / PROJECTED_BLOCK..self.blocks.len() {
+            let block = &self.blocks[b];
+            if block[0][0] > p[0] + r {
                 break;
             }
-            let mut partial = 0f32;
+            let mut partial = [0f32; PROJECTED_BLOCK];
             for a in 0..PROJECTED_AXES {
-                let d = c[a] - p[a];
-                partial += d * d;
+                for l in 0..PROJECTED_BLOCK {
+                    let d = block[a][l] - p[a];
+                    partial[l] += d * d;
+                }
             }
-            if partial > r2 {
-                continue;
+            let mut near = 0u32;
+            for (l, &v) in partial.iter().enumerate() {
+                near |= u32::from(v <= r2) << l;
             }
-            let id = self.order[start + k] as usize;
-            let t = &targets[id * self.fields..(id + 1) * self.fields];
-            let d2 = crate::map::sensation_distance2(t, s);
-            if best.is_none_or(|(bid, bd)| d2 < bd || (d2 == bd && id < bid)) {
-                best = Some((id, d2));
+            while near != 0 {
+                let k = b * PROJECTED_BLOCK + near.trailing_zeros() as usize;
+                near &= near - 1;
+                let id = self.order[k] as usize;
+                let t = &targets[id * self.fields..(id + 1) * self.fields];
+                let d2 = crate::map::sensation_distance2(t, s);
+                if best.is_none_or(|(bid, bd)| d2 < bd || (d2 == bd && id < bid)) {
+                    best = Some((id, d2));
+                }
             }
         }
         best.filter(|&(_, d2)| (d2 as f64).sqrt() <= radius)
@@ -1055,6 +1150,7 @@ mod tests {
                         .filter(|&(_, d2)| (d2 as f64).sqrt() <= radius)
                         .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
                     assert_eq!(projected.within(s, &m.targets, radius), scan, "{sets:?} contact {k} radius {radius}");
+                    assert_eq!(projected.within_body(s, &m.targets, radius), scan, "portable: {sets:?} contact {k} radius {radius}");
                     members += usize::from(radius == delta / 2.0 && scan.is_some());
                 }
             }
