@@ -919,14 +919,24 @@ impl CellIndex {
     /// time, then the group's cells), for the vector levels to compile.
     #[inline(always)]
     fn pick_lanes(&self, x: &[f32; CHORDAL]) -> (usize, usize) {
-        let mut best = ((f32::INFINITY, f32::INFINITY), 0usize);
+        // Per lane, the first of the least over the blocks (a select, no branch: the blocks
+        // outnumber the lanes' changes of best); then the first of the least of the lanes.
+        let (mut best_grow, mut best_size, mut best_at) = ([f32::INFINITY; GROUP_BLOCK], [f32::INFINITY; GROUP_BLOCK], [0u32; GROUP_BLOCK]);
         for (b, block) in self.group_blocks.iter().enumerate() {
             let (grow, size) = lane_growth::<GROUP_BLOCK>(&block.lo, &block.hi, x);
             let len = (self.groups.len() - b * GROUP_BLOCK).min(GROUP_BLOCK);
-            for l in 0..len {
-                if (grow[l], size[l]) < best.0 {
-                    best = ((grow[l], size[l]), b * GROUP_BLOCK + l);
-                }
+            for l in 0..GROUP_BLOCK {
+                let less = l < len && (grow[l] < best_grow[l] || (grow[l] == best_grow[l] && size[l] < best_size[l]));
+                best_grow[l] = if less { grow[l] } else { best_grow[l] };
+                best_size[l] = if less { size[l] } else { best_size[l] };
+                best_at[l] = if less { (b * GROUP_BLOCK + l) as u32 } else { best_at[l] };
+            }
+        }
+        let mut best = ((f32::INFINITY, f32::INFINITY), 0usize);
+        for l in 0..GROUP_BLOCK {
+            let at = best_at[l] as usize;
+            if (best_grow[l], best_size[l]) < best.0 || ((best_grow[l], best_size[l]) == best.0 && best.0 .0 < f32::INFINITY && at < best.1) {
+                best = ((best_grow[l], best_size[l]), at);
             }
         }
         let g = best.1;
@@ -1067,4 +1077,102 @@ unsafe fn box_distances2_avx512<const W: usize>(p: &[f32; CHORDAL], lo: &[[f32; 
         acc = _mm512_add_ps(acc, _mm512_mul_ps(g, g));
     }
     acc
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metric::pair_isa;
+    use crate::rng::WalkRng;
+
+    fn chordal(rng: &mut WalkRng, around: Option<&[f32; CHORDAL]>) -> [f32; CHORDAL] {
+        let mut x = [0f32; CHORDAL];
+        for j in 0..CHORDAL / 2 {
+            let a = match around {
+                Some(c) => c[2 * j + 1].atan2(c[2 * j]) as f64 + 0.05 * (rng.unit() - 0.5),
+                None => std::f64::consts::TAU * rng.unit(),
+            };
+            x[2 * j] = a.cos() as f32;
+            x[2 * j + 1] = a.sin() as f32;
+        }
+        x
+    }
+
+    /// The insert choice (group, then cell) is the same on every instruction level over an index
+    /// of several blocks of [`GROUP_BLOCK`] groups, for points at members (no growth: ties of
+    /// growth across blocks and lanes, decided by size, then by the first), near them and far.
+    #[test]
+    fn pick_agrees_across_instruction_sets_over_many_groups() {
+        let mut rng = WalkRng::seed_from_u64(7);
+        let sets = 40;
+        // Every point twice (two sets): the median splits cut between the copies of some, whose
+        // point then lies inside two cells, often of two groups (no growth in both).
+        let points: Vec<[f32; CHORDAL]> = (0..50_000).map(|_| chordal(&mut rng, None)).collect();
+        let entries: Vec<Entry> = (0..100_000u32).map(|k| Entry { set: k % sets as u32, slot: k / sets as u32, x: points[k as usize / 2] }).collect();
+        let mut index = CellIndex::default();
+        index.build(entries.clone(), sets, sets, &SquareMatrix::filled(sets, 1.0));
+        assert!(index.group_count() > 2 * GROUP_BLOCK, "{} groups", index.group_count());
+        let mut queries: Vec<[f32; CHORDAL]> = points.clone();
+        queries.extend(points.iter().step_by(101).map(|x| chordal(&mut rng, Some(x))));
+        queries.extend((0..500).map(|_| chordal(&mut rng, None)));
+        let inside = |q: &[f32; CHORDAL]| index.groups.iter().filter(|g| growth(&g.lo, &g.hi, q).0 == 0.0).count();
+        let several = queries.iter().filter(|q| inside(q) > 1).count();
+        assert!(several > 10, "{several} of {} points inside several groups", queries.len());
+        let portable: Vec<(usize, usize)> = queries.iter().map(|q| index.pick_on(PairIsa::Portable, q)).collect();
+        let groups: std::collections::BTreeSet<usize> = portable.iter().map(|p| p.0).collect();
+        assert!(groups.iter().any(|&g| g >= GROUP_BLOCK), "choices beyond the first block");
+        for isa in [PairIsa::Avx2, PairIsa::Avx512] {
+            if pair_isa() == isa || (isa == PairIsa::Avx2 && pair_isa() == PairIsa::Avx512) {
+                let got: Vec<(usize, usize)> = queries.iter().map(|q| index.pick_on(isa, q)).collect();
+                assert_eq!(got, portable, "{isa:?}");
+            }
+        }
+    }
+
+    /// The same over points of a lattice (each angle a quarter turn): boxes that coincide, so
+    /// that growth and size tie exactly across lanes and blocks and the first group decides.
+    #[test]
+    fn pick_agrees_across_instruction_sets_on_exact_ties() {
+        const QUARTER: [[f32; 2]; 4] = [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]];
+        let mut rng = WalkRng::seed_from_u64(11);
+        let sets = 40;
+        let lattice = |rng: &mut WalkRng| {
+            let mut x = [0f32; CHORDAL];
+            for j in 0..CHORDAL / 2 {
+                let q = QUARTER[(rng.unit() * 4.0) as usize % 4];
+                x[2 * j] = q[0];
+                x[2 * j + 1] = q[1];
+            }
+            x
+        };
+        let entries: Vec<Entry> = (0..120_000u32).map(|k| Entry { set: k % sets as u32, slot: k / sets as u32, x: lattice(&mut rng) }).collect();
+        let mut index = CellIndex::default();
+        index.build(entries, sets, sets, &SquareMatrix::filled(sets, 1.0));
+        assert!(index.group_count() > 2 * GROUP_BLOCK, "{} groups", index.group_count());
+        // The median splits order the tied groups alike in index and lane; shuffled (the choice
+        // reads only the groups, their blocks and the cells), the first of a tie can sit in a
+        // later lane than another, as after inserts.
+        for g in (1..index.groups.len()).rev() {
+            index.groups.swap(g, (rng.unit() * (g + 1) as f64) as usize % (g + 1));
+        }
+        for g in 0..index.groups.len() {
+            index.sync_group_block(g);
+        }
+        let queries: Vec<[f32; CHORDAL]> = (0..3_000).map(|_| lattice(&mut rng)).collect();
+        // Exact ties of (growth, size) between groups in different lanes, or in one lane of
+        // different blocks: the cases the first-of-the-least rule decides.
+        let tied = queries.iter().filter(|q| {
+            let g: Vec<(f32, f32)> = index.groups.iter().map(|g| growth(&g.lo, &g.hi, q)).collect();
+            let least = g.iter().copied().fold((f32::INFINITY, f32::INFINITY), |a, b| if b < a { b } else { a });
+            g.iter().filter(|&&v| v == least).count() > 1
+        }).count();
+        assert!(tied > 100, "{tied} of {} queries with a tie", queries.len());
+        let portable: Vec<(usize, usize)> = queries.iter().map(|q| index.pick_on(PairIsa::Portable, q)).collect();
+        for isa in [PairIsa::Avx2, PairIsa::Avx512] {
+            if pair_isa() == isa || (isa == PairIsa::Avx2 && pair_isa() == PairIsa::Avx512) {
+                let got: Vec<(usize, usize)> = queries.iter().map(|q| index.pick_on(isa, q)).collect();
+                assert_eq!(got, portable, "{isa:?}");
+            }
+        }
+    }
 }
