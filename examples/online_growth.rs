@@ -2,14 +2,17 @@
 //! sphere (one tip), then feeds the contacts to `OnlineMapper::ingest_batch` in 4096-contact
 //! batches on one core, printing the cost of a batch each time the members kept grew by a
 //! quarter (and the mean and largest cost of the batches since the previous row), and the
-//! ingest rate over the last tenth of the contacts (a capped map's steady state).
+//! ingest rate over the last tenth of the contacts (members still arrive there).
 //!
 //! ```text
-//! cargo run --release --example online_growth -- 3400000 [KEY=VALUE ...]
+//! cargo run --release --example online_growth -- 3400000 [--steady=ROUNDS] [KEY=VALUE ...]
 //! ```
 //!
 //! The argument is `explore.steps` (100 walks): 3 400 000 gives 3.4·10^8 samples and ~10^6
-//! members; further arguments are `--set` overrides (e.g. `map.member_cap=64`).
+//! members; further arguments are `--set` overrides (e.g. `map.member_cap=64`). With
+//! `--steady=ROUNDS` the same contacts are fed again ROUNDS times after the run (new sequence
+//! numbers), and the rate of those rounds is printed: with a keep-first cap the map is full and
+//! unchanged by then, the steady state of a soak run.
 
 use std::sync::atomic::AtomicU64;
 use std::time::Instant;
@@ -25,7 +28,13 @@ fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let steps: u64 = args.first().map_or(Ok(100_000), |a| a.parse())?;
     let mut sets = vec![format!("explore.steps={steps}")];
-    sets.extend(args.iter().skip(1).cloned());
+    let mut steady_rounds = 0usize;
+    for a in args.iter().skip(1) {
+        match a.strip_prefix("--steady=") {
+            Some(n) => steady_rounds = n.parse()?,
+            None => sets.push(a.clone()),
+        }
+    }
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sphere-one-finger.toml");
     let config = Config::load(&path, &sets)?;
     let contacts = explore::explore(&Body::new(&config), config.seed, &config.explore, explore::default_threads(), &AtomicU64::new(0));
@@ -62,6 +71,19 @@ fn main() -> anyhow::Result<()> {
     println!("\n{n} contacts, {} members kept, {total:.1} s: {:.0} contacts/s on one core", mapper.members(), n as f64 / total);
     if tail.1 > 0.0 {
         println!("last tenth of the contacts: {} contacts in {:.3} s, {:.2} M contacts/s", tail.0, tail.1, tail.0 as f64 / tail.1 / 1e6);
+    }
+    if steady_rounds > 0 {
+        let (members, mut sequence) = (mapper.members(), mapper.next_sequence());
+        let t = Instant::now();
+        for _ in 0..steady_rounds {
+            for first in (0..n).step_by(BATCH) {
+                let end = (first + BATCH).min(n);
+                mapper.ingest_batch(sequence, &contacts.motor[first..end], &contacts.sensation[first * contacts.fields..end * contacts.fields])?;
+                sequence += 1;
+            }
+        }
+        let secs = t.elapsed().as_secs_f64();
+        println!("steady state: {steady_rounds} more rounds of the {n} contacts in {secs:.3} s, {:.2} M contacts/s ({} members kept before, {} after)", (steady_rounds * n) as f64 / secs / 1e6, members, mapper.members());
     }
     Ok(())
 }
