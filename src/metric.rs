@@ -293,9 +293,13 @@ unsafe fn closest_pair_avx2(a: &SetColumns, a_slots: Option<&[u32]>, b: &SetColu
 
 /// The dot products of four queries with the 16 members of one chunk on AVX2: for each query,
 /// the chunk's two halves of 8 lanes; four independent chains of fused multiply-adds per half,
-/// each row loaded once (as [`chunk_dots4_avx512`]).
+/// each row loaded once (as [`chunk_dots4_avx512`]). Never inlined: inlined into
+/// [`closest_pair_avx2`]'s loops, the compiler kept the 48 broadcasts of the four queries across
+/// the chunks and, short of registers, an accumulator on the stack (a store and a load in its
+/// chain at every coordinate); called, it uses 14 registers and nothing spills (closest pair of
+/// 100 × 100 members: 8.0 → 4.4 µs; the cells' pass 2 no slower).
 #[cfg(target_arch = "x86_64")]
-#[inline]
+#[inline(never)]
 #[target_feature(enable = "avx2,fma")]
 pub(crate) unsafe fn chunk_dots4_avx2(q: [&[f32; CHORDAL]; 4], chunk: &[[f32; LANES]; CHORDAL]) -> [[std::arch::x86_64::__m256; 2]; 4] {
     use std::arch::x86_64::*;
@@ -307,7 +311,7 @@ pub(crate) unsafe fn chunk_dots4_avx2(q: [&[f32; CHORDAL]; 4], chunk: &[[f32; LA
     for k in 0..CHORDAL {
         // SAFETY: each row of a chunk is 16 contiguous f32.
         let (lo, hi) = unsafe { (_mm256_loadu_ps(chunk[k].as_ptr()), _mm256_loadu_ps(chunk[k].as_ptr().add(8))) };
-        let (s0, s1, s2, s3) = (_mm256_set1_ps(q0[k]), _mm256_set1_ps(q1[k]), _mm256_set1_ps(q2[k]), _mm256_set1_ps(q3[k]));
+        let (s0, s1, s2, s3) = (_mm256_broadcast_ss(&q0[k]), _mm256_broadcast_ss(&q1[k]), _mm256_broadcast_ss(&q2[k]), _mm256_broadcast_ss(&q3[k]));
         a0 = _mm256_fmadd_ps(s0, lo, a0);
         a1 = _mm256_fmadd_ps(s1, lo, a1);
         a2 = _mm256_fmadd_ps(s2, lo, a2);
