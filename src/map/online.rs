@@ -175,7 +175,16 @@ struct ProjectedTargets {
     /// The sorted targets' coordinates, a block of PROJECTED_BLOCK per axis; the last block is
     /// padded with +∞ (never within any radius).
     blocks: Vec<[[f32; PROJECTED_BLOCK]; PROJECTED_AXES]>,
+    /// Buckets of the first coordinate ([`ProjectedTargets::bucket`]): `bucket_start[b]` is the
+    /// first target (in `order`) whose bucket is at least b, so no target before it lies at or
+    /// past a key in bucket b.
+    bucket_origin: f32,
+    bucket_scale: f32,
+    bucket_start: Vec<u32>,
 }
+
+/// Buckets of [`ProjectedTargets`] per target: ~0.25 targets of a bucket precede a key in it.
+const BUCKETS_PER_TARGET: usize = 4;
 
 impl ProjectedTargets {
     fn new(targets: &[f32], fields: usize) -> ProjectedTargets {
@@ -204,7 +213,7 @@ impl ProjectedTargets {
             }
         }
         let mean: Vec<f32> = mean.iter().map(|&m| m as f32).collect();
-        let mut p = ProjectedTargets { fields, mean, weights, order: Vec::new(), blocks: Vec::new() };
+        let mut p = ProjectedTargets { fields, mean, weights, order: Vec::new(), blocks: Vec::new(), bucket_origin: 0.0, bucket_scale: 0.0, bucket_start: Vec::new() };
         let projected: Vec<[f32; PROJECTED_AXES]> = targets.chunks_exact(fields).map(|t| p.project(t)).collect();
         let mut order: Vec<u32> = (0..n as u32).collect();
         order.sort_by(|&a, &b| projected[a as usize][0].total_cmp(&projected[b as usize][0]).then(a.cmp(&b)));
@@ -215,7 +224,28 @@ impl ProjectedTargets {
             }
         }
         p.order = order;
+        let buckets = (n * BUCKETS_PER_TARGET).max(1);
+        if n > 0 {
+            let span = p.first(n - 1) - p.first(0);
+            p.bucket_origin = p.first(0);
+            p.bucket_scale = if span > 0.0 { buckets as f32 / span } else { 0.0 };
+        }
+        p.bucket_start = vec![0; buckets];
+        let mut k = 0;
+        for b in 0..buckets {
+            while k < n && p.bucket(p.first(k)) < b {
+                k += 1;
+            }
+            p.bucket_start[b] = k as u32;
+        }
         p
+    }
+
+    /// The bucket of a first coordinate: monotone in `x` (a subtraction, a product by a
+    /// positive scale and a saturating conversion all are), which is all the window needs.
+    #[inline(always)]
+    fn bucket(&self, x: f32) -> usize {
+        (((x - self.bucket_origin) * self.bucket_scale) as usize).min(self.bucket_start.len() - 1)
     }
 
     /// The sorted first coordinate of target k (in `order`).
@@ -223,32 +253,40 @@ impl ProjectedTargets {
         self.blocks[k / PROJECTED_BLOCK][0][k % PROJECTED_BLOCK]
     }
 
-    /// The first target (in `order`) whose first coordinate is not below `key`, by a binary
-    /// search without branches (the window's start is unpredictable).
+    /// A start of the window for `key`: no target (in `order`) before it has a first coordinate
+    /// at or past `key`, and on average a quarter of a target between it and the first that
+    /// has. One lookup in the buckets (a binary search over the 1000 targets was a chain of ten
+    /// dependent loads, a quarter of the membership lookup's time).
     #[inline(always)]
     fn window_start(&self, key: f32) -> usize {
-        let n = self.order.len();
-        let (mut base, mut len) = (0usize, n);
-        while len > 1 {
-            let half = len / 2;
-            base = if self.first(base + half - 1) < key { base + half } else { base };
-            len -= half;
-        }
-        if n > 0 && self.first(base) < key { base + 1 } else { base }
+        self.bucket_start[self.bucket(key)] as usize
     }
 
     /// Coordinates on the axes. Rounding may differ with the order of the sums (and between
     /// instruction sets); `within`'s window has a slack far above it.
     #[inline(always)]
     fn project(&self, s: &[f32]) -> [f32; PROJECTED_AXES] {
-        let mut c = [0f32; PROJECTED_AXES];
-        for ((w, v), m) in self.weights.iter().zip(s).zip(&self.mean) {
-            let d = v - m;
-            for a in 0..PROJECTED_AXES {
-                c[a] += w[a] * d;
+        // Four partial sums over the fields in turn (one chain of 20 multiply-adds waited on
+        // each one's latency).
+        let mut c = [[0f32; PROJECTED_AXES]; 4];
+        let s = &s[..self.fields];
+        let (w4, v4, m4) = (self.weights.chunks_exact(4), s.chunks_exact(4), self.mean.chunks_exact(4));
+        let (w_rest, v_rest, m_rest) = (w4.remainder(), v4.remainder(), m4.remainder());
+        for ((w, v), m) in w4.zip(v4).zip(m4) {
+            for j in 0..4 {
+                let d = v[j] - m[j];
+                for a in 0..PROJECTED_AXES {
+                    c[j][a] += w[j][a] * d;
+                }
             }
         }
-        c
+        for ((w, v), m) in w_rest.iter().zip(v_rest).zip(m_rest) {
+            let d = v - m;
+            for a in 0..PROJECTED_AXES {
+                c[0][a] += w[a] * d;
+            }
+        }
+        std::array::from_fn(|a| (c[0][a] + c[1][a]) + (c[2][a] + c[3][a]))
     }
 
     /// The nearest target within `radius` of `s` (id, squared distance), if any, ties to the
@@ -1155,6 +1193,58 @@ mod tests {
                 }
             }
             assert!(members > c.len() / 10, "{sets:?}: {members} of {} within δ/2", c.len());
+        }
+    }
+
+    /// The window starts at or before the first target whose first coordinate reaches the key
+    /// (for keys at, between, before and past the targets'), and on average less than one target
+    /// before it.
+    #[test]
+    fn window_starts_at_or_just_before_the_first_target_reaching_the_key() {
+        let config = scenario(&["explore.walks=4", "explore.steps=50000", "map.targets=150", "map.calibration_contacts=600"]);
+        let c = contacts(&config);
+        let mut m = OnlineMapper::new(&config).unwrap();
+        m.ingest_contacts(&c, 500).unwrap();
+        let p = m.projected.clone().expect("all targets chosen");
+        let n = p.order.len();
+        let firsts: Vec<f32> = (0..n).map(|k| p.first(k)).collect();
+        assert!(firsts.windows(2).all(|w| w[0] <= w[1]));
+        let (lo, hi) = (firsts[0], firsts[n - 1]);
+        let mut keys: Vec<f32> = firsts.iter().flat_map(|&f| [f, f.next_down(), f.next_up()]).collect();
+        keys.extend((0..=1000).map(|k| lo - 1.0 + (hi - lo + 2.0) * k as f32 / 1000.0));
+        keys.extend([f32::NEG_INFINITY, f32::INFINITY]);
+        let mut before = 0usize;
+        for &key in &keys {
+            let first_reaching = firsts.partition_point(|&f| f < key);
+            let start = p.window_start(key);
+            assert!(start <= first_reaching, "key {key}: start {start} past {first_reaching}");
+            before += first_reaching - start;
+        }
+        assert!((before as f64) < keys.len() as f64, "{before} targets before the window over {} keys", keys.len());
+    }
+
+    /// The lookup equals a scan for sensations whose length is not a multiple of the
+    /// projection's four partial sums (7 fields: the remainder's fields count too).
+    #[test]
+    fn projected_lookup_equals_a_scan_with_seven_fields() {
+        let mut rng = crate::rng::WalkRng::seed_from_u64(5);
+        let fields = 7;
+        let targets: Vec<f32> = (0..300 * fields).map(|_| rng.unit() as f32).collect();
+        let p = ProjectedTargets::new(&targets, fields);
+        for _ in 0..2000 {
+            let s: Vec<f32> = (0..fields).map(|_| rng.unit() as f32).collect();
+            let naive: Vec<f32> = (0..PROJECTED_AXES).map(|a| (0..fields).map(|f| p.weights[f][a] * (s[f] - p.mean[f])).sum()).collect();
+            for (a, (&got, want)) in p.project(&s).iter().zip(naive).enumerate() {
+                assert!((got - want).abs() < 1e-5, "axis {a}: {got} against {want}");
+            }
+            for radius in [0.1, 0.3, 0.6] {
+                let scan = (0..300)
+                    .map(|t| (t, sensation_distance2(&targets[t * fields..(t + 1) * fields], &s)))
+                    .filter(|&(_, d2)| (d2 as f64).sqrt() <= radius)
+                    .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+                assert_eq!(p.within(&s, &targets, radius), scan);
+                assert_eq!(p.within_body(&s, &targets, radius), scan);
+            }
         }
     }
 
