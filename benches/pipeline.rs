@@ -171,9 +171,22 @@ fn main() {
             seq += 1;
             start = end;
         }
+        // The steady state: the same contacts once more (new sequence numbers), the cap full.
+        let t = Instant::now();
+        for start in (0..big.len()).step_by(batch) {
+            let end = (start + batch).min(big.len());
+            let _ = online.ingest_batch(seq, &big.motor[start..end], &big.sensation[start * big.fields..end * big.fields]);
+            seq += 1;
+        }
+        let again_s = t.elapsed().as_secs_f64();
         row(
             &format!("online ingest, 10^8 samples, member cap {cap} ({policy})"),
-            format!("{:.0} k contacts/s overall; {:.2} M/s over the last half", big.len() as f64 / (first_s + second_s) / 1e3, (big.len() - half) as f64 / second_s / 1e6),
+            format!(
+                "{:.0} k contacts/s overall; {:.2} M/s over the last half; {:.2} M/s fed again",
+                big.len() as f64 / (first_s + second_s) / 1e3,
+                (big.len() - half) as f64 / second_s / 1e6,
+                big.len() as f64 / again_s / 1e6
+            ),
             format!("{} contacts, {} members kept, one core", big.len(), online.members()),
         );
         let picks: Vec<String> = curve.iter().step_by((curve.len() / 8).max(1)).map(|(m, ms)| format!("{m}: {ms:.2} ms")).collect();
