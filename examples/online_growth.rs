@@ -75,12 +75,15 @@ fn main() -> anyhow::Result<()> {
     if steady_rounds > 0 {
         let (members, mut sequence) = (mapper.members(), mapper.next_sequence());
         let t = Instant::now();
-        for _ in 0..steady_rounds {
+        for round in 1..=steady_rounds {
+            let (t_round, replaced) = (Instant::now(), mapper.stats().replaced_by_cap);
             for first in (0..n).step_by(BATCH) {
                 let end = (first + BATCH).min(n);
                 mapper.ingest_batch(sequence, &contacts.motor[first..end], &contacts.sensation[first * contacts.fields..end * contacts.fields])?;
                 sequence += 1;
             }
+            let secs = t_round.elapsed().as_secs_f64();
+            println!("round {round}: {:.2} M contacts/s, {} members replaced", n as f64 / secs / 1e6, mapper.stats().replaced_by_cap - replaced);
         }
         let secs = t.elapsed().as_secs_f64();
         println!("steady state: {steady_rounds} more rounds of the {n} contacts in {secs:.3} s, {:.2} M contacts/s ({} members kept before, {} after)", (steady_rounds * n) as f64 / secs / 1e6, members, mapper.members());
