@@ -11,8 +11,9 @@
 //! The argument is `explore.steps` (100 walks): 3 400 000 gives 3.4·10^8 samples and ~10^6
 //! members; further arguments are `--set` overrides (e.g. `map.member_cap=64`). With
 //! `--steady=ROUNDS` the same contacts are fed again ROUNDS times after the run (new sequence
-//! numbers), and the rate of those rounds is printed: with a keep-first cap the map is full and
-//! unchanged by then, the steady state of a soak run.
+//! numbers), and the rate of each round and of all is printed: with a keep-first cap whose sets
+//! are all full the map no longer changes, the steady state of a soak run (a reservoir cap
+//! keeps replacing members, fewer each round).
 
 use std::sync::atomic::AtomicU64;
 use std::time::Instant;
@@ -46,7 +47,8 @@ fn main() -> anyhow::Result<()> {
     let start = Instant::now();
     let n = contacts.len();
     let mut next_report = 0usize;
-    // The cost of the batches in the last tenth of the contacts (a capped map's steady state).
+    // The cost of the batches in the last tenth of the contacts (members may still arrive there;
+    // `--steady` measures a full map).
     let tail_from = n - n / 10;
     let mut tail = (0usize, 0f64);
     println!("| batch | members kept | batch cost | mean (max) since the last row | elapsed |");

@@ -935,7 +935,7 @@ impl CellIndex {
         let mut best = ((f32::INFINITY, f32::INFINITY), 0usize);
         for l in 0..GROUP_BLOCK {
             let at = best_at[l] as usize;
-            if (best_grow[l], best_size[l]) < best.0 || ((best_grow[l], best_size[l]) == best.0 && best.0 .0 < f32::INFINITY && at < best.1) {
+            if (best_grow[l], best_size[l]) < best.0 || ((best_grow[l], best_size[l]) == best.0 && at < best.1) {
                 best = ((best_grow[l], best_size[l]), at);
             }
         }
@@ -1099,8 +1099,8 @@ mod tests {
     }
 
     /// The insert choice (group, then cell) is the same on every instruction level over an index
-    /// of several blocks of [`GROUP_BLOCK`] groups, for points at members (no growth: ties of
-    /// growth across blocks and lanes, decided by size, then by the first), near them and far.
+    /// of several blocks of [`GROUP_BLOCK`] groups, for points at members (no growth in the
+    /// groups holding them), near them and far. (Exact ties are the next test's.)
     #[test]
     fn pick_agrees_across_instruction_sets_over_many_groups() {
         let mut rng = WalkRng::seed_from_u64(7);

@@ -1223,6 +1223,28 @@ mod tests {
         assert!((before as f64) < keys.len() as f64, "{before} targets before the window over {} keys", keys.len());
     }
 
+    /// The window's start for degenerate targets (one, all alike, two values) and keys (NaN,
+    /// infinities, the targets' neighbouring floats) is never past the first target reaching
+    /// the key.
+    #[test]
+    fn window_start_with_degenerate_targets_and_keys() {
+        let fields = 3;
+        let one = vec![0.25f32; fields];
+        let alike: Vec<f32> = (0..50 * fields).map(|_| 0.5).collect();
+        let two: Vec<f32> = (0..40 * fields).map(|k| if (k / fields) % 2 == 0 { 0.1 } else { 0.9 }).collect();
+        for targets in [one, alike, two] {
+            let p = ProjectedTargets::new(&targets, fields);
+            let n = p.order.len();
+            let firsts: Vec<f32> = (0..n).map(|k| p.first(k)).collect();
+            let mut keys = vec![f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 0.0, -0.0, f32::MAX, f32::MIN];
+            keys.extend(firsts.iter().flat_map(|&f| [f, f.next_down(), f.next_up()]));
+            for key in keys {
+                let first_reaching = firsts.partition_point(|&f| f < key);
+                assert!(p.window_start(key) <= first_reaching, "{n} targets, key {key}");
+            }
+        }
+    }
+
     /// The lookup equals a scan for sensations whose length is not a multiple of the
     /// projection's four partial sums (7 fields: the remainder's fields count too).
     #[test]
