@@ -1098,6 +1098,19 @@ mod tests {
         x
     }
 
+    /// Asserts that the CPU's vector levels choose as the portable scan for every query, and
+    /// returns the portable choices.
+    fn assert_pick_agrees(index: &CellIndex, queries: &[[f32; CHORDAL]]) -> Vec<(usize, usize)> {
+        let portable: Vec<(usize, usize)> = queries.iter().map(|q| index.pick_on(PairIsa::Portable, q)).collect();
+        for isa in [PairIsa::Avx2, PairIsa::Avx512] {
+            if pair_isa() == isa || (isa == PairIsa::Avx2 && pair_isa() == PairIsa::Avx512) {
+                let got: Vec<(usize, usize)> = queries.iter().map(|q| index.pick_on(isa, q)).collect();
+                assert_eq!(got, portable, "{isa:?}");
+            }
+        }
+        portable
+    }
+
     /// The insert choice (group, then cell) is the same on every instruction level over an index
     /// of several blocks of [`GROUP_BLOCK`] groups, for points at members (no growth in the
     /// groups holding them), near them and far. (Exact ties are the next test's.)
@@ -1118,15 +1131,8 @@ mod tests {
         let inside = |q: &[f32; CHORDAL]| index.groups.iter().filter(|g| growth(&g.lo, &g.hi, q).0 == 0.0).count();
         let several = queries.iter().filter(|q| inside(q) > 1).count();
         assert!(several > 10, "{several} of {} points inside several groups", queries.len());
-        let portable: Vec<(usize, usize)> = queries.iter().map(|q| index.pick_on(PairIsa::Portable, q)).collect();
-        let groups: std::collections::BTreeSet<usize> = portable.iter().map(|p| p.0).collect();
-        assert!(groups.iter().any(|&g| g >= GROUP_BLOCK), "choices beyond the first block");
-        for isa in [PairIsa::Avx2, PairIsa::Avx512] {
-            if pair_isa() == isa || (isa == PairIsa::Avx2 && pair_isa() == PairIsa::Avx512) {
-                let got: Vec<(usize, usize)> = queries.iter().map(|q| index.pick_on(isa, q)).collect();
-                assert_eq!(got, portable, "{isa:?}");
-            }
-        }
+        let portable = assert_pick_agrees(&index, &queries);
+        assert!(portable.iter().any(|&(g, _)| g >= GROUP_BLOCK), "choices beyond the first block");
     }
 
     /// The same over points of a lattice (each angle a quarter turn): boxes that coincide, so
@@ -1167,12 +1173,6 @@ mod tests {
             g.iter().filter(|&&v| v == least).count() > 1
         }).count();
         assert!(tied > 100, "{tied} of {} queries with a tie", queries.len());
-        let portable: Vec<(usize, usize)> = queries.iter().map(|q| index.pick_on(PairIsa::Portable, q)).collect();
-        for isa in [PairIsa::Avx2, PairIsa::Avx512] {
-            if pair_isa() == isa || (isa == PairIsa::Avx2 && pair_isa() == PairIsa::Avx512) {
-                let got: Vec<(usize, usize)> = queries.iter().map(|q| index.pick_on(isa, q)).collect();
-                assert_eq!(got, portable, "{isa:?}");
-            }
-        }
+        assert_pick_agrees(&index, &queries);
     }
 }

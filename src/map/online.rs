@@ -1196,6 +1196,20 @@ mod tests {
         }
     }
 
+    /// Asserts that for every key the window starts at or before the first target (in `order`)
+    /// whose first coordinate reaches it; returns how many targets it starts early in all.
+    fn assert_window_starts_in_time(p: &ProjectedTargets, keys: &[f32]) -> usize {
+        let firsts: Vec<f32> = (0..p.order.len()).map(|k| p.first(k)).collect();
+        let mut before = 0;
+        for &key in keys {
+            let first_reaching = firsts.partition_point(|&f| f < key);
+            let start = p.window_start(key);
+            assert!(start <= first_reaching, "{} targets, key {key}: start {start} past {first_reaching}", firsts.len());
+            before += first_reaching - start;
+        }
+        before
+    }
+
     /// The window starts at or before the first target whose first coordinate reaches the key
     /// (for keys at, between, before and past the targets'), and on average less than one target
     /// before it.
@@ -1213,13 +1227,7 @@ mod tests {
         let mut keys: Vec<f32> = firsts.iter().flat_map(|&f| [f, f.next_down(), f.next_up()]).collect();
         keys.extend((0..=1000).map(|k| lo - 1.0 + (hi - lo + 2.0) * k as f32 / 1000.0));
         keys.extend([f32::NEG_INFINITY, f32::INFINITY]);
-        let mut before = 0usize;
-        for &key in &keys {
-            let first_reaching = firsts.partition_point(|&f| f < key);
-            let start = p.window_start(key);
-            assert!(start <= first_reaching, "key {key}: start {start} past {first_reaching}");
-            before += first_reaching - start;
-        }
+        let before = assert_window_starts_in_time(&p, &keys);
         assert!((before as f64) < keys.len() as f64, "{before} targets before the window over {} keys", keys.len());
     }
 
@@ -1234,14 +1242,10 @@ mod tests {
         let two: Vec<f32> = (0..40 * fields).map(|k| if (k / fields) % 2 == 0 { 0.1 } else { 0.9 }).collect();
         for targets in [one, alike, two] {
             let p = ProjectedTargets::new(&targets, fields);
-            let n = p.order.len();
-            let firsts: Vec<f32> = (0..n).map(|k| p.first(k)).collect();
+            let firsts: Vec<f32> = (0..p.order.len()).map(|k| p.first(k)).collect();
             let mut keys = vec![f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 0.0, -0.0, f32::MAX, f32::MIN];
             keys.extend(firsts.iter().flat_map(|&f| [f, f.next_down(), f.next_up()]));
-            for key in keys {
-                let first_reaching = firsts.partition_point(|&f| f < key);
-                assert!(p.window_start(key) <= first_reaching, "{n} targets, key {key}");
-            }
+            assert_window_starts_in_time(&p, &keys);
         }
     }
 
