@@ -30,6 +30,10 @@ struct Args {
     /// pays only with a long --pending-batches queue.
     #[arg(long, default_value_t = 0)]
     ingest_nice: i32,
+    /// Threads of the flush's queries once the map holds 10^5 members (1: the ingesting
+    /// thread's own); the map is the same whatever the number.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=256))]
+    flush_threads: u16,
 }
 
 fn main() -> ExitCode {
@@ -45,7 +49,7 @@ fn main() -> ExitCode {
         eprintln!("sm-mapper: --snapshot-every must be > 0 seconds and --pending-batches > 0");
         return ExitCode::from(2);
     }
-    let options = mapper::MapperOptions { common, snapshot: args.snapshot, snapshot_every: Duration::from_secs_f64(args.snapshot_every), pending_batches: args.pending_batches, growth: args.growth, ingest_nice: args.ingest_nice };
+    let options = mapper::MapperOptions { common, snapshot: args.snapshot, snapshot_every: Duration::from_secs_f64(args.snapshot_every), pending_batches: args.pending_batches, growth: args.growth, ingest_nice: args.ingest_nice, flush_threads: args.flush_threads as usize };
     match mapper::run(&config, &options) {
         Ok(_) => ExitCode::SUCCESS,
         Err(e) => cli::fail("sm-mapper", &e),

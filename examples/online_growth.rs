@@ -5,7 +5,7 @@
 //! ingest rate over the last tenth of the contacts (members still arrive there).
 //!
 //! ```text
-//! cargo run --release --example online_growth -- 3400000 [--steady=ROUNDS] [KEY=VALUE ...]
+//! cargo run --release --example online_growth -- 3400000 [--steady=ROUNDS] [--threads=N] [--index-from=MEMBERS] [KEY=VALUE ...]
 //! ```
 //!
 //! The argument is `explore.steps` (100 walks): 3 400 000 gives 3.4·10^8 samples and ~10^6
@@ -13,7 +13,10 @@
 //! `--steady=ROUNDS` the same contacts are fed again ROUNDS times after the run (new sequence
 //! numbers), and the rate of each round and of all is printed: with a keep-first cap whose sets
 //! are all full the map no longer changes, the steady state of a soak run (a reservoir cap
-//! keeps replacing members, fewer each round).
+//! keeps replacing members, fewer each round). With `--threads=N` the flush's queries through
+//! the cell index run on N threads (`OnlineMapper::set_threads`); by default on one core, as
+//! issue 3 asks. `--index-from=MEMBERS` moves the point where the flush starts to use the cell
+//! index (`map::cells::INDEX_MIN_MEMBERS` by default).
 
 use std::sync::atomic::AtomicU64;
 use std::time::Instant;
@@ -30,10 +33,17 @@ fn main() -> anyhow::Result<()> {
     let steps: u64 = args.first().map_or(Ok(100_000), |a| a.parse())?;
     let mut sets = vec![format!("explore.steps={steps}")];
     let mut steady_rounds = 0usize;
+    let mut threads = 1usize;
+    let mut index_from = None;
     for a in args.iter().skip(1) {
-        match a.strip_prefix("--steady=") {
-            Some(n) => steady_rounds = n.parse()?,
-            None => sets.push(a.clone()),
+        if let Some(n) = a.strip_prefix("--steady=") {
+            steady_rounds = n.parse()?;
+        } else if let Some(n) = a.strip_prefix("--threads=") {
+            threads = n.parse()?;
+        } else if let Some(n) = a.strip_prefix("--index-from=") {
+            index_from = Some(n.parse()?);
+        } else {
+            sets.push(a.clone());
         }
     }
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sphere-one-finger.toml");
@@ -44,6 +54,10 @@ fn main() -> anyhow::Result<()> {
     // measured the same, 27–31 ms a batch at 1.3·10^4–2.2·10^4 members; never drained, its
     // events would pile up: ~4·10^6 by 3·10^5 members).
     mapper.set_record_events(false);
+    mapper.set_threads(threads);
+    if let Some(members) = index_from {
+        mapper.set_cell_index_min_members(members);
+    }
     let start = Instant::now();
     let n = contacts.len();
     let mut next_report = 0usize;
@@ -70,7 +84,7 @@ fn main() -> anyhow::Result<()> {
         }
     }
     let total = start.elapsed().as_secs_f64();
-    println!("\n{n} contacts, {} members kept, {total:.1} s: {:.0} contacts/s on one core", mapper.members(), n as f64 / total);
+    println!("\n{n} contacts, {} members kept, {total:.1} s: {:.0} contacts/s (the cell index's queries on {threads} thread(s))", mapper.members(), n as f64 / total);
     if tail.1 > 0.0 {
         println!("last tenth of the contacts: {} contacts in {:.3} s, {:.2} M contacts/s", tail.0, tail.1, tail.0 as f64 / tail.1 / 1e6);
     }

@@ -474,6 +474,7 @@ pub fn build_batch(config: &Config, body: &Body, contacts: &Contacts, threads: u
 pub fn explore_online(config: &Config, body: &Body, threads: usize, progress: &Progress, snapshot: Option<&Path>, extra: &mut BTreeMap<String, serde_json::Value>) -> Result<BuiltMap, PipelineError> {
     let mut online = OnlineMapper::new(config)?;
     online.set_record_events(false);
+    online.set_threads(threads);
     let milestones = growth_milestones(config.explore.samples());
     let mut next_milestone = 0;
     let mut growth = Vec::new();

@@ -51,11 +51,15 @@ pub struct MapperOptions {
     /// a positive value lets the motor loop (babbling, body) go first when the cores are busy,
     /// which pays only with a long queue (`pending_batches`) to absorb the difference.
     pub ingest_nice: i32,
+    /// Threads of the flush's queries once the map is indexed (`OnlineMapper::set_threads`):
+    /// 1 by default, since the body and the planner share the cores; the map is the same
+    /// whatever the number.
+    pub flush_threads: usize,
 }
 
 impl Default for MapperOptions {
     fn default() -> Self {
-        MapperOptions { common: CommonOptions::default(), snapshot: None, snapshot_every: Duration::from_secs(2), pending_batches: 64, growth: false, ingest_nice: 0 }
+        MapperOptions { common: CommonOptions::default(), snapshot: None, snapshot_every: Duration::from_secs(2), pending_batches: 64, growth: false, ingest_nice: 0, flush_threads: 1 }
     }
 }
 
@@ -341,6 +345,7 @@ pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, A
         }
         _ => OnlineMapper::new(config)?,
     };
+    mapper.set_threads(options.flush_threads);
     let fields = config.fields();
     let total = config.explore.samples();
     let milestones = crate::pipeline::growth_milestones(total);

@@ -20,7 +20,10 @@
 //! parts of [`PART_CELLS`] whose own box lies within the group's bound), and the second filters
 //! members by dot products first ([`crate::metric::dot_floor`]: 12 fused multiply-adds per 16
 //! members, four new members per load of a chunk), then measures the few it keeps exactly;
-//! every level visits the same cells and gives the same candidates (tested).
+//! every level visits the same cells and gives the same candidates (tested). With
+//! [`CellIndex::threads`] > 1 (`OnlineMapper::set_threads`) pass 1 splits the queries and pass 2
+//! the cells among named scoped threads, and the parts are joined in order: the same visits and
+//! candidates in the same order as on one thread (tested).
 //!
 //! Bounds only need to stay upper bounds. rho falls as members arrive, which leaves them valid
 //! but looser: they are recomputed once [`LOWERED_BEFORE_REFRESH`] × N entries fell. When an
@@ -36,6 +39,27 @@
 //! per set pair the nearest with ties to the lowest slots.
 
 use crate::metric::{chunk_distances2, PairIsa, SquareMatrix, CHORDAL, FAR, LANES};
+
+/// Queries a thread of [`CellIndex::candidates`] takes at least (fewer: fewer threads).
+pub(crate) const MIN_QUERIES_PER_THREAD: usize = 256;
+
+/// `work(t)` for t in `0..threads`, the first on the caller's thread and the others on named
+/// scoped threads (on the caller's too if one cannot be started), the results in `t`'s order;
+/// a panic in any is raised again here.
+fn on_threads<T: Send>(threads: usize, name: &str, work: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    std::thread::scope(|scope| {
+        let work = &work;
+        let spawned: Vec<Option<std::thread::ScopedJoinHandle<'_, T>>> = (1..threads).map(|t| std::thread::Builder::new().name(format!("{name}-{t}")).spawn_scoped(scope, move || work(t)).ok()).collect();
+        let mut results = vec![work(0)];
+        for (k, handle) in spawned.into_iter().enumerate() {
+            results.push(match handle {
+                Some(h) => h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)),
+                None => work(k + 1),
+            });
+        }
+        results
+    })
+}
 
 /// Members per cell when the index is built (cells of 33–64).
 pub const CELL_MEMBERS: usize = 64;
@@ -147,6 +171,11 @@ pub struct Entry {
 pub struct CellIndex {
     /// [`INDEX_MIN_MEMBERS`] unless set otherwise (tests).
     pub min_members: usize,
+    /// Threads of [`CellIndex::candidates`] (1: the caller's own; the candidates are the same,
+    /// in the same order, whatever the number).
+    pub threads: usize,
+    /// Calls of [`CellIndex::candidates`] that ran on more than one thread (tests).
+    pub(crate) threaded_calls: u64,
     n_max: usize,
     cells: Vec<Cell>,
     groups: Vec<Group>,
@@ -215,6 +244,8 @@ impl Default for CellIndex {
     fn default() -> CellIndex {
         CellIndex {
             min_members: INDEX_MIN_MEMBERS,
+            threads: 1,
+            threaded_calls: 0,
             n_max: 0,
             cells: Vec::new(),
             groups: Vec::new(),
@@ -626,17 +657,34 @@ impl CellIndex {
         for &i in set_of {
             self.apply_pending(i as usize, rho);
         }
-        // Pass 1: the cells each query must visit, counted per cell.
+        // Pass 1: the cells each query must visit, counted per cell; with threads, each takes a
+        // run of the queries and the runs' visits are joined in order (so a cell's visits stay
+        // in the queries' order, as on one thread).
+        let threads = self.threads.min(queries.len() / MIN_QUERIES_PER_THREAD).max(1);
         let mut visits = std::mem::take(&mut self.visits);
         visits.clear();
         let mut count = vec![0u32; cells + 1];
-        match isa {
-            // SAFETY: the callers pass at most what pair_isa found the CPU has.
-            #[cfg(target_arch = "x86_64")]
-            PairIsa::Avx512 => unsafe { self.pass1_avx512(queries, set_of, &mut visits, &mut count) },
-            #[cfg(target_arch = "x86_64")]
-            PairIsa::Avx2 => unsafe { self.pass1_avx2(queries, set_of, &mut visits, &mut count) },
-            _ => self.pass1_body(queries, set_of, &mut visits, &mut count),
+        self.threaded_calls += (threads > 1) as u64;
+        let this = &*self;
+        if threads == 1 {
+            this.pass1_on(isa, queries, set_of, &mut visits, &mut count);
+        } else {
+            let per = queries.len().div_ceil(threads);
+            let runs = on_threads(threads, "sm-map-pass1", |t| {
+                let (from, to) = (t * per, ((t + 1) * per).min(queries.len()));
+                let (mut v, mut k) = (Vec::new(), vec![0u32; cells + 1]);
+                this.pass1_on(isa, &queries[from..to], &set_of[from..to], &mut v, &mut k);
+                for visit in &mut v {
+                    visit.1 += from as u32;
+                }
+                (v, k)
+            });
+            for (v, k) in runs {
+                visits.extend_from_slice(&v);
+                for (total, n) in count.iter_mut().zip(&k) {
+                    *total += n;
+                }
+            }
         }
         // Grouped by cell (a counting sort, queries in order within a cell).
         let mut start = vec![0u32; cells + 1];
@@ -650,13 +698,47 @@ impl CellIndex {
             fill[c as usize] += 1;
         }
         self.visits = visits;
+        // Pass 2: with threads, each takes a run of the cells holding about as many visits, and
+        // the runs' candidates are joined in cell order (the order of one thread).
+        let this = &*self;
+        if threads == 1 {
+            this.pass2_on(isa, queries, set_of, rho, &start, &by_cell, 0..cells, out);
+        } else {
+            let total = by_cell.len() as u64;
+            let bounds: Vec<usize> = (0..=threads).map(|t| if t == threads { cells } else { start.partition_point(|&s| (s as u64) * (threads as u64) < total * t as u64).min(cells) }).collect();
+            let runs = on_threads(threads, "sm-map-pass2", |t| {
+                let mut found = Vec::new();
+                this.pass2_on(isa, queries, set_of, rho, &start, &by_cell, bounds[t]..bounds[t + 1], &mut found);
+                found
+            });
+            for found in runs {
+                out.extend_from_slice(&found);
+            }
+        }
+    }
+
+    /// Pass 1 of [`CellIndex::candidates`] on the instructions `isa`.
+    fn pass1_on(&self, isa: PairIsa, queries: &[[f32; CHORDAL]], set_of: &[u32], visits: &mut Vec<(u32, u32, f32)>, count: &mut [u32]) {
+        match isa {
+            // SAFETY: the callers pass at most what pair_isa found the CPU has.
+            #[cfg(target_arch = "x86_64")]
+            PairIsa::Avx512 => unsafe { self.pass1_avx512(queries, set_of, visits, count) },
+            #[cfg(target_arch = "x86_64")]
+            PairIsa::Avx2 => unsafe { self.pass1_avx2(queries, set_of, visits, count) },
+            _ => self.pass1_body(queries, set_of, visits, count),
+        }
+    }
+
+    /// Pass 2 of [`CellIndex::candidates`] over the cells `cells`, on the instructions `isa`.
+    #[allow(clippy::too_many_arguments)]
+    fn pass2_on(&self, isa: PairIsa, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], cells: std::ops::Range<usize>, out: &mut Vec<(u32, u32, f32, u32)>) {
         match isa {
             // SAFETY: as above.
             #[cfg(target_arch = "x86_64")]
-            PairIsa::Avx512 => unsafe { self.pass2_avx512(queries, set_of, rho, &start, &by_cell, out) },
+            PairIsa::Avx512 => unsafe { self.pass2_avx512(queries, set_of, rho, start, by_cell, cells, out) },
             #[cfg(target_arch = "x86_64")]
-            PairIsa::Avx2 => unsafe { self.pass2_avx2(queries, set_of, rho, &start, &by_cell, out) },
-            _ => self.pass2_body(queries, set_of, rho, &start, &by_cell, out),
+            PairIsa::Avx2 => unsafe { self.pass2_avx2(queries, set_of, rho, start, by_cell, cells, out) },
+            _ => self.pass2_body(queries, set_of, rho, start, by_cell, cells, out),
         }
     }
 
@@ -751,9 +833,10 @@ impl CellIndex {
     /// under the cell's bound are then tested against their own set's level in `rho_code`, and
     /// only then against rho itself.
     #[inline(always)]
-    fn pass2_body(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], out: &mut Vec<(u32, u32, f32, u32)>) {
+    #[allow(clippy::too_many_arguments)]
+    fn pass2_body(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], cells: std::ops::Range<usize>, out: &mut Vec<(u32, u32, f32, u32)>) {
         let levels = RhoLevels::get();
-        for (c, cell) in self.cells.iter().enumerate() {
+        for (c, cell) in self.cells[cells.clone()].iter().enumerate().map(|(k, cell)| (cells.start + k, cell)) {
             for &(r, u) in &by_cell[start[c] as usize..start[c + 1] as usize] {
                 let p = &queries[r as usize];
                 let own = set_of[r as usize] as usize;
@@ -806,11 +889,12 @@ impl CellIndex {
     }
 
     /// Pass 2 on AVX2: [`CellIndex::pass2_avx512`] with a chunk as two registers of 8.
+    #[allow(clippy::too_many_arguments)]
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn pass2_avx2(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], out: &mut Vec<(u32, u32, f32, u32)>) {
+    unsafe fn pass2_avx2(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], cells: std::ops::Range<usize>, out: &mut Vec<(u32, u32, f32, u32)>) {
         use crate::metric::{any_at_least4_avx2, at_least_avx2, chunk_dots4_avx2, dot_floor};
-        for (c, cell) in self.cells.iter().enumerate() {
+        for (c, cell) in self.cells[cells.clone()].iter().enumerate().map(|(k, cell)| (cells.start + k, cell)) {
             let list = &by_cell[start[c] as usize..start[c + 1] as usize];
             for visits in list.chunks(4) {
                 let q: [&[f32; CHORDAL]; 4] = std::array::from_fn(|b| &queries[visits[b.min(visits.len() - 1)].0 as usize]);
@@ -843,12 +927,13 @@ impl CellIndex {
     /// Pass 2 of [`CellIndex::candidates`] on AVX-512, four visits of a cell at a time: the
     /// dot-product filter ([`crate::metric::dot_floor`]) against the cell's bound, then against
     /// the lane's own set's level in `rho_code`, and only then the exact distance and rho.
+    #[allow(clippy::too_many_arguments)]
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn pass2_avx512(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], out: &mut Vec<(u32, u32, f32, u32)>) {
+    unsafe fn pass2_avx512(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], cells: std::ops::Range<usize>, out: &mut Vec<(u32, u32, f32, u32)>) {
         use crate::metric::{chunk_dots4_avx512, dot_floor};
         use std::arch::x86_64::*;
-        for (c, cell) in self.cells.iter().enumerate() {
+        for (c, cell) in self.cells[cells.clone()].iter().enumerate().map(|(k, cell)| (cells.start + k, cell)) {
             let list = &by_cell[start[c] as usize..start[c + 1] as usize];
             for visits in list.chunks(4) {
                 let q: [&[f32; CHORDAL]; 4] = std::array::from_fn(|b| &queries[visits[b.min(visits.len() - 1)].0 as usize]);

@@ -907,6 +907,13 @@ impl OnlineMapper {
         }
     }
 
+    /// Lets the flush's queries through the cell index (`map::cells`, past
+    /// `map::cells::INDEX_MIN_MEMBERS` members) run on `threads` threads (default 1). The map,
+    /// the change feed and the snapshot are the same whatever the number (tested).
+    pub fn set_threads(&mut self, threads: usize) {
+        self.cells.threads = threads.max(1);
+    }
+
     /// Lets the flush index the members once the map holds `members` (default
     /// `map::cells::INDEX_MIN_MEMBERS`; the result is the same either way, only the cost
     /// differs). For tests and measurements.
@@ -1367,6 +1374,63 @@ mod tests {
             }
     
         }
+    }
+
+    #[test]
+    fn cell_index_candidates_are_the_same_on_any_number_of_threads() {
+        let config = scenario(&["explore.walks=4", "explore.steps=700000", "map.targets=120", "map.calibration_contacts=400"]);
+        let mut m = OnlineMapper::new(&config).unwrap();
+        m.set_cell_index_min_members(300);
+        m.ingest_contacts(&contacts(&config), 97).unwrap();
+        // Every 3rd member, moved by 1e-3 on one coordinate and asked for another set: enough
+        // queries for three threads, some nearer than their sets' rho.
+        let (mut queries, mut set_of) = (Vec::new(), Vec::new());
+        for (i, s) in m.sets.iter().enumerate() {
+            for row in s.columns.rows().iter().step_by(3) {
+                let mut q = *row;
+                q[queries.len() % CHORDAL] += 1e-3;
+                queries.push(q);
+                set_of.push(((i + 1) % m.sets.len()) as u32);
+            }
+        }
+        assert!(queries.len() >= 3 * super::super::cells::MIN_QUERIES_PER_THREAD, "{} queries", queries.len());
+        let rho = m.rho.clone();
+        let isa = crate::metric::pair_isa();
+        let mut run = |threads| {
+            m.cells.threads = threads;
+            let mut out = Vec::new();
+            m.cells.candidates_on(isa, &queries, &set_of, &rho, &mut out);
+            (out, m.cells.last_visits())
+        };
+        let one = run(1);
+        assert!(one.0.len() > 10, "{} candidates", one.0.len());
+        // The same candidates in the same order (not sorted here), and the same visits.
+        assert_eq!(run(2), one);
+        assert_eq!(run(3), one);
+    }
+
+    #[test]
+    fn flush_on_threads_gives_the_same_snapshot() {
+        let config = scenario(&["explore.walks=4", "explore.steps=700000", "map.targets=120", "map.calibration_contacts=400"]);
+        let c = contacts(&config);
+        let dir = std::env::temp_dir().join(format!("sm-threads-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let snapshot = |threads: usize| {
+            let mut m = OnlineMapper::new(&config).unwrap();
+            m.set_cell_index_min_members(300);
+            m.set_threads(threads);
+            // Batches large enough that their queries go to several threads.
+            m.ingest_contacts(&c, 4000).unwrap();
+            assert!(m.cells.is_built());
+            assert_eq!(m.cells.threaded_calls > 0, threads > 1, "{} batches on threads", m.cells.threaded_calls);
+            let path = dir.join(format!("t{threads}.snapshot"));
+            m.save(&path).unwrap();
+            (std::fs::read(&path).unwrap(), m.stats().rho_updates)
+        };
+        let one = snapshot(1);
+        assert!(one.1 > 0);
+        assert!(snapshot(2) == one && snapshot(3) == one, "the snapshots differ");
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]
