@@ -1393,7 +1393,7 @@ mod tests {
                 set_of.push(((i + 1) % m.sets.len()) as u32);
             }
         }
-        assert!(queries.len() >= 3 * super::super::cells::MIN_QUERIES_PER_THREAD, "{} queries", queries.len());
+        assert!(queries.len() >= 3 * crate::map::cells::MIN_QUERIES_PER_THREAD, "{} queries", queries.len());
         let rho = m.rho.clone();
         let isa = crate::metric::pair_isa();
         let mut run = |threads| {
@@ -1419,17 +1419,19 @@ mod tests {
             let mut m = OnlineMapper::new(&config).unwrap();
             m.set_cell_index_min_members(300);
             m.set_threads(threads);
+            m.set_record_events(true);
             // Batches large enough that their queries go to several threads.
             m.ingest_contacts(&c, 4000).unwrap();
             assert!(m.cells.is_built());
             assert_eq!(m.cells.threaded_calls > 0, threads > 1, "{} batches on threads", m.cells.threaded_calls);
             let path = dir.join(format!("t{threads}.snapshot"));
             m.save(&path).unwrap();
-            (std::fs::read(&path).unwrap(), m.stats().rho_updates)
+            (std::fs::read(&path).unwrap(), m.drain_events(), m.stats().rho_updates)
         };
         let one = snapshot(1);
-        assert!(one.1 > 0);
-        assert!(snapshot(2) == one && snapshot(3) == one, "the snapshots differ");
+        assert!(one.2 > 0);
+        // The same snapshot bytes and the same change feed, event for event.
+        assert!(snapshot(2) == one && snapshot(3) == one, "the snapshots or the change feeds differ");
         std::fs::remove_dir_all(&dir).ok();
     }
 
