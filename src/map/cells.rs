@@ -22,7 +22,8 @@
 //! members, four new members per load of a chunk), then measures the few it keeps exactly;
 //! every level visits the same cells and gives the same candidates (tested). With
 //! [`CellIndex::threads`] > 1 (`OnlineMapper::set_threads`) pass 1 splits the queries and pass 2
-//! the cells among named scoped threads, and the parts are joined in order: the same visits and
+//! the cells among named scoped threads (a call with fewer than 2 × [`MIN_QUERIES_PER_THREAD`]
+//! queries stays on the caller's), and the parts are joined in order: the same visits and
 //! candidates in the same order as on one thread (tested).
 //!
 //! Bounds only need to stay upper bounds. rho falls as members arrive, which leaves them valid
@@ -40,7 +41,17 @@
 
 use crate::metric::{chunk_distances2, PairIsa, SquareMatrix, CHORDAL, FAR, LANES};
 
-/// Queries a thread of [`CellIndex::candidates`] takes at least (fewer: fewer threads).
+/// Cells `bounds[t]..bounds[t + 1]` for thread t of pass 2: runs of cells with about as many
+/// visits each (`start`: the visits' prefix sums over the cells, one more entry than cells),
+/// from 0 to the last cell, never decreasing.
+pub(crate) fn runs_of_cells(start: &[u32], threads: usize) -> Vec<usize> {
+    let cells = start.len() - 1;
+    let total = start[cells] as u64;
+    (0..=threads).map(|t| if t == threads { cells } else { start.partition_point(|&s| (s as u64) * (threads as u64) < total * t as u64).min(cells) }).collect()
+}
+
+/// Queries a thread of [`CellIndex::candidates`] takes at least (fewer: fewer threads; a call
+/// with fewer than twice as many stays on the caller's thread).
 pub(crate) const MIN_QUERIES_PER_THREAD: usize = 256;
 
 /// `work(t)` for t in `0..threads`, the first on the caller's thread and the others on named
@@ -174,8 +185,8 @@ pub struct CellIndex {
     /// Threads of [`CellIndex::candidates`] (1: the caller's own; the candidates are the same,
     /// in the same order, whatever the number).
     pub threads: usize,
-    /// Calls of [`CellIndex::candidates`] that ran on more than one thread (tests).
-    pub(crate) threaded_calls: u64,
+    /// The most threads a call of [`CellIndex::candidates`] ran on (tests).
+    pub(crate) most_threads: usize,
     n_max: usize,
     cells: Vec<Cell>,
     groups: Vec<Group>,
@@ -245,7 +256,7 @@ impl Default for CellIndex {
         CellIndex {
             min_members: INDEX_MIN_MEMBERS,
             threads: 1,
-            threaded_calls: 0,
+            most_threads: 0,
             n_max: 0,
             cells: Vec::new(),
             groups: Vec::new(),
@@ -336,6 +347,12 @@ impl CellIndex {
 
     /// The visits of the last [`CellIndex::candidates`], (cell, query) in order (tests: every
     /// instruction set must visit the same cells).
+    /// The same in the order pass 1 made them (query by query; tests).
+    #[cfg(test)]
+    pub(crate) fn last_visits_in_order(&self) -> Vec<(u32, u32)> {
+        self.visits.iter().map(|&(c, r, _)| (c, r)).collect()
+    }
+
     #[cfg(test)]
     pub(crate) fn last_visits(&self) -> Vec<(u32, u32)> {
         let mut v: Vec<(u32, u32)> = self.visits.iter().map(|&(c, r, _)| (c, r)).collect();
@@ -664,14 +681,14 @@ impl CellIndex {
         let mut visits = std::mem::take(&mut self.visits);
         visits.clear();
         let mut count = vec![0u32; cells + 1];
-        self.threaded_calls += (threads > 1) as u64;
+        self.most_threads = self.most_threads.max(threads);
         let this = &*self;
         if threads == 1 {
             this.pass1_on(isa, queries, set_of, &mut visits, &mut count);
         } else {
-            let per = queries.len().div_ceil(threads);
+            let n = queries.len();
             let runs = on_threads(threads, "sm-map-pass1", |t| {
-                let (from, to) = (t * per, ((t + 1) * per).min(queries.len()));
+                let (from, to) = (n * t / threads, n * (t + 1) / threads);
                 let (mut v, mut k) = (Vec::new(), vec![0u32; cells + 1]);
                 this.pass1_on(isa, &queries[from..to], &set_of[from..to], &mut v, &mut k);
                 for visit in &mut v {
@@ -704,8 +721,7 @@ impl CellIndex {
         if threads == 1 {
             this.pass2_on(isa, queries, set_of, rho, &start, &by_cell, 0..cells, out);
         } else {
-            let total = by_cell.len() as u64;
-            let bounds: Vec<usize> = (0..=threads).map(|t| if t == threads { cells } else { start.partition_point(|&s| (s as u64) * (threads as u64) < total * t as u64).min(cells) }).collect();
+            let bounds = runs_of_cells(&start, threads);
             let runs = on_threads(threads, "sm-map-pass2", |t| {
                 let mut found = Vec::new();
                 this.pass2_on(isa, queries, set_of, rho, &start, &by_cell, bounds[t]..bounds[t + 1], &mut found);

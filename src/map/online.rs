@@ -1395,18 +1395,58 @@ mod tests {
         }
         assert!(queries.len() >= 3 * crate::map::cells::MIN_QUERIES_PER_THREAD, "{} queries", queries.len());
         let rho = m.rho.clone();
-        let isa = crate::metric::pair_isa();
-        let mut run = |threads| {
-            m.cells.threads = threads;
-            let mut out = Vec::new();
-            m.cells.candidates_on(isa, &queries, &set_of, &rho, &mut out);
-            (out, m.cells.last_visits())
-        };
-        let one = run(1);
-        assert!(one.0.len() > 10, "{} candidates", one.0.len());
-        // The same candidates in the same order (not sorted here), and the same visits.
-        assert_eq!(run(2), one);
-        assert_eq!(run(3), one);
+        use crate::metric::{pair_isa, PairIsa};
+        for isa in [PairIsa::Portable, PairIsa::Avx2, PairIsa::Avx512] {
+            if !(isa == PairIsa::Portable || pair_isa() == isa || (isa == PairIsa::Avx2 && pair_isa() == PairIsa::Avx512)) {
+                continue;
+            }
+            let mut run = |threads| {
+                m.cells.threads = threads;
+                m.cells.most_threads = 0;
+                let mut out = Vec::new();
+                m.cells.candidates_on(isa, &queries, &set_of, &rho, &mut out);
+                assert_eq!(m.cells.most_threads, threads);
+                (out, m.cells.last_visits_in_order())
+            };
+            let one = run(1);
+            assert!(one.0.len() > 10, "{} candidates", one.0.len());
+            // The same candidates and visits in the same order (neither sorted here).
+            assert_eq!(run(2), one, "{isa:?}");
+            assert_eq!(run(3), one, "{isa:?}");
+        }
+    }
+
+    #[test]
+    fn pass_2_runs_of_cells_cover_every_cell_once() {
+        use crate::map::cells::runs_of_cells;
+        let mut rng = crate::rng::WalkRng::seed_from_u64(7);
+        for cells in [1usize, 2, 3, 17, 500] {
+            for threads in [2usize, 3, 8, 600] {
+                // Visits per cell: none, all in one cell, or random with empty cells.
+                for kind in 0..3 {
+                    let mut start = vec![0u32; cells + 1];
+                    for c in 0..cells {
+                        let visits = match kind {
+                            0 => 0,
+                            1 => (c == cells / 2) as u32 * 1000,
+                            _ => ((rng.next_u64() % 4) as u32).saturating_sub(1) * 7,
+                        };
+                        start[c + 1] = start[c] + visits;
+                    }
+                    let bounds = runs_of_cells(&start, threads);
+                    assert_eq!(bounds.len(), threads + 1);
+                    assert_eq!((bounds[0], bounds[threads]), (0, cells));
+                    assert!(bounds.windows(2).all(|w| w[0] <= w[1]), "{bounds:?}");
+                    // No run holds much more than its share of the visits.
+                    let total = start[cells] as u64;
+                    let most = (0..cells).map(|c| (start[c + 1] - start[c]) as u64).max().unwrap_or(0);
+                    for t in 0..threads {
+                        let held = (start[bounds[t + 1]] - start[bounds[t]]) as u64;
+                        assert!(held <= total / threads as u64 + most + 1, "run {t} holds {held} of {total}");
+                    }
+                }
+            }
+        }
     }
 
     #[test]
@@ -1423,7 +1463,7 @@ mod tests {
             // Batches large enough that their queries go to several threads.
             m.ingest_contacts(&c, 4000).unwrap();
             assert!(m.cells.is_built());
-            assert_eq!(m.cells.threaded_calls > 0, threads > 1, "{} batches on threads", m.cells.threaded_calls);
+            assert_eq!(m.cells.most_threads, threads, "the most threads a flush ran on");
             let path = dir.join(format!("t{threads}.snapshot"));
             m.save(&path).unwrap();
             (std::fs::read(&path).unwrap(), m.drain_events(), m.stats().rho_updates)
