@@ -715,21 +715,17 @@ impl CellIndex {
             fill[c as usize] += 1;
         }
         self.visits = visits;
-        // Pass 2: with threads, each takes a run of the cells holding about as many visits, and
-        // the runs' candidates are joined in cell order (the order of one thread).
+        // Pass 2: each thread takes a run of the cells holding about as many visits, and the
+        // runs' candidates are joined in cell order (the order of one thread; one thread takes
+        // every cell on the caller's thread).
         let this = &*self;
-        if threads == 1 {
-            this.pass2_on(isa, queries, set_of, rho, &start, &by_cell, 0..cells, out);
-        } else {
-            let bounds = runs_of_cells(&start, threads);
-            let runs = on_threads(threads, "sm-map-pass2", |t| {
-                let mut found = Vec::new();
-                this.pass2_on(isa, queries, set_of, rho, &start, &by_cell, bounds[t]..bounds[t + 1], &mut found);
-                found
-            });
-            for found in runs {
-                out.extend_from_slice(&found);
-            }
+        let bounds = runs_of_cells(&start, threads);
+        for found in on_threads(threads, "sm-map-pass2", |t| {
+            let mut found = Vec::new();
+            this.pass2_on(isa, queries, set_of, rho, &start, &by_cell, bounds[t]..bounds[t + 1], &mut found);
+            found
+        }) {
+            out.extend_from_slice(&found);
         }
     }
 
@@ -852,7 +848,8 @@ impl CellIndex {
     #[allow(clippy::too_many_arguments)]
     fn pass2_body(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], cells: std::ops::Range<usize>, out: &mut Vec<(u32, u32, f32, u32)>) {
         let levels = RhoLevels::get();
-        for (c, cell) in self.cells[cells.clone()].iter().enumerate().map(|(k, cell)| (cells.start + k, cell)) {
+        for c in cells {
+            let cell = &self.cells[c];
             for &(r, u) in &by_cell[start[c] as usize..start[c + 1] as usize] {
                 let p = &queries[r as usize];
                 let own = set_of[r as usize] as usize;
@@ -910,7 +907,8 @@ impl CellIndex {
     #[target_feature(enable = "avx2,fma")]
     unsafe fn pass2_avx2(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], cells: std::ops::Range<usize>, out: &mut Vec<(u32, u32, f32, u32)>) {
         use crate::metric::{any_at_least4_avx2, at_least_avx2, chunk_dots4_avx2, dot_floor};
-        for (c, cell) in self.cells[cells.clone()].iter().enumerate().map(|(k, cell)| (cells.start + k, cell)) {
+        for c in cells {
+            let cell = &self.cells[c];
             let list = &by_cell[start[c] as usize..start[c + 1] as usize];
             for visits in list.chunks(4) {
                 let q: [&[f32; CHORDAL]; 4] = std::array::from_fn(|b| &queries[visits[b.min(visits.len() - 1)].0 as usize]);
@@ -949,7 +947,8 @@ impl CellIndex {
     unsafe fn pass2_avx512(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], cells: std::ops::Range<usize>, out: &mut Vec<(u32, u32, f32, u32)>) {
         use crate::metric::{chunk_dots4_avx512, dot_floor};
         use std::arch::x86_64::*;
-        for (c, cell) in self.cells[cells.clone()].iter().enumerate().map(|(k, cell)| (cells.start + k, cell)) {
+        for c in cells {
+            let cell = &self.cells[c];
             let list = &by_cell[start[c] as usize..start[c + 1] as usize];
             for visits in list.chunks(4) {
                 let q: [&[f32; CHORDAL]; 4] = std::array::from_fn(|b| &queries[visits[b.min(visits.len() - 1)].0 as usize]);
