@@ -41,9 +41,78 @@
 
 use crate::metric::{chunk_distances2, PairIsa, SquareMatrix, CHORDAL, FAR, LANES};
 
+/// The bounds of the sets `rows` (see [`CellIndex::refresh_bounds`]) into `cell_bound` and
+/// `group_bound`, those rows of the index's bounds, on the instructions `isa`.
+fn refresh_rows(isa: crate::metric::PairIsa, cells: &[Cell], groups: &[Group], rho: &SquareMatrix, rows: std::ops::Range<usize>, cell_bound: &mut [f32], group_bound: &mut [f32]) {
+    use crate::metric::PairIsa;
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn on_avx2(cells: &[Cell], groups: &[Group], rho: &SquareMatrix, rows: std::ops::Range<usize>, cell_bound: &mut [f32], group_bound: &mut [f32]) {
+        refresh_rows_body(cells, groups, rho, rows, cell_bound, group_bound)
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn on_avx512(cells: &[Cell], groups: &[Group], rho: &SquareMatrix, rows: std::ops::Range<usize>, cell_bound: &mut [f32], group_bound: &mut [f32]) {
+        refresh_rows_body(cells, groups, rho, rows, cell_bound, group_bound)
+    }
+    match isa {
+        // SAFETY: pair_isa takes each only when the CPU reports its instructions.
+        #[cfg(target_arch = "x86_64")]
+        PairIsa::Avx512 => unsafe { on_avx512(cells, groups, rho, rows, cell_bound, group_bound) },
+        #[cfg(target_arch = "x86_64")]
+        PairIsa::Avx2 => unsafe { on_avx2(cells, groups, rho, rows, cell_bound, group_bound) },
+        _ => refresh_rows_body(cells, groups, rho, rows, cell_bound, group_bound),
+    }
+}
+
+/// Cell by cell, the largest widened rho row over the cell's sets (rows of rho are contiguous:
+/// rho(j, ·) = rho(·, j)), 64 cells at a time, then written out set by set; a [`REFRESH_TILE`]
+/// of the sets i at a time, so that the columns of rho read stay in cache (whole rows, 4 MB at
+/// N = 1000, came from memory again for every cell). `rows` starts at a tile.
+#[inline(always)]
+fn refresh_rows_body(all_cells: &[Cell], groups: &[Group], rho: &SquareMatrix, rows: std::ops::Range<usize>, cell_bound: &mut [f32], group_bound: &mut [f32]) {
+    const BLOCK: usize = 64;
+    let cells = all_cells.len();
+    let mut block = vec![0f32; BLOCK * REFRESH_TILE];
+    for first in rows.clone().step_by(REFRESH_TILE) {
+        let tile = REFRESH_TILE.min(rows.end - first);
+        let base = first - rows.start;
+        for start in (0..cells).step_by(BLOCK) {
+            let len = BLOCK.min(cells - start);
+            block[..len * REFRESH_TILE].fill(0.0);
+            for b in 0..len {
+                let t = &mut block[b * REFRESH_TILE..b * REFRESH_TILE + tile];
+                for &j in &all_cells[start + b].sets {
+                    let at = j as usize * rho.n + first;
+                    // (`max`, not a comparison and a select: the compiler made that a masked
+                    // store, microcoded and slow on some CPUs; rho is never NaN.)
+                    for (t, &v) in t.iter_mut().zip(&rho.values[at..at + tile]) {
+                        *t = t.max(v * v * (1.0 + 4.0 * f32::EPSILON));
+                    }
+                }
+            }
+            for i in 0..tile {
+                let row = &mut cell_bound[(base + i) * cells + start..(base + i) * cells + start + len];
+                for (b, u) in row.iter_mut().enumerate() {
+                    *u = block[b * REFRESH_TILE + i];
+                }
+            }
+        }
+    }
+    let n_groups = groups.len();
+    for i in 0..rows.len() {
+        let row = &cell_bound[i * cells..(i + 1) * cells];
+        let grow = &mut group_bound[i * n_groups..(i + 1) * n_groups];
+        for (g, group) in groups.iter().enumerate() {
+            grow[g] = row[group.cells.clone()].iter().fold(0f32, |m, &v| if v > m { v } else { m });
+        }
+    }
+}
+
 /// Cells `bounds[t]..bounds[t + 1]` for thread t of pass 2: runs of cells with about as many
 /// visits each (`start`: the visits' prefix sums over the cells, one more entry than cells),
-/// from 0 to the last cell, never decreasing.
+/// from 0 to the last cell, never decreasing. (The online mapper's plain pass splits its sets
+/// the same way, by their members.)
 pub(crate) fn runs_of_cells(start: &[u32], threads: usize) -> Vec<usize> {
     let cells = start.len() - 1;
     let total = start[cells] as u64;
@@ -57,7 +126,7 @@ pub(crate) const MIN_QUERIES_PER_THREAD: usize = 256;
 /// `work(t)` for t in `0..threads`, the first on the caller's thread and the others on named
 /// scoped threads (on the caller's too if one cannot be started), the results in `t`'s order;
 /// a panic in any is raised again here.
-fn on_threads<T: Send>(threads: usize, name: &str, work: impl Fn(usize) -> T + Sync) -> Vec<T> {
+pub(crate) fn on_threads<T: Send>(threads: usize, name: &str, work: impl Fn(usize) -> T + Sync) -> Vec<T> {
     std::thread::scope(|scope| {
         let work = &work;
         let spawned: Vec<Option<std::thread::ScopedJoinHandle<'_, T>>> = (1..threads).map(|t| std::thread::Builder::new().name(format!("{name}-{t}")).spawn_scoped(scope, move || work(t)).ok()).collect();
@@ -360,6 +429,12 @@ impl CellIndex {
         v
     }
 
+    /// Every bound, over the cells and over the groups (tests).
+    #[cfg(test)]
+    pub(crate) fn bounds(&self) -> (Vec<f32>, Vec<f32>) {
+        (self.cell_bound.clone(), self.group_bound.clone())
+    }
+
     /// Groups of cells in the index (tests).
     #[cfg(test)]
     pub(crate) fn group_count(&self) -> usize {
@@ -475,77 +550,48 @@ impl CellIndex {
         r * r * (1.0 + 4.0 * f32::EPSILON)
     }
 
-    /// Recomputes every bound from `rho`.
+    /// Recomputes every bound from `rho`; with [`CellIndex::threads`] > 1, a run of the
+    /// [`REFRESH_TILE`]s of sets on each named scoped thread (each writes its own rows: the same
+    /// bounds on any number of threads).
     pub fn refresh_bounds(&mut self, rho: &SquareMatrix) {
-        use crate::metric::{pair_isa, PairIsa};
-        match pair_isa() {
-            // SAFETY: each is only taken when the CPU reports its instructions.
-            #[cfg(target_arch = "x86_64")]
-            PairIsa::Avx512 => unsafe { self.refresh_avx512(rho) },
-            #[cfg(target_arch = "x86_64")]
-            PairIsa::Avx2 => unsafe { self.refresh_avx2(rho) },
-            _ => self.refresh_body(rho),
+        let n = self.n_max;
+        let (cells, groups) = (self.cells.len(), self.groups.len());
+        let mut cell_bound = std::mem::take(&mut self.cell_bound);
+        let mut group_bound = std::mem::take(&mut self.group_bound);
+        cell_bound.clear();
+        cell_bound.resize(n * cells, 0.0);
+        group_bound.clear();
+        group_bound.resize(n * groups, 0.0);
+        let tiles = n.div_ceil(REFRESH_TILE);
+        let threads = self.threads.min(tiles).max(1);
+        self.most_threads = self.most_threads.max(threads);
+        // Thread t's rows of sets, and its rows of both bounds.
+        type Part<'a> = (std::ops::Range<usize>, &'a mut [f32], &'a mut [f32]);
+        let mut parts: Vec<std::sync::Mutex<Option<Part<'_>>>> = Vec::with_capacity(threads);
+        let (mut cell_rest, mut group_rest) = (&mut cell_bound[..], &mut group_bound[..]);
+        for t in 0..threads {
+            let rows = (tiles * t / threads * REFRESH_TILE).min(n)..(tiles * (t + 1) / threads * REFRESH_TILE).min(n);
+            let (c, rest) = std::mem::take(&mut cell_rest).split_at_mut(rows.len() * cells);
+            cell_rest = rest;
+            let (g, rest) = std::mem::take(&mut group_rest).split_at_mut(rows.len() * groups);
+            group_rest = rest;
+            parts.push(std::sync::Mutex::new(Some((rows, c, g))));
         }
+        let isa = crate::metric::pair_isa();
+        let (all_cells, all_groups) = (&self.cells[..], &self.groups[..]);
+        on_threads(threads, "sm-map-refresh", |t| {
+            // (Each part is taken once: by its thread, or by the caller's if that one could not
+            // be started.)
+            if let Some((rows, c, g)) = parts[t].lock().unwrap_or_else(|e| e.into_inner()).take() {
+                refresh_rows(isa, all_cells, all_groups, rho, rows, c, g);
+            }
+        });
+        drop(parts);
+        self.cell_bound = cell_bound;
+        self.group_bound = group_bound;
         self.lowered_since_refresh = 0;
         self.pending.clear();
         self.applied = vec![0; self.n_max];
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn refresh_avx2(&mut self, rho: &SquareMatrix) {
-        self.refresh_body(rho)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn refresh_avx512(&mut self, rho: &SquareMatrix) {
-        self.refresh_body(rho)
-    }
-
-    /// Cell by cell, the largest widened rho row over the cell's sets (rows of rho are
-    /// contiguous: rho(j, ·) = rho(·, j)), 64 cells at a time, then written out set by set; a
-    /// [`REFRESH_TILE`] of the sets i at a time, so that the columns of rho read stay in cache
-    /// (whole rows, 4 MB at N = 1000, came from memory again for every cell).
-    #[inline(always)]
-    fn refresh_body(&mut self, rho: &SquareMatrix) {
-        const BLOCK: usize = 64;
-        let n = self.n_max;
-        let (cells, groups) = (self.cells.len(), self.groups.len());
-        self.cell_bound = vec![0.0; n * cells];
-        self.group_bound = vec![0.0; n * groups];
-        let mut block = vec![0f32; BLOCK * REFRESH_TILE];
-        for first in (0..n).step_by(REFRESH_TILE) {
-            let tile = REFRESH_TILE.min(n - first);
-            for start in (0..cells).step_by(BLOCK) {
-                let len = BLOCK.min(cells - start);
-                block[..len * REFRESH_TILE].fill(0.0);
-                for b in 0..len {
-                    let t = &mut block[b * REFRESH_TILE..b * REFRESH_TILE + tile];
-                    for &j in &self.cells[start + b].sets {
-                        let at = j as usize * rho.n + first;
-                        // (`max`, not a comparison and a select: the compiler made that a
-                        // masked store, microcoded and slow on some CPUs; rho is never NaN.)
-                        for (t, &v) in t.iter_mut().zip(&rho.values[at..at + tile]) {
-                            *t = t.max(v * v * (1.0 + 4.0 * f32::EPSILON));
-                        }
-                    }
-                }
-                for i in 0..tile {
-                    let row = &mut self.cell_bound[(first + i) * cells + start..(first + i) * cells + start + len];
-                    for (b, u) in row.iter_mut().enumerate() {
-                        *u = block[b * REFRESH_TILE + i];
-                    }
-                }
-            }
-        }
-        for i in 0..n {
-            let row = &self.cell_bound[i * cells..(i + 1) * cells];
-            let grow = &mut self.group_bound[i * groups..(i + 1) * groups];
-            for (g, group) in self.groups.iter().enumerate() {
-                grow[g] = row[group.cells.clone()].iter().fold(0f32, |m, &v| if v > m { v } else { m });
-            }
-        }
     }
 
     /// Raises the bounds of set `i` over the cells holding members of set `j` to cover `value`

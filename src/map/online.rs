@@ -431,6 +431,8 @@ pub struct OnlineMapper {
     tilde_counts: TildeCounts,
     /// Every member in cells, for the flush's queries (see `map::cells`).
     cells: CellIndex,
+    /// [`PLAIN_PAIRS_PER_THREAD`] unless set otherwise (tests).
+    plain_pairs_per_thread: u64,
 }
 
 /// How often [`OnlineMapper::rho_tilde`] computed rho~ whole and how often it updated it.
@@ -446,6 +448,65 @@ pub struct TildeCounts {
 /// folding them in one by one (N² each against a blocked Floyd–Warshall's ~N³/30 000 at N = 1000:
 /// 18 ms against ~0.5 ms an entry, measured).
 pub const TILDE_INCREMENTAL_EDGES: usize = 32;
+
+/// Query × member pairs a thread of [`OnlineMapper::flush`]'s plain pass takes at least (fewer:
+/// fewer threads; ~1 ms of work on one core).
+const PLAIN_PAIRS_PER_THREAD: u64 = 4_000_000;
+
+/// One set pair the plain pass may lower: the best query of set `i` (slot `a`) against its
+/// nearest member of set `j` (slot `b`), `d2` apart.
+#[derive(Debug, Clone, Copy)]
+struct PlainHit {
+    j: u32,
+    i: u32,
+    d2: f32,
+    a: u32,
+    b: u32,
+}
+
+/// The plain pass over the sets `over` (see [`OnlineMapper::flush_plain`]): for each set j in
+/// order, each query's nearest member of j within its set's rho to j (widened by a few ulps so
+/// that rounding cannot hide a pair that lowers it; rho is read, not written), and of those the
+/// best query of each set (ties to the first), in the queries' order. A query's own set is
+/// skipped with a bound of 0.
+fn plain_hits(sets: &[OnlineSet], rho: &SquareMatrix, queries: &[[f32; CHORDAL]], owner: &[(u32, u32)], groups: &[(u32, usize, usize)], over: std::ops::Range<usize>) -> Vec<PlainHit> {
+    let mut nearest = vec![(f32::INFINITY, u32::MAX); queries.len()];
+    let mut hit_queries: Vec<usize> = Vec::new();
+    let mut out = Vec::new();
+    for j in over {
+        if sets[j].members.is_empty() {
+            continue;
+        }
+        // (rho is symmetric: row j, read in the queries' order, is read in order.)
+        let row_j = rho.row(j);
+        for &(i, from, to) in groups {
+            let r = row_j[i as usize];
+            let bound = if i as usize == j { 0.0 } else { r * r * (1.0 + 4.0 * f32::EPSILON) };
+            nearest[from..to].fill((bound, u32::MAX));
+        }
+        nearest_members(queries, &sets[j].columns, &mut nearest);
+        // The best query of each set i (queries are grouped by set), over the few queries that
+        // found a member nearer than their bound (in order: ties to the first).
+        hit_queries.clear();
+        hit_queries.extend(nearest.iter().enumerate().filter(|(_, o)| o.1 != u32::MAX).map(|(r, _)| r));
+        let mut h = 0;
+        while h < hit_queries.len() {
+            let i = owner[hit_queries[h]].0;
+            let mut best = (f32::INFINITY, u32::MAX, u32::MAX);
+            while h < hit_queries.len() && owner[hit_queries[h]].0 == i {
+                let r = hit_queries[h];
+                if nearest[r].0 < best.0 {
+                    best = (nearest[r].0, owner[r].1, nearest[r].1);
+                }
+                h += 1;
+            }
+            if best.1 != u32::MAX && i as usize != j {
+                out.push(PlainHit { j: j as u32, i, d2: best.0, a: best.1, b: best.2 });
+            }
+        }
+    }
+    out
+}
 
 /// Lowers the shortest paths `t` (symmetric) for a rho entry (i, j) now `w`: every path may now
 /// go through the edge once, a→i→j→b or a→j→i→b.
@@ -508,6 +569,7 @@ impl OnlineMapper {
             tilde_stale: true,
             tilde_counts: TildeCounts::default(),
             cells: CellIndex::default(),
+            plain_pairs_per_thread: PLAIN_PAIRS_PER_THREAD,
         })
     }
 
@@ -830,10 +892,16 @@ impl OnlineMapper {
     }
 
     /// The queries of [`OnlineMapper::flush`] (grouped by set) in one pass over each set's members.
+    ///
+    /// With [`OnlineMapper::set_threads`] > 1 (and at least [`PLAIN_PAIRS_PER_THREAD`] query ×
+    /// member pairs a thread) the sets are split into runs of about as many members, each run on
+    /// a named scoped thread. Every thread bounds its queries by rho as it stood when the flush
+    /// began, and the hits are then applied in set order with the exact test against rho as it
+    /// stands: a looser bound only lets through pairs that this test refuses, and each query's
+    /// nearest member does not depend on the bound, so the map is the same on any number of
+    /// threads (tested), and on one thread the same as setting rho set by set.
     fn flush_plain(&mut self, queries: &[[f32; CHORDAL]], owner: &[(u32, u32)]) {
         let sets = self.sets.len();
-        let mut nearest = vec![(f32::INFINITY, u32::MAX); queries.len()];
-        let mut hits: Vec<usize> = Vec::new();
         // (set, first query, end) of each run of queries of one set.
         let mut groups: Vec<(u32, usize, usize)> = Vec::new();
         for (r, &(i, _)) in owner.iter().enumerate() {
@@ -842,40 +910,25 @@ impl OnlineMapper {
                 _ => groups.push((i, r, r + 1)),
             }
         }
+        // Members before each set (prefix sums), to split the sets into runs of equal work.
+        let mut start = vec![0u32; sets + 1];
         for j in 0..sets {
-            if self.sets[j].members.is_empty() {
-                continue;
-            }
-            // Each query need only beat its set's current rho to set j (squared, widened by a
-            // few ulps so that rounding cannot hide a pair that lowers it; the test below is the
-            // exact one). Its own set is skipped with a bound of 0.
-            // (rho is symmetric: row j, read in the queries' order, is read in order.)
-            let row_j = self.rho.row(j);
-            for &(i, from, to) in &groups {
-                let r = row_j[i as usize];
-                let bound = if i as usize == j { 0.0 } else { r * r * (1.0 + 4.0 * f32::EPSILON) };
-                nearest[from..to].fill((bound, u32::MAX));
-            }
-            nearest_members(queries, &self.sets[j].columns, &mut nearest);
-            // The best query of each set i (queries are grouped by set), over the few queries
-            // that found a member nearer than their bound (in order: ties to the first).
-            hits.clear();
-            hits.extend(nearest.iter().enumerate().filter(|(_, o)| o.1 != u32::MAX).map(|(r, _)| r));
-            let mut h = 0;
-            while h < hits.len() {
-                let i = owner[hits[h]].0;
-                let mut best = (f32::INFINITY, u32::MAX, u32::MAX);
-                while h < hits.len() && owner[hits[h]].0 == i {
-                    let r = hits[h];
-                    if nearest[r].0 < best.0 {
-                        best = (nearest[r].0, owner[r].1, nearest[r].1);
-                    }
-                    h += 1;
-                }
-                let i = i as usize;
-                if best.1 != u32::MAX && i != j && best.0.sqrt() < self.rho.get(j, i) {
-                    self.set_rho(i, j, best.0, best.1, best.2);
-                }
+            start[j + 1] = start[j] + self.sets[j].members.len() as u32;
+        }
+        let pairs = queries.len() as u64 * start[sets] as u64;
+        let threads = self.cells.threads.min((pairs / self.plain_pairs_per_thread) as usize).max(1);
+        let hits: Vec<Vec<PlainHit>> = if threads == 1 {
+            vec![plain_hits(&self.sets, &self.rho, queries, owner, &groups, 0..sets)]
+        } else {
+            let runs = crate::map::cells::runs_of_cells(&start, threads);
+            let (sets_ref, rho) = (&self.sets, &self.rho);
+            crate::map::cells::on_threads(threads, "sm-map-plain", |t| plain_hits(sets_ref, rho, queries, owner, &groups, runs[t]..runs[t + 1]))
+        };
+        self.cells.most_threads = self.cells.most_threads.max(threads);
+        for h in hits.into_iter().flatten() {
+            let (i, j) = (h.i as usize, h.j as usize);
+            if h.d2.sqrt() < self.rho.get(j, i) {
+                self.set_rho(i, j, h.d2, h.a, h.b);
             }
         }
     }
@@ -1417,6 +1470,29 @@ mod tests {
     }
 
     #[test]
+    fn bound_refresh_on_threads_gives_the_same_bounds() {
+        // More than two tiles of sets (map::cells::REFRESH_TILE = 128), so that three threads
+        // each take some.
+        let config = scenario(&["explore.walks=4", "explore.steps=300000", "map.targets=400", "map.calibration_contacts=1200"]);
+        let mut m = OnlineMapper::new(&config).unwrap();
+        m.set_cell_index_min_members(300);
+        m.ingest_contacts(&contacts(&config), 500).unwrap();
+        assert!(m.cells.is_built() && m.sets.len() > 2 * 128, "{} sets", m.sets.len());
+        let rho = m.rho.clone();
+        let mut run = |threads| {
+            m.cells.threads = threads;
+            m.cells.most_threads = 0;
+            m.cells.refresh_bounds(&rho);
+            assert_eq!(m.cells.most_threads, threads);
+            m.cells.bounds()
+        };
+        let one = run(1);
+        // Every cell here holds sets other than i, at a rho above 0: no bound is left at 0.
+        assert!(one.0.iter().all(|&b| b > 0.0) && one.1.iter().all(|&b| b > 0.0), "bounds left at 0");
+        assert!(run(2) == one && run(3) == one, "the bounds differ");
+    }
+
+    #[test]
     fn pass_2_runs_of_cells_cover_every_cell_once() {
         use crate::map::cells::runs_of_cells;
         let mut rng = crate::rng::WalkRng::seed_from_u64(7);
@@ -1470,6 +1546,42 @@ mod tests {
         };
         let one = snapshot(1);
         assert!(one.2 > 0);
+        // The same snapshot bytes and the same change feed, event for event.
+        assert!(snapshot(2) == one && snapshot(3) == one, "the snapshots or the change feeds differ");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn plain_pass_on_threads_gives_the_same_snapshot() {
+        // No cell index: every flush takes the plain pass, split by sets among the threads.
+        let config = scenario(&["explore.walks=4", "explore.steps=300000", "map.targets=120", "map.calibration_contacts=400"]);
+        let c = contacts(&config);
+        let dir = std::env::temp_dir().join(format!("sm-plain-threads-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let snapshot = |threads: usize| {
+            let mut m = OnlineMapper::new(&config).unwrap();
+            m.set_cell_index_min_members(usize::MAX);
+            m.plain_pairs_per_thread = 1000;
+            m.set_threads(threads);
+            m.set_record_events(true);
+            m.ingest_contacts(&c, 1000).unwrap();
+            assert!(!m.cells.is_built());
+            assert_eq!(m.cells.most_threads, threads, "the most threads a flush ran on");
+            let path = dir.join(format!("t{threads}.snapshot"));
+            m.save(&path).unwrap();
+            (std::fs::read(&path).unwrap(), m.drain_events(), m.stats().rho_updates, m.rho())
+        };
+        let one = snapshot(1);
+        assert!(one.2 > 0);
+        // Exact: the rho of the members, by brute force.
+        let mut m = OnlineMapper::new(&config).unwrap();
+        m.set_cell_index_min_members(usize::MAX);
+        m.ingest_contacts(&c, 1000).unwrap();
+        let brute = crate::metric::rho_brute_force(&m.to_kernel_map());
+        assert_eq!(brute.n, one.3.n);
+        for (b, o) in brute.values.iter().zip(&one.3.values) {
+            assert!(b == o || (b - o).abs() < 1e-5, "rho {o} against {b} by brute force");
+        }
         // The same snapshot bytes and the same change feed, event for event.
         assert!(snapshot(2) == one && snapshot(3) == one, "the snapshots or the change feeds differ");
         std::fs::remove_dir_all(&dir).ok();
