@@ -5,11 +5,11 @@
 //! a bound per set prunes little: the bounding box of a whole set lies within the rho of a new
 //! member's set to it for 97.6% of the pairs (reference sphere, 10^7 samples). A bound per
 //! *place* does: the members are split (k-d, widest chordal coordinate at the median) into
-//! cells of 33–[`CELL_MEMBERS`], each with its bounding box and, for every set i,
+//! cells of 65–[`CELL_MEMBERS`], each with its bounding box and, for every set i,
 //! `cell_bound[i][cell]` ≥ the largest widened rho(i, j)² over the sets j present in the cell.
 //! A new member of set i need only look at the cells whose box is within that bound; cells come
-//! in groups of [`CELLS_PER_GROUP`] with the same two summaries. A new member then visits ~190
-//! cells whatever the map's size (of 2 800 at 3·10^5 members, of ~30 000 at 10^6).
+//! in groups of [`CELLS_PER_GROUP`] with the same two summaries. A new member then visits ~160
+//! cells whatever the map's size (of 4 096 at 3·10^5 members, of 8 192 at 8.5·10^5).
 //!
 //! [`CellIndex::candidates`] works on a whole batch in two passes, so that memory is read in
 //! order: first each new member lists the cells it must visit (boxes only, a few KB per group),
@@ -141,8 +141,11 @@ pub(crate) fn on_threads<T: Send>(threads: usize, name: &str, work: impl Fn(usiz
     })
 }
 
-/// Members per cell when the index is built (cells of 33–64).
-pub const CELL_MEMBERS: usize = 64;
+/// Members per cell when the index is built (cells of 65–128). Measured on the reference sphere
+/// (AVX2): cells of 64 read half as many members a new member (9 500 against 17 000 at 8.5·10^5
+/// members) but test twice as many boxes in pass 1, and the growth to 10^6 members took 39.0 s
+/// against 34.2 s with 128 (6 batches at 8.5·10^5: 705–770 against 683–690 ms; 256: 716–732).
+pub const CELL_MEMBERS: usize = 128;
 
 /// Cells per group.
 const CELLS_PER_GROUP: usize = 32;
@@ -1266,8 +1269,8 @@ mod tests {
         let sets = 40;
         // Every point twice (two sets): the median splits cut between the copies of some, whose
         // point then lies inside two cells, often of two groups (no growth in both).
-        let points: Vec<[f32; CHORDAL]> = (0..50_000).map(|_| chordal(&mut rng, None)).collect();
-        let entries: Vec<Entry> = (0..100_000u32).map(|k| Entry { set: k % sets as u32, slot: k / sets as u32, x: points[k as usize / 2] }).collect();
+        let points: Vec<[f32; CHORDAL]> = (0..100_000).map(|_| chordal(&mut rng, None)).collect();
+        let entries: Vec<Entry> = (0..200_000u32).map(|k| Entry { set: k % sets as u32, slot: k / sets as u32, x: points[k as usize / 2] }).collect();
         let mut index = CellIndex::default();
         index.build(entries.clone(), sets, sets, &SquareMatrix::filled(sets, 1.0));
         assert!(index.group_count() > 2 * GROUP_BLOCK, "{} groups", index.group_count());
@@ -1297,7 +1300,7 @@ mod tests {
             }
             x
         };
-        let entries: Vec<Entry> = (0..120_000u32).map(|k| Entry { set: k % sets as u32, slot: k / sets as u32, x: lattice(&mut rng) }).collect();
+        let entries: Vec<Entry> = (0..240_000u32).map(|k| Entry { set: k % sets as u32, slot: k / sets as u32, x: lattice(&mut rng) }).collect();
         let mut index = CellIndex::default();
         index.build(entries, sets, sets, &SquareMatrix::filled(sets, 1.0));
         assert!(index.group_count() > 2 * GROUP_BLOCK, "{} groups", index.group_count());

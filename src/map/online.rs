@@ -1389,7 +1389,7 @@ mod tests {
     fn cell_index_passes_agree_across_instruction_sets() {
         use crate::metric::{pair_isa, PairIsa};
         // One group of cells partly filled (parts of it without cells), then several groups.
-        for (steps, groups) in [(50_000, 1..2), (700_000, 3..usize::MAX)] {
+        for (steps, groups) in [(50_000, 1..2), (1_400_000, 3..usize::MAX)] {
             let config = scenario(&["explore.walks=4", &format!("explore.steps={steps}"), "map.targets=120", "map.calibration_contacts=400"]);
             let mut m = OnlineMapper::new(&config).unwrap();
             m.set_cell_index_min_members(300);
