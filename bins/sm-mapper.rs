@@ -30,8 +30,8 @@ struct Args {
     /// pays only with a long --pending-batches queue.
     #[arg(long, default_value_t = 0)]
     ingest_nice: i32,
-    /// Threads of the flush's queries once the map holds 10^5 members (1: the ingesting
-    /// thread's own); the map is the same whatever the number.
+    /// Threads of the flush's queries (1: the ingesting thread's own; a flush with little work
+    /// stays on it); the map is the same whatever the number.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=256))]
     flush_threads: u16,
 }

@@ -13,9 +13,9 @@
 //! `--steady=ROUNDS` the same contacts are fed again ROUNDS times after the run (new sequence
 //! numbers), and the rate of each round and of all is printed: with a keep-first cap whose sets
 //! are all full the map no longer changes, the steady state of a soak run (a reservoir cap
-//! keeps replacing members, fewer each round). With `--threads=N` the flush's queries through
-//! the cell index run on N threads (`OnlineMapper::set_threads`); by default on one core, as
-//! issue 3 asks. `--index-from=MEMBERS` moves the point where the flush starts to use the cell
+//! keeps replacing members, fewer each round). With `--threads=N` the flush's queries (the plain
+//! pass, then the cell index's) run on N threads (`OnlineMapper::set_threads`); by default on one
+//! core, as issue 3 asks. `--index-from=MEMBERS` moves the point where the flush starts to use the cell
 //! index (`map::cells::INDEX_MIN_MEMBERS` by default).
 
 use std::sync::atomic::AtomicU64;
@@ -84,7 +84,7 @@ fn main() -> anyhow::Result<()> {
         }
     }
     let total = start.elapsed().as_secs_f64();
-    println!("\n{n} contacts, {} members kept, {total:.1} s: {:.0} contacts/s (the cell index's queries on {threads} thread(s))", mapper.members(), n as f64 / total);
+    println!("\n{n} contacts, {} members kept, {total:.1} s: {:.0} contacts/s (the flush's queries on {threads} thread(s))", mapper.members(), n as f64 / total);
     if tail.1 > 0.0 {
         println!("last tenth of the contacts: {} contacts in {:.3} s, {:.2} M contacts/s", tail.0, tail.1, tail.0 as f64 / tail.1 / 1e6);
     }

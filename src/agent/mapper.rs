@@ -51,9 +51,8 @@ pub struct MapperOptions {
     /// a positive value lets the motor loop (babbling, body) go first when the cores are busy,
     /// which pays only with a long queue (`pending_batches`) to absorb the difference.
     pub ingest_nice: i32,
-    /// Threads of the flush's queries once the map is indexed (`OnlineMapper::set_threads`):
-    /// 1 by default, since the body and the planner share the cores; the map is the same
-    /// whatever the number.
+    /// Threads of the flush's queries (`OnlineMapper::set_threads`): 1 by default, since the
+    /// body and the planner share the cores; the map is the same whatever the number.
     pub flush_threads: usize,
 }
 

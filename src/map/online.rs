@@ -960,9 +960,10 @@ impl OnlineMapper {
         }
     }
 
-    /// Lets the flush's queries through the cell index (`map::cells`, past
-    /// `map::cells::INDEX_MIN_MEMBERS` members) run on `threads` threads (default 1). The map,
-    /// the change feed and the snapshot are the same whatever the number (tested).
+    /// Lets the flush's queries run on `threads` threads (default 1): the plain pass's sets, the
+    /// cell index's two passes (`map::cells`, past `map::cells::INDEX_MIN_MEMBERS` members) and
+    /// the refresh of its bounds. The map, the change feed and the snapshot are the same whatever
+    /// the number (tested).
     pub fn set_threads(&mut self, threads: usize) {
         self.cells.threads = threads.max(1);
     }
