@@ -5,7 +5,7 @@
 //! a bound per set prunes little: the bounding box of a whole set lies within the rho of a new
 //! member's set to it for 97.6% of the pairs (reference sphere, 10^7 samples). A bound per
 //! *place* does: the members are split (k-d, widest chordal coordinate at the median) into
-//! cells of 65–[`CELL_MEMBERS`], each with its bounding box and, for every set i,
+//! cells of 64–[`CELL_MEMBERS`], each with its bounding box and, for every set i,
 //! `cell_bound[i][cell]` ≥ the largest widened rho(i, j)² over the sets j present in the cell.
 //! A new member of set i need only look at the cells whose box is within that bound; cells come
 //! in groups of [`CELLS_PER_GROUP`] with the same two summaries. A new member then visits ~160
@@ -141,10 +141,11 @@ pub(crate) fn on_threads<T: Send>(threads: usize, name: &str, work: impl Fn(usiz
     })
 }
 
-/// Members per cell when the index is built (cells of 65–128). Measured on the reference sphere
-/// (AVX2): cells of 64 read half as many members a new member (9 500 against 17 000 at 8.5·10^5
-/// members) but test twice as many boxes in pass 1, and the growth to 10^6 members took 39.0 s
-/// against 34.2 s with 128 (6 batches at 8.5·10^5: 705–770 against 683–690 ms; 256: 716–732).
+/// Members per cell when the index is built (the median splits leave cells of 64–128). Measured
+/// on the reference sphere (AVX2): cells of at most 64 read half as many members a new member
+/// (9 500 against 17 000 at 8.5·10^5 members) but test twice as many boxes in pass 1; the growth
+/// to 10^6 members on one core took 42.7–43.7 s against 40.3–41.3 s with 128 (alternating runs;
+/// 12 batches at 8.5·10^5: 705–770 against 683–690 ms; at most 256: 716–732).
 pub const CELL_MEMBERS: usize = 128;
 
 /// Cells per group.
