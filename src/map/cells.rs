@@ -43,8 +43,7 @@ use crate::metric::{chunk_distances2, PairIsa, SquareMatrix, CHORDAL, FAR, LANES
 
 /// The bounds of the sets `rows` (see [`CellIndex::refresh_bounds`]) into `cell_bound` and
 /// `group_bound`, those rows of the index's bounds, on the instructions `isa`.
-fn refresh_rows(isa: crate::metric::PairIsa, cells: &[Cell], groups: &[Group], rho: &SquareMatrix, rows: std::ops::Range<usize>, cell_bound: &mut [f32], group_bound: &mut [f32]) {
-    use crate::metric::PairIsa;
+fn refresh_rows(isa: PairIsa, cells: &[Cell], groups: &[Group], rho: &SquareMatrix, rows: std::ops::Range<usize>, cell_bound: &mut [f32], group_bound: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn on_avx2(cells: &[Cell], groups: &[Group], rho: &SquareMatrix, rows: std::ops::Range<usize>, cell_bound: &mut [f32], group_bound: &mut [f32]) {
@@ -255,11 +254,14 @@ pub struct Entry {
 pub struct CellIndex {
     /// [`INDEX_MIN_MEMBERS`] unless set otherwise (tests).
     pub min_members: usize,
-    /// Threads of [`CellIndex::candidates`] (1: the caller's own; the candidates are the same,
-    /// in the same order, whatever the number).
+    /// Threads of [`CellIndex::candidates`] and [`CellIndex::refresh_bounds`] (1: the caller's
+    /// own; the candidates are the same, in the same order, and the bounds the same, whatever the
+    /// number).
     pub threads: usize,
     /// The most threads a call of [`CellIndex::candidates`] ran on (tests).
     pub(crate) most_threads: usize,
+    /// The most threads a [`CellIndex::refresh_bounds`] ran on (tests).
+    pub(crate) most_refresh_threads: usize,
     n_max: usize,
     cells: Vec<Cell>,
     groups: Vec<Group>,
@@ -330,6 +332,7 @@ impl Default for CellIndex {
             min_members: INDEX_MIN_MEMBERS,
             threads: 1,
             most_threads: 0,
+            most_refresh_threads: 0,
             n_max: 0,
             cells: Vec::new(),
             groups: Vec::new(),
@@ -568,7 +571,7 @@ impl CellIndex {
         group_bound.resize(n * groups, 0.0);
         let tiles = n.div_ceil(REFRESH_TILE);
         let threads = self.threads.min(tiles).max(1);
-        self.most_threads = self.most_threads.max(threads);
+        self.most_refresh_threads = self.most_refresh_threads.max(threads);
         // Thread t's rows of sets, and its rows of both bounds.
         type Part<'a> = (std::ops::Range<usize>, &'a mut [f32], &'a mut [f32]);
         let mut parts: Vec<std::sync::Mutex<Option<Part<'_>>>> = Vec::with_capacity(threads);

@@ -433,6 +433,8 @@ pub struct OnlineMapper {
     cells: CellIndex,
     /// [`PLAIN_PAIRS_PER_THREAD`] unless set otherwise (tests).
     plain_pairs_per_thread: u64,
+    /// The most threads a plain pass ran on (tests).
+    most_plain_threads: usize,
 }
 
 /// How often [`OnlineMapper::rho_tilde`] computed rho~ whole and how often it updated it.
@@ -500,7 +502,8 @@ fn plain_hits(sets: &[OnlineSet], rho: &SquareMatrix, queries: &[[f32; CHORDAL]]
                 }
                 h += 1;
             }
-            if best.1 != u32::MAX && i as usize != j {
+            // (A query's own set has a bound of 0: no hit.)
+            if best.1 != u32::MAX {
                 out.push(PlainHit { j: j as u32, i, d2: best.0, a: best.1, b: best.2 });
             }
         }
@@ -570,6 +573,7 @@ impl OnlineMapper {
             tilde_counts: TildeCounts::default(),
             cells: CellIndex::default(),
             plain_pairs_per_thread: PLAIN_PAIRS_PER_THREAD,
+            most_plain_threads: 0,
         })
     }
 
@@ -895,11 +899,14 @@ impl OnlineMapper {
     ///
     /// With [`OnlineMapper::set_threads`] > 1 (and at least [`PLAIN_PAIRS_PER_THREAD`] query ×
     /// member pairs a thread) the sets are split into runs of about as many members, each run on
-    /// a named scoped thread. Every thread bounds its queries by rho as it stood when the flush
-    /// began, and the hits are then applied in set order with the exact test against rho as it
-    /// stands: a looser bound only lets through pairs that this test refuses, and each query's
-    /// nearest member does not depend on the bound, so the map is the same on any number of
-    /// threads (tested), and on one thread the same as setting rho set by set.
+    /// a named scoped thread. Every thread bounds its queries by rho as it stood when this pass
+    /// began (after the flush recomputed the entries of replaced members, which may rise), and
+    /// the hits are then applied in set order with the exact test against rho as it stands. rho
+    /// only falls during the pass, so a bound is never tighter than the one a set-by-set pass
+    /// would use, a looser one only lets through pairs that the strict test refuses, and each
+    /// query's nearest member below its bound does not depend on the bound: the map and the
+    /// change feed are the same on any number of threads (tested), and the same as setting rho
+    /// set by set.
     fn flush_plain(&mut self, queries: &[[f32; CHORDAL]], owner: &[(u32, u32)]) {
         let sets = self.sets.len();
         // (set, first query, end) of each run of queries of one set.
@@ -924,7 +931,7 @@ impl OnlineMapper {
             let (sets_ref, rho) = (&self.sets, &self.rho);
             crate::map::cells::on_threads(threads, "sm-map-plain", |t| plain_hits(sets_ref, rho, queries, owner, &groups, runs[t]..runs[t + 1]))
         };
-        self.cells.most_threads = self.cells.most_threads.max(threads);
+        self.most_plain_threads = self.most_plain_threads.max(threads);
         for h in hits.into_iter().flatten() {
             let (i, j) = (h.i as usize, h.j as usize);
             if h.d2.sqrt() < self.rho.get(j, i) {
@@ -1472,25 +1479,27 @@ mod tests {
 
     #[test]
     fn bound_refresh_on_threads_gives_the_same_bounds() {
-        // More than two tiles of sets (map::cells::REFRESH_TILE = 128), so that three threads
-        // each take some.
-        let config = scenario(&["explore.walks=4", "explore.steps=300000", "map.targets=400", "map.calibration_contacts=1200"]);
+        // More than two tiles of sets (map::cells::REFRESH_TILE = 128), the last one partial,
+        // and several blocks of 64 cells and several groups in each row.
+        let config = scenario(&["explore.walks=4", "explore.steps=2000000", "map.targets=333", "map.calibration_contacts=1200"]);
         let mut m = OnlineMapper::new(&config).unwrap();
         m.set_cell_index_min_members(300);
-        m.ingest_contacts(&contacts(&config), 500).unwrap();
-        assert!(m.cells.is_built() && m.sets.len() > 2 * 128, "{} sets", m.sets.len());
+        m.ingest_contacts(&contacts(&config), 5000).unwrap();
+        assert!(m.cells.is_built() && m.sets.len() > 2 * 128 && !m.sets.len().is_multiple_of(128), "{} sets", m.sets.len());
+        assert!(m.cells.cell_count() > 2 * 64 && m.cells.group_count() > 2, "{} cells", m.cells.cell_count());
         let rho = m.rho.clone();
-        let mut run = |threads| {
+        let mut run = |threads, used| {
             m.cells.threads = threads;
-            m.cells.most_threads = 0;
+            m.cells.most_refresh_threads = 0;
             m.cells.refresh_bounds(&rho);
-            assert_eq!(m.cells.most_threads, threads);
+            assert_eq!(m.cells.most_refresh_threads, used, "{threads} threads asked");
             m.cells.bounds()
         };
-        let one = run(1);
+        let one = run(1, 1);
         // Every cell here holds sets other than i, at a rho above 0: no bound is left at 0.
         assert!(one.0.iter().all(|&b| b > 0.0) && one.1.iter().all(|&b| b > 0.0), "bounds left at 0");
-        assert!(run(2) == one && run(3) == one, "the bounds differ");
+        // (7 threads for 3 tiles: 3 run.)
+        assert!(run(2, 2) == one && run(3, 3) == one && run(7, 3) == one, "the bounds differ");
     }
 
     #[test]
@@ -1528,7 +1537,8 @@ mod tests {
 
     #[test]
     fn flush_on_threads_gives_the_same_snapshot() {
-        let config = scenario(&["explore.walks=4", "explore.steps=700000", "map.targets=120", "map.calibration_contacts=400"]);
+        // (Several groups of cells of up to 128 members by the end.)
+        let config = scenario(&["explore.walks=4", "explore.steps=1400000", "map.targets=120", "map.calibration_contacts=400"]);
         let c = contacts(&config);
         let dir = std::env::temp_dir().join(format!("sm-threads-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -1539,8 +1549,8 @@ mod tests {
             m.set_record_events(true);
             // Batches large enough that their queries go to several threads.
             m.ingest_contacts(&c, 4000).unwrap();
-            assert!(m.cells.is_built());
-            assert_eq!(m.cells.most_threads, threads, "the most threads a flush ran on");
+            assert!(m.cells.is_built() && m.cells.group_count() > 1, "{} cells", m.cells.cell_count());
+            assert_eq!(m.cells.most_threads, threads, "the most threads the index's passes ran on");
             let path = dir.join(format!("t{threads}.snapshot"));
             m.save(&path).unwrap();
             (std::fs::read(&path).unwrap(), m.drain_events(), m.stats().rho_updates)
@@ -1567,13 +1577,26 @@ mod tests {
             m.set_record_events(true);
             m.ingest_contacts(&c, 1000).unwrap();
             assert!(!m.cells.is_built());
-            assert_eq!(m.cells.most_threads, threads, "the most threads a flush ran on");
+            assert_eq!(m.most_plain_threads, threads, "the most threads a plain pass ran on");
             let path = dir.join(format!("t{threads}.snapshot"));
             m.save(&path).unwrap();
             (std::fs::read(&path).unwrap(), m.drain_events(), m.stats().rho_updates, m.rho())
         };
         let one = snapshot(1);
         assert!(one.2 > 0);
+        // No cap, so no entry rises: every rho event lowers its entry strictly, one event per
+        // update (as setting rho set by set does; a pass that let equal pairs through would
+        // emit more).
+        let mut last = std::collections::HashMap::new();
+        let mut events = 0u64;
+        for e in &one.1 {
+            if let MapEvent::Rho { i, j, value } = *e {
+                let before = last.insert((i.min(j), i.max(j)), value).unwrap_or(f32::INFINITY);
+                assert!(value < before, "rho({i}, {j}) went from {before} to {value}");
+                events += 1;
+            }
+        }
+        assert_eq!(events, one.2);
         // Exact: the rho of the members, by brute force.
         let mut m = OnlineMapper::new(&config).unwrap();
         m.set_cell_index_min_members(usize::MAX);
