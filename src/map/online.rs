@@ -924,13 +924,10 @@ impl OnlineMapper {
         }
         let pairs = queries.len() as u64 * start[sets] as u64;
         let threads = self.cells.threads.min((pairs / self.plain_pairs_per_thread) as usize).max(1);
-        let hits: Vec<Vec<PlainHit>> = if threads == 1 {
-            vec![plain_hits(&self.sets, &self.rho, queries, owner, &groups, 0..sets)]
-        } else {
-            let runs = crate::map::cells::runs_of_cells(&start, threads);
-            let (sets_ref, rho) = (&self.sets, &self.rho);
-            crate::map::cells::on_threads(threads, "sm-map-plain", |t| plain_hits(sets_ref, rho, queries, owner, &groups, runs[t]..runs[t + 1]))
-        };
+        // (One thread: every set on the caller's thread.)
+        let runs = crate::map::cells::runs_of_cells(&start, threads);
+        let (all_sets, rho) = (&self.sets, &self.rho);
+        let hits = crate::map::cells::on_threads(threads, "sm-map-plain", |t| plain_hits(all_sets, rho, queries, owner, &groups, runs[t]..runs[t + 1]));
         self.most_plain_threads = self.most_plain_threads.max(threads);
         for h in hits.into_iter().flatten() {
             let (i, j) = (h.i as usize, h.j as usize);
@@ -1535,6 +1532,21 @@ mod tests {
         }
     }
 
+    /// Feeds `c` to a new mapper (set up by `setup`) on `threads` threads, in batches of `batch`
+    /// contacts with its change feed on, and returns it with its snapshot's bytes (written in
+    /// `dir`) and its events.
+    fn fed_on_threads(config: &Config, c: &Contacts, dir: &Path, threads: usize, batch: usize, setup: impl FnOnce(&mut OnlineMapper)) -> (OnlineMapper, Vec<u8>, Vec<MapEvent>) {
+        let mut m = OnlineMapper::new(config).unwrap();
+        setup(&mut m);
+        m.set_threads(threads);
+        m.set_record_events(true);
+        m.ingest_contacts(c, batch).unwrap();
+        let path = dir.join(format!("t{threads}.snapshot"));
+        m.save(&path).unwrap();
+        let events = m.drain_events();
+        (m, std::fs::read(&path).unwrap(), events)
+    }
+
     #[test]
     fn flush_on_threads_gives_the_same_snapshot() {
         // (Several groups of cells of up to 128 members by the end.)
@@ -1543,17 +1555,11 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("sm-threads-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let snapshot = |threads: usize| {
-            let mut m = OnlineMapper::new(&config).unwrap();
-            m.set_cell_index_min_members(300);
-            m.set_threads(threads);
-            m.set_record_events(true);
             // Batches large enough that their queries go to several threads.
-            m.ingest_contacts(&c, 4000).unwrap();
+            let (m, bytes, events) = fed_on_threads(&config, &c, &dir, threads, 4000, |m| m.set_cell_index_min_members(300));
             assert!(m.cells.is_built() && m.cells.group_count() > 1, "{} cells", m.cells.cell_count());
             assert_eq!(m.cells.most_threads, threads, "the most threads the index's passes ran on");
-            let path = dir.join(format!("t{threads}.snapshot"));
-            m.save(&path).unwrap();
-            (std::fs::read(&path).unwrap(), m.drain_events(), m.stats().rho_updates)
+            (bytes, events, m.stats().rho_updates)
         };
         let one = snapshot(1);
         assert!(one.2 > 0);
@@ -1570,17 +1576,13 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("sm-plain-threads-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let snapshot = |threads: usize| {
-            let mut m = OnlineMapper::new(&config).unwrap();
-            m.set_cell_index_min_members(usize::MAX);
-            m.plain_pairs_per_thread = 1000;
-            m.set_threads(threads);
-            m.set_record_events(true);
-            m.ingest_contacts(&c, 1000).unwrap();
+            let (m, bytes, events) = fed_on_threads(&config, &c, &dir, threads, 1000, |m| {
+                m.set_cell_index_min_members(usize::MAX);
+                m.plain_pairs_per_thread = 1000;
+            });
             assert!(!m.cells.is_built());
             assert_eq!(m.most_plain_threads, threads, "the most threads a plain pass ran on");
-            let path = dir.join(format!("t{threads}.snapshot"));
-            m.save(&path).unwrap();
-            (std::fs::read(&path).unwrap(), m.drain_events(), m.stats().rho_updates, m.rho())
+            (bytes, events, m.stats().rho_updates, m.rho())
         };
         let one = snapshot(1);
         assert!(one.2 > 0);
