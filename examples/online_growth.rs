@@ -2,7 +2,8 @@
 //! sphere (one tip), then feeds the contacts to `OnlineMapper::ingest_batch` in 4096-contact
 //! batches on one core, printing the cost of a batch each time the members kept grew by a
 //! quarter (and the mean and largest cost of the batches since the previous row), and the
-//! ingest rate over the last tenth of the contacts (members still arrive there).
+//! ingest rate over the whole run and over the last tenth of the contacts (members still arrive
+//! there); the whole run's rate also in motor samples of the exploration (~0.7% are contacts).
 //!
 //! ```text
 //! cargo run --release --example online_growth -- 3400000 [--steady=ROUNDS] [--threads=N] [--index-from=MEMBERS] [KEY=VALUE ...]
@@ -85,6 +86,8 @@ fn main() -> anyhow::Result<()> {
     }
     let total = start.elapsed().as_secs_f64();
     println!("\n{n} contacts, {} members kept, {total:.1} s: {:.0} contacts/s (the flush's queries on {threads} thread(s))", mapper.members(), n as f64 / total);
+    let samples = config.explore.walks as f64 * config.explore.steps as f64;
+    println!("the contacts of {samples:.0} motor samples ({:.2}% contacts): {:.2} M motor samples/s", 100.0 * n as f64 / samples, samples / total / 1e6);
     if tail.1 > 0.0 {
         println!("last tenth of the contacts: {} contacts in {:.3} s, {:.2} M contacts/s", tail.0, tail.1, tail.0 as f64 / tail.1 / 1e6);
     }
