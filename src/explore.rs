@@ -519,8 +519,7 @@ mod tests {
             return;
         }
         for tips in [crate::config::Fingertips::One, crate::config::Fingertips::Two { spacing_mm: 50.0 }] {
-            let mut config = Config::default();
-            config.fingertips = tips;
+            let mut config = Config { fingertips: tips, ..Config::default() };
             config.explore.steps = 300_000;
             let body = Body::new(&config);
             let walks = [4u64, 5, 6];

@@ -4,6 +4,10 @@
 //!
 //! One module per concept; see ARCHITECTURE.md for the code map and the invariants.
 
+// Index loops over lanes and coordinates mirror the vector kernels they stand beside (the same
+// lanes, the same order of operations), which iterator chains would hide.
+#![allow(clippy::needless_range_loop)]
+
 pub mod agent;
 pub mod body;
 pub mod config;

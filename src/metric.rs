@@ -170,7 +170,7 @@ impl SetColumns {
 
     pub fn push(&mut self, row: [f32; CHORDAL]) {
         let m = self.rows.len();
-        if m % LANES == 0 {
+        if m.is_multiple_of(LANES) {
             self.chunks.push([[FAR; LANES]; CHORDAL]);
         }
         self.rows.push(row);
@@ -1013,7 +1013,7 @@ fn blocked_floyd_warshall<const T: usize>(weights: &SquareMatrix, threads: usize
 /// columns of `c` stay in registers over the whole k loop.
 #[inline(always)]
 fn min_plus_body<const T: usize, const R: usize, const W: usize>(c: &mut Tile<T>, a: &Tile<T>, b: &Tile<T>) {
-    const { assert!(T % R == 0 && T % W == 0) };
+    const { assert!(T.is_multiple_of(R) && T.is_multiple_of(W)) };
     for ib in 0..T / R {
         let a_rows: [&[f32; T]; R] = std::array::from_fn(|r| &a[ib * R + r]);
         for jb in 0..T / W {

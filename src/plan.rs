@@ -914,7 +914,7 @@ impl<'a> Index<'a> {
     /// The members a member-path plan of this index goes through, or None if `plan` is not one.
     fn chain_of(&self, plan: &Plan) -> Option<Vec<usize>> {
         let stride = self.spec.interpolation + 1;
-        if plan.commands.is_empty() || (plan.commands.len() - 1) % stride != 0 {
+        if plan.commands.is_empty() || !(plan.commands.len() - 1).is_multiple_of(stride) {
             return None;
         }
         let map = &*self.map;

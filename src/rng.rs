@@ -16,7 +16,7 @@ use crate::lanes::{F64s, LANES};
 /// Layers of the ziggurat.
 const LAYERS: usize = 256;
 /// Where the base layer's tail starts (Marsaglia & Tsang's r for 256 layers, f(x) = e^{-x²/2}).
-const TAIL_START: f64 = 3.654_152_885_361_008_8;
+const TAIL_START: f64 = 3.654_152_885_361_009;
 /// The area of each layer, base layer with its tail included.
 const LAYER_AREA: f64 = 4.928_673_233_99e-3;
 

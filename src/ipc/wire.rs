@@ -14,6 +14,10 @@
 //! ([`SampleRecord`]), truth ([`TruthRecord`]), map changes ([`MapChange`]), plan steps
 //! ([`PlanStep`]).
 
+// Every wire type spells out its default, field by field, derivable or not (one style for a
+// layout that other builds read).
+#![allow(clippy::derivable_impls)]
+
 use std::time::{SystemTime, UNIX_EPOCH};
 
 use iceoryx2::prelude::ZeroCopySend;

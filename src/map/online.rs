@@ -1418,7 +1418,7 @@ mod tests {
             let mut run = |isa| {
                 let mut out = Vec::new();
                 m.cells.candidates_on(isa, &queries, &set_of, &rho, &mut out);
-                out.sort_by(|a, b| (a.0, a.1, a.3).cmp(&(b.0, b.1, b.3)));
+                out.sort_by_key(|a| (a.0, a.1, a.3));
                 let visits = m.cells.last_visits();
                 let picks: Vec<(usize, usize)> = queries.iter().map(|q| m.cells.pick_on(isa, q)).collect();
                 (out, visits, picks)
