@@ -86,7 +86,7 @@ fn main() -> anyhow::Result<()> {
     }
     let total = start.elapsed().as_secs_f64();
     println!("\n{n} contacts, {} members kept, {total:.1} s: {:.0} contacts/s (the flush's queries on {threads} thread(s))", mapper.members(), n as f64 / total);
-    let samples = config.explore.walks as f64 * config.explore.steps as f64;
+    let samples = config.explore.samples() as f64;
     println!("the contacts of {samples:.0} motor samples ({:.2}% contacts): {:.2} M motor samples/s", 100.0 * n as f64 / samples, samples / total / 1e6);
     if tail.1 > 0.0 {
         println!("last tenth of the contacts: {} contacts in {:.3} s, {:.2} M contacts/s", tail.0, tail.1, tail.0 as f64 / tail.1 / 1e6);
