@@ -67,12 +67,20 @@ fn main() {
     let body = Body::new(&c);
     for t in [1, threads] {
         let (contacts, s) = time(|| explore::explore(&body, 1, &c.explore, t, &AtomicU64::new(0)));
-        row(&format!("exploration, {t} thread(s)"), format!("{:.1} M samples/s", c.explore.samples() as f64 / s / 1e6), format!("{} samples, {} contacts", c.explore.samples(), contacts.len()));
+        row(
+            &format!("exploration, {t} thread(s)"),
+            format!("{:.1} M samples/s", c.explore.samples() as f64 / s / 1e6),
+            format!("{} samples, {} contacts", c.explore.samples(), contacts.len()),
+        );
     }
     let c2 = config(&["explore.walks=20", "explore.steps=1000000", "end_effector.fingertips=2"]);
     let body2 = Body::new(&c2);
     let (_, s) = time(|| explore::explore(&body2, 1, &c2.explore, threads, &AtomicU64::new(0)));
-    row("exploration, two fingertips", format!("{:.1} M samples/s", c2.explore.samples() as f64 / s / 1e6), String::new());
+    row(
+        "exploration, two fingertips",
+        format!("{:.1} M samples/s", c2.explore.samples() as f64 / s / 1e6),
+        String::new(),
+    );
 
     // Whole pipeline, 10^7 (and 10^8 with `full`).
     let scales: &[u64] = if full { &[100_000, 1_000_000] } else { &[100_000] };
@@ -87,7 +95,12 @@ fn main() {
                 row(
                     &format!("sm-batch pipeline, {:.0e} samples", c.explore.samples() as f64),
                     format!("{s:.2} s, peak {:.0} MiB", m.peak_memory_mib),
-                    format!("T {:.4} C {:.4}; {}", m.embedding.trustworthiness, m.embedding.continuity, stages.join(", ")),
+                    format!(
+                        "T {:.4} C {:.4}; {}",
+                        m.embedding.trustworthiness,
+                        m.embedding.continuity,
+                        stages.join(", ")
+                    ),
                 );
             }
             Err(e) => row("sm-batch pipeline", "failed".into(), e.to_string()),
@@ -100,7 +113,11 @@ fn main() {
     let body = Body::new(&c);
     let contacts = explore::explore(&body, 1, &c.explore, threads, &AtomicU64::new(0));
     let (kmap, s_fps) = time(|| map::build_kernel_sets(&contacts, 1000, c.map.delta));
-    row("kernel sets (farthest points + S^(i)), N = 1000", format!("{s_fps:.3} s"), format!("{} contacts", contacts.len()));
+    row(
+        "kernel sets (farthest points + S^(i)), N = 1000",
+        format!("{s_fps:.3} s"),
+        format!("{} contacts", contacts.len()),
+    );
     let (m, s) = time(|| metric::compute(&kmap, c.map.rho_members, threads));
     row("rho + rho~, N = 1000", format!("{s:.3} s"), format!("{} members", m.members_used));
     let (_, s) = time(|| metric::shortest_paths(&m.rho, threads));
@@ -135,14 +152,23 @@ fn main() {
     while start < contacts.len() {
         let end = (start + batch).min(contacts.len());
         let t = Instant::now();
-        let _ = online.ingest_batch(seq, &contacts.motor[start..end], &contacts.sensation[start * contacts.fields..end * contacts.fields]);
+        let _ = online.ingest_batch(
+            seq,
+            &contacts.motor[start..end],
+            &contacts.sensation[start * contacts.fields..end * contacts.fields],
+        );
         curve.push((online.members(), t.elapsed().as_secs_f64() * 1e3));
         seq += 1;
         start = end;
     }
     let s = t0.elapsed().as_secs_f64();
-    row("online mapper ingest, 10^7-sample run", format!("{:.0} k contacts/s", contacts.len() as f64 / s / 1e3), format!("{} contacts, {} members, one core", contacts.len(), online.members()));
-    let picks: Vec<String> = curve.iter().step_by((curve.len() / 6).max(1)).map(|(m, ms)| format!("{m} members: {ms:.1} ms")).collect();
+    row(
+        "online mapper ingest, 10^7-sample run",
+        format!("{:.0} k contacts/s", contacts.len() as f64 / s / 1e3),
+        format!("{} contacts, {} members, one core", contacts.len(), online.members()),
+    );
+    let picks: Vec<String> =
+        curve.iter().step_by((curve.len() / 6).max(1)).map(|(m, ms)| format!("{m} members: {ms:.1} ms")).collect();
     row("online batch cost (4096 contacts) as the map grows", String::new(), picks.join("; "));
     // With a member cap, over the paper's 10^8 samples: the cap fills (each kept member costs a
     // pass over every kept member), then a batch costs a lookup per contact (and, with the
@@ -150,7 +176,11 @@ fn main() {
     let c = config(&["map.calibration_contacts=20000"]);
     let big = explore::explore(&Body::new(&c), 1, &c.explore, threads, &AtomicU64::new(0));
     for (cap, policy) in [(64usize, "keep-first"), (64, "reservoir")] {
-        let c = config(&["map.calibration_contacts=20000", &format!("map.member_cap={cap}"), &format!("map.cap_policy=\"{policy}\"")]);
+        let c = config(&[
+            "map.calibration_contacts=20000",
+            &format!("map.member_cap={cap}"),
+            &format!("map.cap_policy=\"{policy}\""),
+        ]);
         let mut online = OnlineMapper::new(&c).expect("mapper");
         online.set_record_events(false);
         let half = big.len() / 2;
@@ -160,7 +190,8 @@ fn main() {
         while start < big.len() {
             let end = (start + batch).min(big.len());
             let t = Instant::now();
-            let _ = online.ingest_batch(seq, &big.motor[start..end], &big.sensation[start * big.fields..end * big.fields]);
+            let _ =
+                online.ingest_batch(seq, &big.motor[start..end], &big.sensation[start * big.fields..end * big.fields]);
             let s = t.elapsed().as_secs_f64();
             if start < half {
                 first_s += s;
@@ -175,7 +206,8 @@ fn main() {
         let t = Instant::now();
         for start in (0..big.len()).step_by(batch) {
             let end = (start + batch).min(big.len());
-            let _ = online.ingest_batch(seq, &big.motor[start..end], &big.sensation[start * big.fields..end * big.fields]);
+            let _ =
+                online.ingest_batch(seq, &big.motor[start..end], &big.sensation[start * big.fields..end * big.fields]);
             seq += 1;
         }
         let again_s = t.elapsed().as_secs_f64();
@@ -189,8 +221,13 @@ fn main() {
             ),
             format!("{} contacts, {} members kept, one core", big.len(), online.members()),
         );
-        let picks: Vec<String> = curve.iter().step_by((curve.len() / 8).max(1)).map(|(m, ms)| format!("{m}: {ms:.2} ms")).collect();
-        row(&format!("  batch cost (4096 contacts) by members kept, cap {cap} ({policy})"), String::new(), picks.join("; "));
+        let picks: Vec<String> =
+            curve.iter().step_by((curve.len() / 8).max(1)).map(|(m, ms)| format!("{m}: {ms:.2} ms")).collect();
+        row(
+            &format!("  batch cost (4096 contacts) by members kept, cap {cap} ({policy})"),
+            String::new(),
+            picks.join("; "),
+        );
     }
     // rho~ on demand as the map grows by small batches (the last 2560 contacts of the 10^8 run,
     // 64 at a time, keep-first cap 64): whole when too much changed, else updated.
@@ -202,7 +239,8 @@ fn main() {
         let mut seq = 0;
         for start in (0..tail).step_by(batch) {
             let end = (start + batch).min(tail);
-            let _ = online.ingest_batch(seq, &big.motor[start..end], &big.sensation[start * big.fields..end * big.fields]);
+            let _ =
+                online.ingest_batch(seq, &big.motor[start..end], &big.sensation[start * big.fields..end * big.fields]);
             seq += 1;
         }
         let (_, whole_s) = time(|| online.rho_tilde(threads).n);
@@ -211,12 +249,19 @@ fn main() {
         let mut folded = 0;
         for start in (tail..big.len()).step_by(64) {
             let end = (start + 64).min(big.len());
-            let _ = online.ingest_batch(seq, &big.motor[start..end], &big.sensation[start * big.fields..end * big.fields]);
+            let _ =
+                online.ingest_batch(seq, &big.motor[start..end], &big.sensation[start * big.fields..end * big.fields]);
             seq += 1;
             let before = online.tilde_counts();
             let (_, s) = time(|| online.rho_tilde(threads).n);
             let after = online.tilde_counts();
-            let kind = if after.full > before.full { 2 } else if after.incremental > before.incremental { 1 } else { 0 };
+            let kind = if after.full > before.full {
+                2
+            } else if after.incremental > before.incremental {
+                1
+            } else {
+                0
+            };
             folded += after.edges - before.edges;
             kinds[kind].0 += 1;
             kinds[kind].1 += s;

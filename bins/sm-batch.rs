@@ -10,7 +10,11 @@ use sensorimotor::config::Config;
 use sensorimotor::pipeline::{self, Mapper, Progress, RunOptions};
 
 #[derive(Parser, Debug)]
-#[command(name = "sm-batch", version, about = "Explore, map, embed, evaluate and plan in one process; writes a run folder.")]
+#[command(
+    name = "sm-batch",
+    version,
+    about = "Explore, map, embed, evaluate and plan in one process; writes a run folder."
+)]
 struct Args {
     /// Scenario file (TOML, DESIGN §4).
     #[arg(long)]
@@ -81,8 +85,10 @@ fn run(args: &Args, config: &Config) -> anyhow::Result<()> {
             .spawn(move || {
                 let bar = indicatif::ProgressBar::new(total);
                 bar.set_style(
-                    indicatif::ProgressStyle::with_template("{spinner} {msg:12} [{bar:40}] {human_pos}/{human_len} samples {per_sec} eta {eta}")
-                        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+                    indicatif::ProgressStyle::with_template(
+                        "{spinner} {msg:12} [{bar:40}] {human_pos}/{human_len} samples {per_sec} eta {eta}",
+                    )
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
                 );
                 while !done.load(std::sync::atomic::Ordering::Relaxed) {
                     bar.set_position(progress.samples_done.load(std::sync::atomic::Ordering::Relaxed));
@@ -103,7 +109,15 @@ fn run(args: &Args, config: &Config) -> anyhow::Result<()> {
     let m = result?;
     let e = &m.embedding;
     println!("{} ({} mapper) -> {}", m.name, m.mapper, args.out.display());
-    println!("  samples {}  contacts {} ({:.3}%)  kernel sets {}  members {}  delta {:.4}", m.samples, m.contacts, 100.0 * m.contacts as f64 / m.samples as f64, m.kernel_sets, m.members, m.delta);
+    println!(
+        "  samples {}  contacts {} ({:.3}%)  kernel sets {}  members {}  delta {:.4}",
+        m.samples,
+        m.contacts,
+        100.0 * m.contacts as f64 / m.samples as f64,
+        m.kernel_sets,
+        m.members,
+        m.delta
+    );
     println!("  kernel size min/median/max {}/{}/{}", m.kernel_size.min, m.kernel_size.median, m.kernel_size.max);
     println!(
         "  embedding {} {}-D: trustworthiness {:.4}  continuity {:.4}  residual {:.4} d_body   (MDS {:.4}/{:.4}, CCA {:.4}/{:.4}, CCA of rho~ {:.4}/{:.4})",

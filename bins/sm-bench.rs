@@ -8,7 +8,11 @@ use clap::Parser;
 use sensorimotor::agent::{bench, cli};
 
 #[derive(Parser, Debug)]
-#[command(name = "sm-bench", version, about = "Throughput of the process set against the in-process pipeline, sample-batch latency, planner latency.")]
+#[command(
+    name = "sm-bench",
+    version,
+    about = "Throughput of the process set against the in-process pipeline, sample-batch latency, planner latency."
+)]
 struct Args {
     #[arg(long, default_value = "config/sphere-one-finger.toml")]
     config: PathBuf,

@@ -7,7 +7,11 @@ use clap::Parser;
 use sensorimotor::agent::{body, cli};
 
 #[derive(Parser, Debug)]
-#[command(name = "sm-body", version, about = "The tactile body: executes every motor command batch it receives; publishes sample batches and truth.")]
+#[command(
+    name = "sm-body",
+    version,
+    about = "The tactile body: executes every motor command batch it receives; publishes sample batches and truth."
+)]
 struct Args {
     #[command(flatten)]
     common: cli::CommonArgs,

@@ -9,7 +9,11 @@ use clap::Parser;
 use sensorimotor::agent::{cli, collect};
 
 #[derive(Parser, Debug)]
-#[command(name = "sm-collect", version, about = "Follows a running agent, evaluates its map, runs the planned move between the two farthest targets and writes the run folder.")]
+#[command(
+    name = "sm-collect",
+    version,
+    about = "Follows a running agent, evaluates its map, runs the planned move between the two farthest targets and writes the run folder."
+)]
 struct Args {
     #[command(flatten)]
     common: cli::CommonArgs,
@@ -43,7 +47,11 @@ fn main() -> ExitCode {
         Ok(c) => c,
         Err(code) => return code,
     };
-    if !(args.plan_timeout > 0.0 && args.plan_timeout.is_finite() && args.peer_timeout > 0.0 && args.peer_timeout.is_finite()) {
+    if !(args.plan_timeout > 0.0
+        && args.plan_timeout.is_finite()
+        && args.peer_timeout > 0.0
+        && args.peer_timeout.is_finite())
+    {
         eprintln!("sm-collect: --plan-timeout and --peer-timeout must be > 0 seconds");
         return ExitCode::from(2);
     }
@@ -60,8 +68,25 @@ fn main() -> ExitCode {
         Ok(m) => {
             let e = &m.embedding;
             sensorimotor::say!("{}\n", format_args!("{} (agent, online mapper) -> {}", m.name, args.out.display()));
-            sensorimotor::say!("{}\n", format_args!("  samples {}  contacts {}  kernel sets {}  members {}  delta {:.4}  lost {}", m.samples, m.contacts, m.kernel_sets, m.members, m.delta, m.extra.get("lost").cloned().unwrap_or_default()));
-            sensorimotor::say!("{}\n", format_args!("  embedding {} {}-D: trustworthiness {:.4}  continuity {:.4}  residual {:.4} d_body", e.method, e.dim, e.trustworthiness, e.continuity, e.residual_rms_over_size));
+            sensorimotor::say!(
+                "{}\n",
+                format_args!(
+                    "  samples {}  contacts {}  kernel sets {}  members {}  delta {:.4}  lost {}",
+                    m.samples,
+                    m.contacts,
+                    m.kernel_sets,
+                    m.members,
+                    m.delta,
+                    m.extra.get("lost").cloned().unwrap_or_default()
+                )
+            );
+            sensorimotor::say!(
+                "{}\n",
+                format_args!(
+                    "  embedding {} {}-D: trustworthiness {:.4}  continuity {:.4}  residual {:.4} d_body",
+                    e.method, e.dim, e.trustworthiness, e.continuity, e.residual_rms_over_size
+                )
+            );
             if let Some(p) = &m.plan {
                 println!(
                     "  plan ({}): {} -> {} over {} kernel sets, {} commands, {:.1}% in contact, largest step {:.1} mm, final distance {:.4} -> {}",

@@ -9,7 +9,11 @@ use clap::Parser;
 use sensorimotor::agent::{cli, mapper};
 
 #[derive(Parser, Debug)]
-#[command(name = "sm-mapper", version, about = "The online mapper: ingests the body's samples, publishes map changes, serves snapshots, resumes from its snapshot file.")]
+#[command(
+    name = "sm-mapper",
+    version,
+    about = "The online mapper: ingests the body's samples, publishes map changes, serves snapshots, resumes from its snapshot file."
+)]
 struct Args {
     #[command(flatten)]
     common: cli::CommonArgs,
@@ -49,7 +53,15 @@ fn main() -> ExitCode {
         eprintln!("sm-mapper: --snapshot-every must be > 0 seconds and --pending-batches > 0");
         return ExitCode::from(2);
     }
-    let options = mapper::MapperOptions { common, snapshot: args.snapshot, snapshot_every: Duration::from_secs_f64(args.snapshot_every), pending_batches: args.pending_batches, growth: args.growth, ingest_nice: args.ingest_nice, flush_threads: args.flush_threads as usize };
+    let options = mapper::MapperOptions {
+        common,
+        snapshot: args.snapshot,
+        snapshot_every: Duration::from_secs_f64(args.snapshot_every),
+        pending_batches: args.pending_batches,
+        growth: args.growth,
+        ingest_nice: args.ingest_nice,
+        flush_threads: args.flush_threads as usize,
+    };
     match mapper::run(&config, &options) {
         Ok(_) => ExitCode::SUCCESS,
         Err(e) => cli::fail("sm-mapper", &e),

@@ -8,7 +8,11 @@ use clap::Parser;
 use sensorimotor::agent::{cli, planner};
 
 #[derive(Parser, Debug)]
-#[command(name = "sm-planner", version, about = "The planner: babbles (Eq. 9) in explore mode, follows the map, plans goals with Algorithm 2 and executes them through the body.")]
+#[command(
+    name = "sm-planner",
+    version,
+    about = "The planner: babbles (Eq. 9) in explore mode, follows the map, plans goals with Algorithm 2 and executes them through the body."
+)]
 struct Args {
     #[command(flatten)]
     common: cli::CommonArgs,
@@ -35,7 +39,10 @@ fn main() -> ExitCode {
         Ok(c) => c,
         Err(code) => return code,
     };
-    if args.batch_steps == 0 || !(args.babble_interval_ms >= 0.0 && args.babble_interval_ms.is_finite()) || !(args.feedback_timeout > 0.0 && args.feedback_timeout.is_finite()) {
+    if args.batch_steps == 0
+        || !(args.babble_interval_ms >= 0.0 && args.babble_interval_ms.is_finite())
+        || !(args.feedback_timeout > 0.0 && args.feedback_timeout.is_finite())
+    {
         eprintln!("sm-planner: --batch-steps must be > 0, --babble-interval-ms >= 0, --feedback-timeout > 0");
         return ExitCode::from(2);
     }

@@ -11,7 +11,11 @@ use sensorimotor::agent::{cli, tap, AgentError};
 use sensorimotor::ipc::service::{self, Agent, Role};
 
 #[derive(Parser, Debug)]
-#[command(name = "sm-tap", version, about = "Attach to a running agent: services, nodes, status, rates and contents of one service.")]
+#[command(
+    name = "sm-tap",
+    version,
+    about = "Attach to a running agent: services, nodes, status, rates and contents of one service."
+)]
 struct Args {
     /// The agent (iceoryx2 prefix sm_NAME_).
     #[arg(long, default_value = "default", global = true)]
@@ -91,7 +95,9 @@ fn main() -> ExitCode {
     let result: Result<(), AgentError> = (|| {
         match &args.command {
             Command::List => sensorimotor::say!("{}", tap::list(&agent)?),
-            Command::Status => sensorimotor::say!("{}", tap::format_statuses(&tap::statuses(&agent, Duration::from_millis(400))?)),
+            Command::Status => {
+                sensorimotor::say!("{}", tap::format_statuses(&tap::statuses(&agent, Duration::from_millis(400))?))
+            }
             Command::Watch { service, seconds } => tap::watch(&agent, service, *seconds)?,
             Command::WaitReady { roles, timeout } => {
                 let mut list = Vec::new();
@@ -114,7 +120,10 @@ fn main() -> ExitCode {
             Command::Check { .. } => {}
             Command::Sweep => {
                 for name in service::agents_on_disk(&agent.iceoryx) {
-                    let launcher_gone = name.strip_prefix("run-").and_then(|p| p.parse::<u32>().ok()).is_some_and(|pid| !std::path::Path::new(&format!("/proc/{pid}")).exists());
+                    let launcher_gone = name
+                        .strip_prefix("run-")
+                        .and_then(|p| p.parse::<u32>().ok())
+                        .is_some_and(|pid| !std::path::Path::new(&format!("/proc/{pid}")).exists());
                     if !launcher_gone {
                         continue;
                     }
@@ -130,7 +139,8 @@ fn main() -> ExitCode {
         }
         Ok(())
     })();
-    let tidy = !was_running && matches!(args.command, Command::List | Command::Status | Command::Watch { .. } | Command::Files);
+    let tidy = !was_running
+        && matches!(args.command, Command::List | Command::Status | Command::Watch { .. } | Command::Files);
     if tidy {
         let _ = service::remove_agent_leftovers(&agent);
     }

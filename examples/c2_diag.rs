@@ -150,7 +150,12 @@ fn main() -> anyhow::Result<()> {
     for v in &variants {
         let mut sets = args.sets.clone();
         let v_sets = v.split_once('|').map(|x| x.1).unwrap_or(v.as_str());
-        sets.extend(v_sets.split(',').filter(|s| !s.is_empty() && !s.starts_with("tr=") && !s.starts_with("rf=")).map(String::from));
+        sets.extend(
+            v_sets
+                .split(',')
+                .filter(|s| !s.is_empty() && !s.starts_with("tr=") && !s.starts_with("rf="))
+                .map(String::from),
+        );
         let config = Config::load(&args.config, &sets)?;
         let t = Instant::now();
         let tr = v.split(',').find_map(|x| x.strip_prefix("tr=")).unwrap_or("").to_string();
@@ -236,7 +241,13 @@ fn diagnose(config: &Config, body: &Body, kmap: &KernelMap, metric: &metric::Met
     let norm = 2.0 / (n as f64 * k as f64 * (2.0 * n as f64 - 3.0 * k as f64 - 1.0));
     let ttot: u64 = tp.iter().sum();
     let ctot: u64 = cp.iter().sum();
-    println!("  MDS T = {:.4} (penalty {}), C = {:.4}; rho~ itself T = {:.4}", 1.0 - norm * ttot as f64, ttot, 1.0 - norm * ctot as f64, 1.0 - norm * tp_rt.iter().sum::<u64>() as f64);
+    println!(
+        "  MDS T = {:.4} (penalty {}), C = {:.4}; rho~ itself T = {:.4}",
+        1.0 - norm * ttot as f64,
+        ttot,
+        1.0 - norm * ctot as f64,
+        1.0 - norm * tp_rt.iter().sum::<u64>() as f64
+    );
 
     // Geometry of each target: per tip, distance to the nearest cube edge (in the face plane) and
     // the face(s).
@@ -280,7 +291,20 @@ fn diagnose(config: &Config, body: &Body, kmap: &KernelMap, metric: &metric::Met
         let (f2, e2) = tip_info(&t[3..]);
         let mut row: Vec<f64> = (0..n).filter(|&j| j != i).map(|j| td[i * n + j]).collect();
         row.sort_by(f64::total_cmp);
-        println!("   {:4} {:5} {:6} {:6} {:6.1} {:6.1} {}/{} {:5.1} {:5.1} {:5.1}", i, kmap.set_size(i), tp[i], cp[i], spread[i], spread_q90[i], f1, f2, e1, e2, row[9]);
+        println!(
+            "   {:4} {:5} {:6} {:6} {:6.1} {:6.1} {}/{} {:5.1} {:5.1} {:5.1}",
+            i,
+            kmap.set_size(i),
+            tp[i],
+            cp[i],
+            spread[i],
+            spread_q90[i],
+            f1,
+            f2,
+            e1,
+            e2,
+            row[9]
+        );
     }
     // Penalty by class: both tips on one face; tips on two faces.
     let mut classes: BTreeMap<String, (usize, u64, u64)> = BTreeMap::new();
@@ -289,14 +313,22 @@ fn diagnose(config: &Config, body: &Body, kmap: &KernelMap, metric: &metric::Met
         let (f1, e1) = tip_info(&t[..3]);
         let (f2, e2) = tip_info(&t[3..]);
         let near = e1.min(e2) < 10.0;
-        let key = format!("{}{}", if f1 == f2 { "same face" } else { "two faces" }, if near { ", a tip <10mm from an edge" } else { "" });
+        let key = format!(
+            "{}{}",
+            if f1 == f2 { "same face" } else { "two faces" },
+            if near { ", a tip <10mm from an edge" } else { "" }
+        );
         let e = classes.entry(key).or_default();
         e.0 += 1;
         e.1 += tp[i];
         e.2 += cp[i];
     }
     for (k, (cnt, t, c)) in &classes {
-        println!("  class {k}: {cnt} targets, T penalty {t} ({:.1}%, {:.1}/target), C penalty {c}", 100.0 * *t as f64 / ttot as f64, *t as f64 / *cnt as f64);
+        println!(
+            "  class {k}: {cnt} targets, T penalty {t} ({:.1}%, {:.1}/target), C penalty {c}",
+            100.0 * *t as f64 / ttot as f64,
+            *t as f64 / *cnt as f64
+        );
     }
     // Correlations: penalty vs set size and spread.
     let mut by_size: Vec<usize> = (0..n).collect();
@@ -305,14 +337,25 @@ fn diagnose(config: &Config, body: &Body, kmap: &KernelMap, metric: &metric::Met
         let part = &by_size[q * n / 5..(q + 1) * n / 5];
         let t: u64 = part.iter().map(|&i| tp[i]).sum();
         let sp: f64 = part.iter().map(|&i| spread[i]).sum::<f64>() / part.len() as f64;
-        println!("  size quintile {q}: sizes {}..{}, T penalty {:.1}%, mean spread {:.1} mm", kmap.set_size(part[0]), kmap.set_size(*part.last().unwrap()), 100.0 * t as f64 / ttot as f64, sp);
+        println!(
+            "  size quintile {q}: sizes {}..{}, T penalty {:.1}%, mean spread {:.1} mm",
+            kmap.set_size(part[0]),
+            kmap.set_size(*part.last().unwrap()),
+            100.0 * t as f64 / ttot as f64,
+            sp
+        );
     }
     let mut by_spread: Vec<usize> = (0..n).collect();
     by_spread.sort_by(|&a, &b| spread[a].total_cmp(&spread[b]));
     for q in 0..5 {
         let part = &by_spread[q * n / 5..(q + 1) * n / 5];
         let t: u64 = part.iter().map(|&i| tp[i]).sum();
-        println!("  spread quintile {q}: {:.1}..{:.1} mm, T penalty {:.1}%", spread[part[0]], spread[*part.last().unwrap()], 100.0 * t as f64 / ttot as f64);
+        println!(
+            "  spread quintile {q}: {:.1}..{:.1} mm, T penalty {:.1}%",
+            spread[part[0]],
+            spread[*part.last().unwrap()],
+            100.0 * t as f64 / ttot as f64
+        );
     }
     // The intruders themselves: for the worst pairs (embedding neighbour, true rank high), the
     // true distance and rho~.
@@ -337,7 +380,18 @@ fn diagnose(config: &Config, body: &Body, kmap: &KernelMap, metric: &metric::Met
         rrow.sort_by(f64::total_cmp);
         let mut trow: Vec<f64> = (0..n).filter(|&x| x != i).map(|x| td[i * n + x]).collect();
         trow.sort_by(f64::total_cmp);
-        println!("   {:4} {:4} {:4} {:6.1} {:.4} {:.4} {:.4} | {:5.1} {:.4}", i, j, p, td[i * n + j], metric.rho.get(i, j), rt[i * n + j], ed[i * n + j], trow[9], rrow[9]);
+        println!(
+            "   {:4} {:4} {:4} {:6.1} {:.4} {:.4} {:.4} | {:5.1} {:.4}",
+            i,
+            j,
+            p,
+            td[i * n + j],
+            metric.rho.get(i, j),
+            rt[i * n + j],
+            ed[i * n + j],
+            trow[9],
+            rrow[9]
+        );
     }
     let total_pairs = pairs.len();
     let big = pairs.iter().filter(|p| p.0 > 50).map(|p| p.0 as u64).sum::<u64>();
@@ -347,7 +401,17 @@ fn diagnose(config: &Config, body: &Body, kmap: &KernelMap, metric: &metric::Met
 fn dump_set(body: &Body, kmap: &KernelMap, i: usize) {
     let tq = kmap.target_motor[i];
     let tt: Vec<f64> = body.tips(&tq.map(|v| v as f64)).tips().iter().flatten().copied().collect();
-    println!("  set {i}: size {}, target tips ({:.0} {:.0} {:.0}) ({:.0} {:.0} {:.0}), target sensation {:?}", kmap.set_size(i), tt[0], tt[1], tt[2], tt[3], tt[4], tt[5], kmap.target(i).iter().map(|v| (v * 1000.0).round() / 1000.0).collect::<Vec<_>>());
+    println!(
+        "  set {i}: size {}, target tips ({:.0} {:.0} {:.0}) ({:.0} {:.0} {:.0}), target sensation {:?}",
+        kmap.set_size(i),
+        tt[0],
+        tt[1],
+        tt[2],
+        tt[3],
+        tt[4],
+        tt[5],
+        kmap.target(i).iter().map(|v| (v * 1000.0).round() / 1000.0).collect::<Vec<_>>()
+    );
     let set = kmap.set(i);
     let mut rows: Vec<(f64, f32, Vec<f64>)> = set
         .iter()
@@ -359,7 +423,10 @@ fn dump_set(body: &Body, kmap: &KernelMap, i: usize) {
     rows.sort_by(|a, b| a.0.total_cmp(&b.0));
     let step = (rows.len() / 30).max(1);
     for r in rows.iter().step_by(step) {
-        println!("    d_true {:5.1}  d_motor {:.3}  tips ({:.0} {:.0} {:.0}) ({:.0} {:.0} {:.0})", r.0, r.1, r.2[0], r.2[1], r.2[2], r.2[3], r.2[4], r.2[5]);
+        println!(
+            "    d_true {:5.1}  d_motor {:.3}  tips ({:.0} {:.0} {:.0}) ({:.0} {:.0} {:.0})",
+            r.0, r.1, r.2[0], r.2[1], r.2[2], r.2[3], r.2[4], r.2[5]
+        );
     }
     // Motor-space connected components of the set at a few linkage radii.
     for eps in [0.1f32, 0.2, 0.3, 0.5] {

@@ -75,7 +75,11 @@ impl Reader {
     }
 
     fn u64s(&mut self, k: usize) -> anyhow::Result<Vec<usize>> {
-        Ok(self.take(8 * k)?.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap_or_default()) as usize).collect())
+        Ok(self
+            .take(8 * k)?
+            .chunks_exact(8)
+            .map(|c| u64::from_le_bytes(c.try_into().unwrap_or_default()) as usize)
+            .collect())
     }
 
     fn f32s(&mut self, k: usize) -> anyhow::Result<Vec<f32>> {
@@ -98,7 +102,10 @@ fn load(path: &Path) -> anyhow::Result<KernelMap> {
     let target_motor = r.motor(n)?;
     let set_offsets = r.u64s(n + 1)?;
     let members = r.motor(members)?;
-    if set_offsets.first() != Some(&0) || set_offsets.last() != Some(&members.len()) || set_offsets.windows(2).any(|w| w[0] > w[1]) {
+    if set_offsets.first() != Some(&0)
+        || set_offsets.last() != Some(&members.len())
+        || set_offsets.windows(2).any(|w| w[0] > w[1])
+    {
         bail!("inconsistent map file");
     }
     Ok(KernelMap { fields, delta, targets, target_motor, set_offsets, members })
@@ -125,9 +132,22 @@ fn main() -> anyhow::Result<()> {
     let mut timings = BTreeMap::new();
     let e = pipeline::evaluate(&config, &body, &kmap, &metric, &mut timings);
     let m = &e.metrics;
-    println!("{} kernel sets, {} members, δ {:.4}, dim {}; rho + rho~ {:.3} s", kmap.len(), kmap.members.len(), kmap.delta, m.dim, rho_seconds);
+    println!(
+        "{} kernel sets, {} members, δ {:.4}, dim {}; rho + rho~ {:.3} s",
+        kmap.len(),
+        kmap.members.len(),
+        kmap.delta,
+        m.dim,
+        rho_seconds
+    );
     for (name, q) in [("mds", &m.mds), ("cca", &m.cca), ("cca_rho_tilde", &m.cca_rho_tilde)] {
-        println!("{name}: T {:.4} C {:.4} residual/size {:.3}, {:.3} s", q.trustworthiness, q.continuity, q.residual_rms_over_size, timings.get(name).copied().unwrap_or(f64::NAN));
+        println!(
+            "{name}: T {:.4} C {:.4} residual/size {:.3}, {:.3} s",
+            q.trustworthiness,
+            q.continuity,
+            q.residual_rms_over_size,
+            timings.get(name).copied().unwrap_or(f64::NAN)
+        );
     }
     println!("reported {}: T {:.4} C {:.4}", m.method, m.trustworthiness, m.continuity);
     Ok(())

@@ -49,7 +49,13 @@ fn main() -> anyhow::Result<()> {
     }
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sphere-one-finger.toml");
     let config = Config::load(&path, &sets)?;
-    let contacts = explore::explore(&Body::new(&config), config.seed, &config.explore, explore::default_threads(), &AtomicU64::new(0));
+    let contacts = explore::explore(
+        &Body::new(&config),
+        config.seed,
+        &config.explore,
+        explore::default_threads(),
+        &AtomicU64::new(0),
+    );
     let mut mapper = OnlineMapper::new(&config)?;
     // No change feed, as in `sm-batch` and the bench (recording and draining it each batch
     // measured the same, 27–31 ms a batch at 1.3·10^4–2.2·10^4 members; never drained, its
@@ -72,24 +78,48 @@ fn main() -> anyhow::Result<()> {
     for (b, first) in (0..n).step_by(BATCH).enumerate() {
         let end = (first + BATCH).min(n);
         let t = Instant::now();
-        mapper.ingest_batch(b as u64, &contacts.motor[first..end], &contacts.sensation[first * contacts.fields..end * contacts.fields])?;
+        mapper.ingest_batch(
+            b as u64,
+            &contacts.motor[first..end],
+            &contacts.sensation[first * contacts.fields..end * contacts.fields],
+        )?;
         let cost = t.elapsed().as_secs_f64();
         if first >= tail_from {
             tail = (tail.0 + (end - first), tail.1 + cost);
         }
         window = (window.0 + 1, window.1 + cost, window.2.max(cost));
         if mapper.members() >= next_report {
-            println!("| {b} | {} | {:.1} ms | {:.1} ms ({:.1}) | {:.1} s |", mapper.members(), cost * 1e3, window.1 / window.0 as f64 * 1e3, window.2 * 1e3, start.elapsed().as_secs_f64());
+            println!(
+                "| {b} | {} | {:.1} ms | {:.1} ms ({:.1}) | {:.1} s |",
+                mapper.members(),
+                cost * 1e3,
+                window.1 / window.0 as f64 * 1e3,
+                window.2 * 1e3,
+                start.elapsed().as_secs_f64()
+            );
             next_report = mapper.members() * 5 / 4 + 1;
             window = (0, 0.0, 0.0);
         }
     }
     let total = start.elapsed().as_secs_f64();
-    println!("\n{n} contacts, {} members kept, {total:.1} s: {:.0} contacts/s (the flush's queries on {threads} thread(s))", mapper.members(), n as f64 / total);
+    println!(
+        "\n{n} contacts, {} members kept, {total:.1} s: {:.0} contacts/s (the flush's queries on {threads} thread(s))",
+        mapper.members(),
+        n as f64 / total
+    );
     let samples = config.explore.samples() as f64;
-    println!("the contacts of {samples:.0} motor samples ({:.2}% contacts): {:.2} M motor samples/s", 100.0 * n as f64 / samples, samples / total / 1e6);
+    println!(
+        "the contacts of {samples:.0} motor samples ({:.2}% contacts): {:.2} M motor samples/s",
+        100.0 * n as f64 / samples,
+        samples / total / 1e6
+    );
     if tail.1 > 0.0 {
-        println!("last tenth of the contacts: {} contacts in {:.3} s, {:.2} M contacts/s", tail.0, tail.1, tail.0 as f64 / tail.1 / 1e6);
+        println!(
+            "last tenth of the contacts: {} contacts in {:.3} s, {:.2} M contacts/s",
+            tail.0,
+            tail.1,
+            tail.0 as f64 / tail.1 / 1e6
+        );
     }
     if steady_rounds > 0 {
         let (members, mut sequence) = (mapper.members(), mapper.next_sequence());
@@ -98,11 +128,19 @@ fn main() -> anyhow::Result<()> {
             let (t_round, replaced) = (Instant::now(), mapper.stats().replaced_by_cap);
             for first in (0..n).step_by(BATCH) {
                 let end = (first + BATCH).min(n);
-                mapper.ingest_batch(sequence, &contacts.motor[first..end], &contacts.sensation[first * contacts.fields..end * contacts.fields])?;
+                mapper.ingest_batch(
+                    sequence,
+                    &contacts.motor[first..end],
+                    &contacts.sensation[first * contacts.fields..end * contacts.fields],
+                )?;
                 sequence += 1;
             }
             let secs = t_round.elapsed().as_secs_f64();
-            println!("round {round}: {:.2} M contacts/s, {} members replaced", n as f64 / secs / 1e6, mapper.stats().replaced_by_cap - replaced);
+            println!(
+                "round {round}: {:.2} M contacts/s, {} members replaced",
+                n as f64 / secs / 1e6,
+                mapper.stats().replaced_by_cap - replaced
+            );
         }
         let secs = t.elapsed().as_secs_f64();
         println!("steady state: {steady_rounds} more rounds of the {n} contacts in {secs:.3} s, {:.2} M contacts/s ({} members kept before, {} after)", (steady_rounds * n) as f64 / secs / 1e6, members, mapper.members());

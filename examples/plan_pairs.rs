@@ -57,7 +57,14 @@ struct Move {
 
 fn measure(body: &Body, executed: &Plan, execution: &plan::Execution, recoveries: usize) -> Move {
     let tips: Vec<_> = executed.commands.iter().map(|c| body.tips(&c.q)).collect();
-    Move { commands: executed.commands.len(), contact: execution.contact_fraction, step_mm: pipeline::largest_step_mm(&tips), reached: execution.reached, recoveries, lost: execution.contact.iter().filter(|&&c| !c).count() }
+    Move {
+        commands: executed.commands.len(),
+        contact: execution.contact_fraction,
+        step_mm: pipeline::largest_step_mm(&tips),
+        reached: execution.reached,
+        recoveries,
+        lost: execution.contact.iter().filter(|&&c| !c).count(),
+    }
 }
 
 fn summary(name: &str, moves: &[Move]) {
@@ -93,7 +100,14 @@ fn main() -> anyhow::Result<()> {
     let (farthest_start, farthest_goal) = pipeline::farthest_targets(&body, &full);
     let planning = pipeline::planning_map(&config, &full);
     let index = plan::Index::new(&planning, &rho, &config.plan);
-    eprintln!("{}: {} samples, {} kernel sets, {} members planned over; map and index in {:.1} s", config.name, config.explore.samples(), planning.len(), planning.members.len(), t.elapsed().as_secs_f64());
+    eprintln!(
+        "{}: {} samples, {} kernel sets, {} members planned over; map and index in {:.1} s",
+        config.name,
+        config.explore.samples(),
+        planning.len(),
+        planning.members.len(),
+        t.elapsed().as_secs_f64()
+    );
 
     let usable: Vec<usize> = (0..planning.len()).filter(|&i| planning.set_size(i) > 0).collect();
     let mut state = args.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
@@ -112,7 +126,10 @@ fn main() -> anyhow::Result<()> {
     }
     if args.practice > 0 {
         let p = index.practice(args.practice, args.seed ^ 0x5bd1_e995, &mut BodyWorld::new(&config, &body));
-        println!("practice: {} moves, {} commands, {} out of contact; {} hops felt in contact, {} that lost it", p.moves, p.commands, p.out_of_contact, p.hops_felt, p.hops_lost);
+        println!(
+            "practice: {} moves, {} commands, {} out of contact; {} hops felt in contact, {} that lost it",
+            p.moves, p.commands, p.out_of_contact, p.hops_felt, p.hops_lost
+        );
     }
     let (mut open, mut closed) = (Vec::new(), Vec::new());
     let mut failed = 0;
@@ -125,7 +142,8 @@ fn main() -> anyhow::Result<()> {
                 continue;
             }
         };
-        let o = measure(&body, &planned, &plan::execute(&planned, &planning, g, &mut BodyWorld::new(&config, &body)), 0);
+        let o =
+            measure(&body, &planned, &plan::execute(&planned, &planning, g, &mut BodyWorld::new(&config, &body)), 0);
         let run = index.execute(&planned, g, &mut BodyWorld::new(&config, &body));
         let c = measure(&body, &run.executed, &run.execution, run.recoveries);
         if args.rows {
@@ -146,7 +164,12 @@ fn main() -> anyhow::Result<()> {
         closed.push(c);
     }
     let variant = format!("{:?}", config.plan.variant);
-    println!("{} ({variant}, {} samples): {} pairs, {failed} without a plan", config.name, config.explore.samples(), pairs.len());
+    println!(
+        "{} ({variant}, {} samples): {} pairs, {failed} without a plan",
+        config.name,
+        config.explore.samples(),
+        pairs.len()
+    );
     summary("open loop", &open);
     summary("closed loop", &closed);
     Ok(())

@@ -63,7 +63,16 @@ impl TrigLanes {
 }
 
 /// What the kinematics below computes on: `f64` (one configuration) or [`F64s`] (one per lane).
-pub trait Scalar: Copy + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Neg<Output = Self> + Mul<f64, Output = Self> + Add<f64, Output = Self> {}
+pub trait Scalar:
+    Copy
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Neg<Output = Self>
+    + Mul<f64, Output = Self>
+    + Add<f64, Output = Self>
+{
+}
 impl Scalar for f64 {}
 impl Scalar for F64s {}
 

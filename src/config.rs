@@ -201,7 +201,13 @@ impl Default for RawEmbed {
 }
 impl Default for RawPlan {
     fn default() -> Self {
-        RawPlan { neighbors: 12, interpolation: 10, variant: "member-path".into(), remember_hops: true, practice_moves: 0 }
+        RawPlan {
+            neighbors: 12,
+            interpolation: 10,
+            variant: "member-path".into(),
+            remember_hops: true,
+            practice_moves: 0,
+        }
     }
 }
 
@@ -353,8 +359,8 @@ pub const MAX_FIELDS: usize = 64;
 impl Config {
     /// Reads `path`, applies `--set KEY=VALUE` overrides and validates.
     pub fn load(path: &Path, overrides: &[String]) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| ConfigError::Read { file: path.to_path_buf(), source })?;
+        let text =
+            std::fs::read_to_string(path).map_err(|source| ConfigError::Read { file: path.to_path_buf(), source })?;
         Config::from_toml_str(&text, path, overrides)
     }
 
@@ -368,7 +374,11 @@ impl Config {
         let raw: RawConfig = serde_path_to_error::deserialize(de).map_err(|e| {
             let key = e.path().to_string();
             let message = e.into_inner().message().to_string();
-            ConfigError::Key { file: file.to_path_buf(), key: if key == "." { "(top level)".into() } else { key }, message }
+            ConfigError::Key {
+                file: file.to_path_buf(),
+                key: if key == "." { "(top level)".into() } else { key },
+                message,
+            }
         })?;
         validate(raw, file)
     }
@@ -501,7 +511,11 @@ fn validate(raw: RawConfig, file: &Path) -> Result<Config, ConfigError> {
         "sphere" => Shape::Sphere,
         "cube" => Shape::Cube,
         other => {
-            return Err(ConfigError::key(file, "body.shape", format!("must be \"sphere\" or \"cube\" (got \"{other}\")")))
+            return Err(ConfigError::key(
+                file,
+                "body.shape",
+                format!("must be \"sphere\" or \"cube\" (got \"{other}\")"),
+            ))
         }
     };
     let center_mm = c.point("body.center", &raw.body.center)?;
@@ -536,7 +550,11 @@ fn validate(raw: RawConfig, file: &Path) -> Result<Config, ConfigError> {
     let gain = c.positive("body.gain", raw.body.gain)?;
     let skin_mm = c.positive("body.skin", raw.body.skin)?;
     if skin_mm >= size_mm / 2.0 {
-        return Err(ConfigError::key(file, "body.skin", format!("must be smaller than half of body.size (got {skin_mm})")));
+        return Err(ConfigError::key(
+            file,
+            "body.skin",
+            format!("must be smaller than half of body.size (got {skin_mm})"),
+        ));
     }
     let explore = ExploreSpec {
         walks: c.count("explore.walks", raw.explore.walks, 1, 1 << 40)?,
@@ -664,7 +682,11 @@ mod tests {
 
     #[test]
     fn overrides_and_two_tips() {
-        let c = load("[end_effector]\nfingertips = 2\n", &["explore.steps=1000", "body.shape=cube", "body.fields=\"two-per-face\"", "map.delta=0.01"]).unwrap();
+        let c = load(
+            "[end_effector]\nfingertips = 2\n",
+            &["explore.steps=1000", "body.shape=cube", "body.fields=\"two-per-face\"", "map.delta=0.01"],
+        )
+        .unwrap();
         assert_eq!(c.explore.steps, 1000);
         assert_eq!(c.body.shape, Shape::Cube);
         assert_eq!(c.fields(), 12);

@@ -37,10 +37,7 @@ fn thread_count(work: usize) -> usize {
     if work < PAR_MIN_WORK {
         return 1;
     }
-    std::thread::available_parallelism()
-        .map(|p| p.get())
-        .unwrap_or(1)
-        .clamp(1, MAX_THREADS)
+    std::thread::available_parallelism().map(|p| p.get()).unwrap_or(1).clamp(1, MAX_THREADS)
 }
 
 /// A block of rows waiting for a worker: its first row index and its rows.
@@ -92,9 +89,7 @@ where
     std::thread::scope(|s| {
         for t in 1..threads {
             // A failed spawn only means fewer helpers: the blocks stay in the queue.
-            let _ = std::thread::Builder::new()
-                .name(format!("embed-{t}"))
-                .spawn_scoped(s, work_loop);
+            let _ = std::thread::Builder::new().name(format!("embed-{t}")).spawn_scoped(s, work_loop);
         }
         work_loop();
     });
@@ -146,11 +141,7 @@ pub fn distance_matrix(points: &[f64], n: usize, dim: usize) -> Vec<f64> {
 
 /// n x n matrix of `f(p_i, p_j)` over rows of D coordinates, zero diagonal, rows on up to two
 /// threads.
-fn pairwise<const D: usize>(
-    flat: &[f64],
-    n: usize,
-    f: fn(&[f64; D], &[f64; D]) -> f64,
-) -> Vec<f64> {
+fn pairwise<const D: usize>(flat: &[f64], n: usize, f: fn(&[f64; D], &[f64; D]) -> f64) -> Vec<f64> {
     let pts: Vec<[f64; D]> = flat
         .chunks_exact(D)
         .map(|c| {
@@ -273,11 +264,7 @@ pub fn mds_distances(dist: &[f64], n: usize, rank: usize) -> Vec<f64> {
 /// B = -1/2 J D² J as an n x n matrix (symmetric, so storage order does not matter), for the
 /// small dense case; an asymmetric D is symmetrised (mean of D²_ij and D²_ji).
 fn double_centred(dist: &[f64], n: usize) -> DMatrix<f64> {
-    let far = dist
-        .iter()
-        .copied()
-        .filter(|d| d.is_finite())
-        .fold(0.0f64, |m, d| m.max(d.abs()));
+    let far = dist.iter().copied().filter(|d| d.is_finite()).fold(0.0f64, |m, d| m.max(d.abs()));
     let sq = |d: f64| {
         let d = if d.is_finite() { d } else { far };
         d * d
@@ -298,10 +285,7 @@ fn double_centred(dist: &[f64], n: usize) -> DMatrix<f64> {
         }
     }
     let inv_n = 1.0 / n as f64;
-    let means: Vec<f64> = b
-        .chunks_exact(n)
-        .map(|r| r.iter().sum::<f64>() * inv_n)
-        .collect();
+    let means: Vec<f64> = b.chunks_exact(n).map(|r| r.iter().sum::<f64>() * inv_n).collect();
     let grand = means.iter().sum::<f64>() * inv_n;
     for (row, &ri) in b.chunks_exact_mut(n).zip(&means) {
         for (x, &rj) in row.iter_mut().zip(&means) {
@@ -344,10 +328,7 @@ impl<'a> CentredOp<'a> {
         par_rows(&mut row_far, 1, n * n, |first, out| {
             for (r, o) in out.iter_mut().enumerate() {
                 let row = &dist[(first + r) * n..(first + r + 1) * n];
-                *o = row
-                    .iter()
-                    .filter(|d| d.is_finite())
-                    .fold(0.0f64, |m, d| m.max(d.abs()));
+                *o = row.iter().filter(|d| d.is_finite()).fold(0.0f64, |m, d| m.max(d.abs()));
             }
         });
         let far = row_far.iter().fold(0.0f64, |m, &d| m.max(d));
@@ -355,21 +336,12 @@ impl<'a> CentredOp<'a> {
         par_rows(&mut row_means, 1, n * n, |first, out| {
             for (r, o) in out.iter_mut().enumerate() {
                 let row = &dist[(first + r) * n..(first + r + 1) * n];
-                let s: f64 = row
-                    .iter()
-                    .map(|&d| if d.is_finite() { d * d } else { far * far })
-                    .sum();
+                let s: f64 = row.iter().map(|&d| if d.is_finite() { d * d } else { far * far }).sum();
                 *o = s / n as f64;
             }
         });
         let grand = row_means.iter().sum::<f64>() / n as f64;
-        CentredOp {
-            dist,
-            n,
-            far,
-            row_means,
-            grand,
-        }
+        CentredOp { dist, n, far, row_means, grand }
     }
 }
 
@@ -466,11 +438,7 @@ fn dense_top(b: &DMatrix<f64>, k: usize) -> (Vec<f64>, DMatrix<f64>) {
         return (vec![0.0; k], DMatrix::zeros(n, k));
     };
     let mut order: Vec<usize> = (0..n).collect();
-    order.sort_by(|&a, &c| {
-        eig.eigenvalues[c]
-            .total_cmp(&eig.eigenvalues[a])
-            .then(a.cmp(&c))
-    });
+    order.sort_by(|&a, &c| eig.eigenvalues[c].total_cmp(&eig.eigenvalues[a]).then(a.cmp(&c)));
     let vals = order[..k].iter().map(|&c| eig.eigenvalues[c]).collect();
     let vecs = DMatrix::from_fn(n, k, |i, c| eig.eigenvectors[(i, order[c])]);
     (vals, vecs)
@@ -493,12 +461,7 @@ fn subspace_iteration<O: SymOp>(op: &O, k: usize, p: usize, shift: f64) -> Subsp
     let start = DMatrix::from_fn(n, p, |_, _| rng.random::<f64>() - 0.5);
     let mut q = QR::new(start).q();
     let mut z = DMatrix::zeros(n, p);
-    let mut result = Subspace {
-        vals: vec![0.0; k],
-        vecs: DMatrix::zeros(n, k),
-        min_ritz: 0.0,
-        max_abs: 0.0,
-    };
+    let mut result = Subspace { vals: vec![0.0; k], vecs: DMatrix::zeros(n, k), min_ritz: 0.0, max_abs: 0.0 };
     for it in 0..MDS_MAX_ITER {
         op.apply(&q, &mut z);
         if shift != 0.0 {
@@ -514,11 +477,7 @@ fn subspace_iteration<O: SymOp>(op: &O, k: usize, p: usize, shift: f64) -> Subsp
             break;
         };
         let mut order: Vec<usize> = (0..p).collect();
-        order.sort_by(|&a, &c| {
-            eig.eigenvalues[c]
-                .total_cmp(&eig.eigenvalues[a])
-                .then(a.cmp(&c))
-        });
+        order.sort_by(|&a, &c| eig.eigenvalues[c].total_cmp(&eig.eigenvalues[a]).then(a.cmp(&c)));
         let w = DMatrix::from_fn(p, k, |r, c| eig.eigenvectors[(r, order[c])]);
         let theta: Vec<f64> = order[..k].iter().map(|&c| eig.eigenvalues[c]).collect();
         let ritz_vecs = &q * &w;
@@ -565,11 +524,7 @@ const CCA_LAMBDA_END_QUANTILE: f64 = 0.05;
 /// start unchanged; a wrongly sized `dist` returns `init` (or zeros).
 pub fn cca(dist: &[f64], n: usize, dim: usize, init: &[f64], epochs: usize, seed: u64) -> Vec<f64> {
     if dist.len() != n * n {
-        return if init.len() == n * dim {
-            init.to_vec()
-        } else {
-            vec![0.0; n * dim]
-        };
+        return if init.len() == n * dim { init.to_vec() } else { vec![0.0; n * dim] };
     }
     let mut y = if init.len() == n * dim && init.iter().all(|v| v.is_finite()) {
         init.to_vec()
@@ -597,11 +552,7 @@ pub fn cca(dist: &[f64], n: usize, dim: usize, init: &[f64], epochs: usize, seed
 
 /// λ's start (max finite D) and end (a small quantile of D), or None if D has no positive entry.
 fn cca_radii(dist: &[f64], n: usize) -> Option<(f64, f64)> {
-    let max = dist
-        .iter()
-        .copied()
-        .filter(|d| d.is_finite())
-        .fold(0.0f64, f64::max);
+    let max = dist.iter().copied().filter(|d| d.is_finite()).fold(0.0f64, f64::max);
     if max <= 0.0 {
         return None;
     }
@@ -643,20 +594,12 @@ struct Schedule {
 
 impl Schedule {
     fn new(steps: usize, lambda_start: f64, lambda_end: f64) -> Schedule {
-        Schedule {
-            steps,
-            lambda_start,
-            lambda_end,
-        }
+        Schedule { steps, lambda_start, lambda_end }
     }
 
     /// (α, λ²) at visit `s`.
     fn at(&self, s: usize) -> (f64, f64) {
-        let t = if self.steps > 1 {
-            s as f64 / (self.steps - 1) as f64
-        } else {
-            0.0
-        };
+        let t = if self.steps > 1 { s as f64 / (self.steps - 1) as f64 } else { 0.0 };
         let alpha = CCA_ALPHA_START * (CCA_ALPHA_END / CCA_ALPHA_START).powf(t);
         let lambda = self.lambda_start * (self.lambda_end / self.lambda_start).powf(t);
         (alpha, lambda * lambda)
@@ -779,24 +722,9 @@ impl Alignment {
             rotation[c * dim + c] = 1.0;
         }
         let ok = source.len() >= n * dim && target.len() >= n * dim;
-        let aligned = if ok {
-            source[..n * dim].to_vec()
-        } else {
-            vec![0.0; n * dim]
-        };
-        let residual_rms = if !ok {
-            f64::INFINITY
-        } else {
-            rms_residual(&aligned, &target[..n * dim], n)
-        };
-        Alignment {
-            scale: 1.0,
-            rotation,
-            translation: vec![0.0; dim],
-            mirrored: false,
-            residual_rms,
-            aligned,
-        }
+        let aligned = if ok { source[..n * dim].to_vec() } else { vec![0.0; n * dim] };
+        let residual_rms = if !ok { f64::INFINITY } else { rms_residual(&aligned, &target[..n * dim], n) };
+        Alignment { scale: 1.0, rotation, translation: vec![0.0; dim], mirrored: false, residual_rms, aligned }
     }
 
     /// Maps further points (m x dim row-major) with this alignment.
@@ -835,13 +763,7 @@ fn rms_residual(a: &[f64], b: &[f64], n: usize) -> f64 {
 /// Degenerate input: n == 0 or dim == 0 gives the identity; a source collapsed to one point gives
 /// scale 1, identity rotation and the centroid shift; wrong lengths give the identity with an
 /// infinite residual.
-pub fn align_similarity(
-    source: &[f64],
-    target: &[f64],
-    n: usize,
-    dim: usize,
-    allow_mirror: bool,
-) -> Alignment {
+pub fn align_similarity(source: &[f64], target: &[f64], n: usize, dim: usize, allow_mirror: bool) -> Alignment {
     if n == 0 || dim == 0 || source.len() < n * dim || target.len() < n * dim {
         return Alignment::identity(source, target, n, dim);
     }
@@ -885,14 +807,7 @@ pub fn align_similarity(
                 translation[r] -= scale * rotation[r * dim + c] * mx[c];
             }
         }
-        let mut a = Alignment {
-            scale,
-            rotation,
-            translation,
-            mirrored: false,
-            residual_rms: 0.0,
-            aligned: Vec::new(),
-        };
+        let mut a = Alignment { scale, rotation, translation, mirrored: false, residual_rms: 0.0, aligned: Vec::new() };
         a.aligned = a.apply(src);
         a.residual_rms = rms_residual(&a.aligned, tgt, n);
         a.mirrored = rot.determinant() < 0.0;
@@ -956,12 +871,7 @@ const PAIR_ROUNDS: usize = 20;
 /// global swap of the tips is itself an improper 6-D isometry, so an order and its complement
 /// then fit equally well. Wrong lengths give the identity alignment with an infinite residual and
 /// no swaps.
-pub fn align_unordered_pairs(
-    source: &[f64],
-    target: &[f64],
-    n: usize,
-    allow_mirror: bool,
-) -> (Alignment, Vec<bool>) {
+pub fn align_unordered_pairs(source: &[f64], target: &[f64], n: usize, allow_mirror: bool) -> (Alignment, Vec<bool>) {
     const DIM: usize = 6;
     if n == 0 || source.len() < n * DIM || target.len() < n * DIM {
         return (Alignment::identity(source, target, n, DIM), vec![false; n]);
@@ -1001,15 +911,8 @@ fn spread(points: &[f64], n: usize, dim: usize) -> f64 {
     for p in points.chunks_exact(dim) {
         mean.iter_mut().zip(p).for_each(|(m, v)| *m += v / n as f64);
     }
-    let s: f64 = points
-        .chunks_exact(dim)
-        .map(|p| {
-            p.iter()
-                .zip(&mean)
-                .map(|(v, m)| (v - m) * (v - m))
-                .sum::<f64>()
-        })
-        .sum();
+    let s: f64 =
+        points.chunks_exact(dim).map(|p| p.iter().zip(&mean).map(|(v, m)| (v - m) * (v - m)).sum::<f64>()).sum();
     (s / n as f64).sqrt()
 }
 
@@ -1042,11 +945,7 @@ fn alternate_orders(
     let mut al = align_similarity(src, &reorder(tgt, &orders), n, 6, allow_mirror);
     for _ in 0..PAIR_ROUNDS {
         let mut changed = false;
-        for ((o, a), t) in orders
-            .iter_mut()
-            .zip(al.aligned.chunks_exact(6))
-            .zip(tgt.chunks_exact(6))
-        {
+        for ((o, a), t) in orders.iter_mut().zip(al.aligned.chunks_exact(6)).zip(tgt.chunks_exact(6)) {
             let sw = swapped_row(t);
             let given: f64 = a.iter().zip(t).map(|(x, y)| (x - y) * (x - y)).sum();
             let swap: f64 = a.iter().zip(&sw).map(|(x, y)| (x - y) * (x - y)).sum();
@@ -1076,8 +975,7 @@ fn tree_orders(src: &[f64], tgt: &[f64], n: usize) -> Vec<bool> {
     let mut in_tree = vec![false; n];
     let mut best = vec![f64::INFINITY; n];
     let mut parent = vec![0usize; n];
-    let sq =
-        |a: &[f64], b: &[f64]| -> f64 { a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum() };
+    let sq = |a: &[f64], b: &[f64]| -> f64 { a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum() };
     let mut current = 0;
     in_tree[0] = true;
     for _ in 1..n {
@@ -1104,11 +1002,7 @@ fn tree_orders(src: &[f64], tgt: &[f64], n: usize) -> Vec<bool> {
         in_tree[next] = true;
         let par = parent[next];
         let tp = &tgt[par * 6..par * 6 + 6];
-        let tp = if orders[par] {
-            swapped_row(tp)
-        } else {
-            row6(tp)
-        };
+        let tp = if orders[par] { swapped_row(tp) } else { row6(tp) };
         let t = &tgt[next * 6..next * 6 + 6];
         orders[next] = sq(&swapped_row(t), &tp) < sq(t, &tp);
         current = next;
@@ -1389,10 +1283,7 @@ mod tests {
 
     fn tc(original: &[f64], points: &[f64], n: usize, dim: usize, k: usize) -> (f64, f64) {
         let e = distance_matrix(points, n, dim);
-        (
-            trustworthiness(original, &e, n, k),
-            continuity(original, &e, n, k),
-        )
+        (trustworthiness(original, &e, n, k), continuity(original, &e, n, k))
     }
 
     // ----- distances -----
@@ -1401,17 +1292,7 @@ mod tests {
     fn distance_matrix_values() {
         let p = [0.0, 0.0, 3.0, 4.0, 1.0, 0.0];
         let d = distance_matrix(&p, 3, 2);
-        let want = [
-            0.0,
-            5.0,
-            1.0,
-            5.0,
-            0.0,
-            20f64.sqrt(),
-            1.0,
-            20f64.sqrt(),
-            0.0,
-        ];
+        let want = [0.0, 5.0, 1.0, 5.0, 0.0, 20f64.sqrt(), 1.0, 20f64.sqrt(), 0.0];
         assert!(max_abs_diff(&d, &want) < 1e-15);
         // Large enough for two threads: still exactly symmetric with a zero diagonal.
         let n = 700;
@@ -1426,10 +1307,7 @@ mod tests {
         let (i, j) = (17, 650);
         let s: f64 = (0..3).map(|c| (q[i * 3 + c] - q[j * 3 + c]).powi(2)).sum();
         assert!((d[i * n + j] - s.sqrt()).abs() < 1e-15);
-        assert!(
-            distance_matrix(&p, 4, 2).iter().all(|&v| v == 0.0),
-            "short input gives zeros"
-        );
+        assert!(distance_matrix(&p, 4, 2).iter().all(|&v| v == 0.0), "short input gives zeros");
         assert!(distance_matrix(&[], 0, 3).is_empty());
     }
 
@@ -1437,15 +1315,11 @@ mod tests {
     fn unordered_pair_distance_ignores_tip_order() {
         // Row 1 is row 0 with its tips swapped and tip 1 moved by (0, 0, 2).
         let p = [
-            0.0, 0.0, 0.0, 1.0, 0.0, 0.0, /**/ 1.0, 0.0, 0.0, 0.0, 0.0, 2.0, /**/ 5.0,
-            5.0, 5.0, 5.0, 5.0, 5.0,
+            0.0, 0.0, 0.0, 1.0, 0.0, 0.0, /**/ 1.0, 0.0, 0.0, 0.0, 0.0, 2.0, /**/ 5.0, 5.0, 5.0, 5.0, 5.0,
+            5.0,
         ];
         let d = unordered_pair_distance_matrix(&p, 3);
-        assert!(
-            (d[1] - 2.0).abs() < 1e-15,
-            "matched order: only the moved tip counts, got {}",
-            d[1]
-        );
+        assert!((d[1] - 2.0).abs() < 1e-15, "matched order: only the moved tip counts, got {}", d[1]);
         assert_eq!(d[1], d[3]);
         let plain = distance_matrix(&p, 3, 6);
         assert!(plain[1] > 2.0, "the ordered distance is larger");
@@ -1461,10 +1335,7 @@ mod tests {
         let b = unordered_pair_distance_matrix(&swapped, n);
         assert!(max_abs_diff(&a, &b) < 1e-15);
         let e = distance_matrix(&q, n, 6);
-        assert!(
-            a.iter().zip(&e).all(|(u, o)| *u <= o + 1e-12),
-            "never above the ordered distance"
-        );
+        assert!(a.iter().zip(&e).all(|(u, o)| *u <= o + 1e-12), "never above the ordered distance");
         assert!(a.iter().zip(&e).any(|(u, o)| u < o));
     }
 
@@ -1482,11 +1353,7 @@ mod tests {
             let d = distance_matrix(&p, n, 3);
             let y = classical_mds(&d, n, 3);
             let a = align_similarity(&y, &p, n, 3, true);
-            assert!(
-                a.residual_rms < 1e-9,
-                "n = {n}: residual {}",
-                a.residual_rms
-            );
+            assert!(a.residual_rms < 1e-9, "n = {n}: residual {}", a.residual_rms);
             assert!((a.scale - 1.0).abs() < 1e-9);
             // The embedding is centred, axes by decreasing variance.
             let var = |c: usize| y.chunks_exact(3).map(|r| r[c] * r[c]).sum::<f64>();
@@ -1500,20 +1367,9 @@ mod tests {
         let p = uniform(n * 2, 4);
         let d = distance_matrix(&p, n, 2);
         let y = classical_mds(&d, n, 4);
-        let a = align_similarity(
-            &y.chunks_exact(4)
-                .flat_map(|r| [r[0], r[1]])
-                .collect::<Vec<_>>(),
-            &p,
-            n,
-            2,
-            true,
-        );
+        let a = align_similarity(&y.chunks_exact(4).flat_map(|r| [r[0], r[1]]).collect::<Vec<_>>(), &p, n, 2, true);
         assert!(a.residual_rms < 1e-9);
-        let rest: f64 = y
-            .chunks_exact(4)
-            .map(|r| r[2].abs() + r[3].abs())
-            .fold(0.0, f64::max);
+        let rest: f64 = y.chunks_exact(4).map(|r| r[2].abs() + r[3].abs()).fold(0.0, f64::max);
         assert!(rest < 1e-6, "axes 3-4 of planar data: {rest}");
     }
 
@@ -1533,21 +1389,10 @@ mod tests {
         let y = classical_mds(&d, n, 3);
         for c in 0..3 {
             let l: f64 = y.chunks_exact(3).map(|r| r[c] * r[c]).sum();
-            assert!(
-                (l - dense_vals[c]).abs() < 1e-8 * dense_vals[0],
-                "eigenvalue {c}: {l} vs {}",
-                dense_vals[c]
-            );
+            assert!((l - dense_vals[c]).abs() < 1e-8 * dense_vals[0], "eigenvalue {c}: {l} vs {}", dense_vals[c]);
             // Same axis up to sign.
-            let dot: f64 = (0..n)
-                .map(|i| y[i * 3 + c] * dense_vecs[(i, c)])
-                .sum::<f64>()
-                / l.sqrt();
-            assert!(
-                (dot.abs() - 1.0).abs() < 1e-6,
-                "axis {c}: |cos| = {}",
-                dot.abs()
-            );
+            let dot: f64 = (0..n).map(|i| y[i * 3 + c] * dense_vecs[(i, c)]).sum::<f64>() / l.sqrt();
+            assert!((dot.abs() - 1.0).abs() < 1e-6, "axis {c}: |cos| = {}", dot.abs());
         }
     }
 
@@ -1631,20 +1476,13 @@ mod tests {
     #[test]
     fn cca_unfolds_a_spherical_cap_better_than_mds() {
         let s = fibonacci_sphere(900, 1.0);
-        let keep: Vec<&[f64]> = s
-            .chunks_exact(3)
-            .filter(|r| r[2] > (0.75 * PI).cos())
-            .collect();
+        let keep: Vec<&[f64]> = s.chunks_exact(3).filter(|r| r[2] > (0.75 * PI).cos()).collect();
         let n = keep.len();
         let mut d = vec![0.0; n * n];
         for i in 0..n {
             for j in 0..n {
                 let dot: f64 = (0..3).map(|c| keep[i][c] * keep[j][c]).sum();
-                d[i * n + j] = if i == j {
-                    0.0
-                } else {
-                    dot.clamp(-1.0, 1.0).acos()
-                };
+                d[i * n + j] = if i == j { 0.0 } else { dot.clamp(-1.0, 1.0).acos() };
             }
         }
         let m = classical_mds(&d, n, 2);
@@ -1652,10 +1490,7 @@ mod tests {
         let y = cca(&d, n, 2, &m, 40, 3);
         let (t, c) = tc(&d, &y, n, 2, 10);
         assert!(t >= 0.996 && c >= 0.996, "CCA T {t} C {c}");
-        assert!(
-            t > tm + 0.03 && c > cm,
-            "CCA T {t} C {c} vs MDS T {tm} C {cm}"
-        );
+        assert!(t > tm + 0.03 && c > cm, "CCA T {t} C {c} vs MDS T {tm} C {cm}");
     }
 
     /// Euclidean distances of three quarters of a cylinder into 2-D: MDS projects and folds it,
@@ -1691,11 +1526,7 @@ mod tests {
         for i in 0..n {
             for j in 0..n {
                 let dot: f64 = (0..3).map(|c| s[i * 3 + c] * s[j * 3 + c]).sum();
-                d[i * n + j] = if i == j {
-                    0.0
-                } else {
-                    dot.clamp(-1.0, 1.0).acos()
-                };
+                d[i * n + j] = if i == j { 0.0 } else { dot.clamp(-1.0, 1.0).acos() };
             }
         }
         let m = classical_mds(&d, n, 2);
@@ -1762,7 +1593,10 @@ mod tests {
         // Measured: MDS 0.9955 / 0.9906, CCA of the matrix 0.9956 / 0.9837, of its coordinates
         // 0.9953 / 0.9907 (the two-tip cube's rho~: 0.9891 / 0.9869 against 0.9902 / 0.9925).
         assert!(cr < cm - 0.005, "CCA of the matrix tears it: C {cr}, MDS {cm}");
-        assert!(cv > cr + 0.005 && tv + cv > tr + cr + 0.004, "on MDS coordinates T {tv} C {cv}, on the matrix T {tr} C {cr}");
+        assert!(
+            cv > cr + 0.005 && tv + cv > tr + cr + 0.004,
+            "on MDS coordinates T {tv} C {cv}, on the matrix T {tr} C {cr}"
+        );
         assert!(tv > tm - 0.001 && cv > cm - 0.001, "on MDS coordinates T {tv} C {cv}, MDS T {tm} C {cm}");
     }
 
@@ -1788,10 +1622,7 @@ mod tests {
         let n = 120;
         let d = distance_matrix(&fibonacci_sphere(n, 1.0), n, 3);
         let init3 = uniform(n * 3, 13);
-        let init5: Vec<f64> = init3
-            .chunks_exact(3)
-            .flat_map(|r| [r[0], r[1], r[2], 0.0, 0.0])
-            .collect();
+        let init5: Vec<f64> = init3.chunks_exact(3).flat_map(|r| [r[0], r[1], r[2], 0.0, 0.0]).collect();
         let a = cca(&d, n, 3, &init3, 8, 7);
         let b = cca(&d, n, 5, &init5, 8, 7);
         let b3: Vec<f64> = b.chunks_exact(5).flat_map(|r| [r[0], r[1], r[2]]).collect();
@@ -1805,11 +1636,7 @@ mod tests {
         assert_eq!(cca(&[0.0], 1, 2, &[1.0, 2.0], 10, 0), vec![1.0, 2.0]);
         let n = 20;
         let init = uniform(n * 2, 14);
-        assert_eq!(
-            cca(&vec![0.0; n * n], n, 2, &init, 10, 0),
-            init,
-            "all-zero D"
-        );
+        assert_eq!(cca(&vec![0.0; n * n], n, 2, &init, 10, 0), init, "all-zero D");
         let d = distance_matrix(&uniform(n * 2, 15), n, 2);
         assert_eq!(cca(&d, n, 2, &init, 0, 0), init, "no epochs");
         // Wrong init length: starts from MDS.
@@ -1836,11 +1663,7 @@ mod tests {
             let tgt = transform(&src, dim, 2.5, &rot, &t);
             for allow in [false, true] {
                 let a = align_similarity(&src, &tgt, n, dim, allow);
-                assert!(
-                    a.residual_rms < 1e-12,
-                    "dim {dim}: residual {}",
-                    a.residual_rms
-                );
+                assert!(a.residual_rms < 1e-12, "dim {dim}: residual {}", a.residual_rms);
                 assert!((a.scale - 2.5).abs() < 1e-12);
                 assert!(max_abs_diff(&a.rotation, &rot) < 1e-12);
                 assert!(max_abs_diff(&a.translation, &t) < 1e-12);
@@ -1861,19 +1684,11 @@ mod tests {
             let t = vec![0.3; dim];
             let tgt = transform(&src, dim, 0.7, &rot, &t);
             let a = align_similarity(&src, &tgt, n, dim, true);
-            assert!(
-                a.residual_rms < 1e-12 && a.mirrored,
-                "dim {dim}: {}",
-                a.residual_rms
-            );
+            assert!(a.residual_rms < 1e-12 && a.mirrored, "dim {dim}: {}", a.residual_rms);
             assert!((a.scale - 0.7).abs() < 1e-12);
             assert!(max_abs_diff(&a.rotation, &rot) < 1e-12);
             let p = align_similarity(&src, &tgt, n, dim, false);
-            assert!(
-                !p.mirrored && p.residual_rms > 1e-2,
-                "dim {dim}: proper residual {}",
-                p.residual_rms
-            );
+            assert!(!p.mirrored && p.residual_rms > 1e-2, "dim {dim}: proper residual {}", p.residual_rms);
             let det = DMatrix::from_row_slice(dim, dim, &p.rotation).determinant();
             assert!((det - 1.0).abs() < 1e-12);
         }
@@ -1886,11 +1701,8 @@ mod tests {
         let src = uniform(n * dim, 24);
         let rot = random_rotation(dim, 124);
         let noise = uniform(n * dim, 25);
-        let tgt: Vec<f64> = transform(&src, dim, 1.3, &rot, &[1.0, 2.0, 3.0])
-            .iter()
-            .zip(&noise)
-            .map(|(a, e)| a + 0.05 * e)
-            .collect();
+        let tgt: Vec<f64> =
+            transform(&src, dim, 1.3, &rot, &[1.0, 2.0, 3.0]).iter().zip(&noise).map(|(a, e)| a + 0.05 * e).collect();
         let a = align_similarity(&src, &tgt, n, dim, false);
         for (ds, dt) in [(1e-3, 0.0), (-1e-3, 0.0), (0.0, 1e-3), (0.0, -1e-3)] {
             let mut t = a.translation.clone();
@@ -1899,31 +1711,26 @@ mod tests {
             assert!(rms_residual(&moved, &tgt, n) > a.residual_rms);
         }
         let small = random_rotation(dim, 26);
-        let tilt: Vec<f64> = (0..9).map(|e| if e / 3 == e % 3 { 1.0 } else { 0.0 } + 1e-3 * (small[e] - if e / 3 == e % 3 { 1.0 } else { 0.0 })).collect();
+        let tilt: Vec<f64> = (0..9)
+            .map(
+                |e| if e / 3 == e % 3 { 1.0 } else { 0.0 } + 1e-3 * (small[e] - if e / 3 == e % 3 { 1.0 } else { 0.0 }),
+            )
+            .collect();
         let q = QR::new(DMatrix::from_row_slice(3, 3, &tilt)).q();
         let r2 = DMatrix::from_row_slice(3, 3, &a.rotation) * q;
         let r2: Vec<f64> = (0..9).map(|e| r2[(e / 3, e % 3)]).collect();
-        assert!(
-            rms_residual(&transform(&src, dim, a.scale, &r2, &a.translation), &tgt, n)
-                > a.residual_rms
-        );
+        assert!(rms_residual(&transform(&src, dim, a.scale, &r2, &a.translation), &tgt, n) > a.residual_rms);
     }
 
     #[test]
     fn align_degenerate_input() {
         let a = align_similarity(&[], &[], 0, 3, true);
         assert_eq!(a.residual_rms, 0.0);
-        assert_eq!(
-            a.rotation,
-            vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-        );
+        assert_eq!(a.rotation, vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
         let collapsed = [1.0, 1.0, 1.0, 1.0];
         let a = align_similarity(&collapsed, &[0.0, 0.0, 2.0, 2.0], 2, 2, true);
         assert!(a.residual_rms.is_finite() && a.scale.is_finite());
-        assert!(
-            max_abs_diff(&a.aligned, &[1.0, 1.0, 1.0, 1.0]) < 1e-15,
-            "onto the centroid"
-        );
+        assert!(max_abs_diff(&a.aligned, &[1.0, 1.0, 1.0, 1.0]) < 1e-15, "onto the centroid");
         let a = align_similarity(&[1.0], &[1.0, 2.0], 1, 2, false);
         assert_eq!(a.residual_rms, f64::INFINITY);
         let single = align_similarity(&[1.0, 2.0], &[5.0, 5.0], 1, 2, true);
@@ -1951,11 +1758,7 @@ mod tests {
             for swapped in [half.clone(), half.iter().map(|&s| !s).collect()] {
                 let given = reorder(&truth, &swapped);
                 let (a, orders) = align_unordered_pairs(&src, &given, n, mirror);
-                assert!(
-                    a.residual_rms < 1e-9,
-                    "mirror {mirror}: residual {}",
-                    a.residual_rms
-                );
+                assert!(a.residual_rms < 1e-9, "mirror {mirror}: residual {}", a.residual_rms);
                 assert!((a.scale - 1.7).abs() < 1e-9);
                 let fewer = swapped.iter().filter(|&&s| s).count() < n / 2;
                 if !mirror || fewer {
@@ -1968,9 +1771,7 @@ mod tests {
                     // fits as well; the tie goes to fewer swapped rows: the complement, P R.
                     let complement: Vec<bool> = swapped.iter().map(|&s| !s).collect();
                     assert_eq!(orders, complement);
-                    let pr: Vec<f64> = (0..36)
-                        .map(|e| rot[((e / 6 + 3) % 6) * 6 + e % 6])
-                        .collect();
+                    let pr: Vec<f64> = (0..36).map(|e| rot[((e / 6 + 3) % 6) * 6 + e % 6]).collect();
                     assert!(max_abs_diff(&a.rotation, &pr) < 1e-9);
                     assert!(!a.mirrored);
                     assert!(max_abs_diff(&a.aligned, &reorder(&truth, &vec![true; n])) < 1e-9);
@@ -2050,23 +1851,13 @@ mod tests {
         let n = 400;
         let round = |m: Vec<f64>| m.into_iter().map(|v| (v * 8.0).round()).collect::<Vec<_>>();
         let d = round(distance_matrix(&uniform(n * 3, 41), n, 3));
-        let noisy: Vec<f64> = uniform(n * 3, 41)
-            .iter()
-            .zip(uniform(n * 3, 42))
-            .map(|(a, b)| a + 0.3 * b)
-            .collect();
+        let noisy: Vec<f64> = uniform(n * 3, 41).iter().zip(uniform(n * 3, 42)).map(|(a, b)| a + 0.3 * b).collect();
         let e = round(distance_matrix(&noisy, n, 3));
         for k in [1usize, 7, 20] {
             let t = trustworthiness(&d, &e, n, k);
             let c = continuity(&d, &e, n, k);
-            assert!(
-                (t - reference_quality(&e, &d, n, k)).abs() < 1e-12,
-                "k {k}: T {t}"
-            );
-            assert!(
-                (c - reference_quality(&d, &e, n, k)).abs() < 1e-12,
-                "k {k}: C {c}"
-            );
+            assert!((t - reference_quality(&e, &d, n, k)).abs() < 1e-12, "k {k}: T {t}");
+            assert!((c - reference_quality(&d, &e, n, k)).abs() < 1e-12, "k {k}: C {c}");
             assert!(t < 1.0 && c < 1.0 && t > 0.5 && c > 0.5);
         }
     }
@@ -2077,28 +1868,19 @@ mod tests {
         let d = distance_matrix(&uniform(n * 3, 43), n, 3);
         let e = distance_matrix(&uniform(n * 2, 44), n, 2);
         let (t, c) = (trustworthiness(&d, &e, n, 10), continuity(&d, &e, n, 10));
-        assert!(
-            (t - 0.5).abs() < 0.05 && (c - 0.5).abs() < 0.05,
-            "T {t} C {c}"
-        );
+        assert!((t - 0.5).abs() < 0.05 && (c - 0.5).abs() < 0.05, "T {t} C {c}");
     }
 
     #[test]
     fn trust_and_continuity_degenerate_input() {
         assert_eq!(trustworthiness(&[], &[], 0, 5), 1.0);
-        assert_eq!(
-            continuity(&[0.0, 1.0, 1.0, 0.0], &[0.0, 2.0, 2.0, 0.0], 2, 5),
-            1.0
-        );
+        assert_eq!(continuity(&[0.0, 1.0, 1.0, 0.0], &[0.0, 2.0, 2.0, 0.0], 2, 5), 1.0);
         let d = distance_matrix(&uniform(30, 45), 10, 3);
         assert_eq!(trustworthiness(&d, &d, 10, 0), 1.0);
         assert_eq!(trustworthiness(&d, &d[1..], 10, 3), 1.0, "wrong size");
         // k too large is clamped to (n - 1) / 2 = 4.
         let e = distance_matrix(&uniform(30, 46), 10, 3);
-        assert_eq!(
-            trustworthiness(&d, &e, 10, 50),
-            trustworthiness(&d, &e, 10, 4)
-        );
+        assert_eq!(trustworthiness(&d, &e, 10, 50), trustworthiness(&d, &e, 10, 4));
         let t = trustworthiness(&d, &e, 10, 50);
         assert!((0.0..=1.0).contains(&t));
         // All-equal and NaN distances.
@@ -2135,10 +1917,7 @@ mod tests {
         // N = 30 ratios μ = e^x: x = 0.1, 0.2, .., 2.7 and three outliers e^10, e^11, e^12, given
         // in a scrambled order. The largest 10 % (the outliers) go, and the slope through the
         // origin of y_i = -ln(1 - i/30) against x_i = i/10 over the 27 kept is d.
-        let mut xs: Vec<f64> = (1..=27)
-            .map(|i| i as f64 / 10.0)
-            .chain([10.0, 11.0, 12.0])
-            .collect();
+        let mut xs: Vec<f64> = (1..=27).map(|i| i as f64 / 10.0).chain([10.0, 11.0, 12.0]).collect();
         xs.shuffle(&mut rng(54));
         let mut mu: Vec<f64> = xs.iter().map(|x| x.exp()).collect();
         let (mut sxy, mut sxx) = (0.0, 0.0);
@@ -2186,7 +1965,8 @@ mod tests {
         let d = distance_matrix(&grid2, 900, 3);
         let c2 = correlation_dimension(&d, 900, 0.01, 0.1);
         assert!((c2 - 2.0).abs() < 0.3, "{c2}");
-        let grid3: Vec<f64> = (0..1000).flat_map(|i| [(i % 10) as f64, ((i / 10) % 10) as f64, (i / 100) as f64]).collect();
+        let grid3: Vec<f64> =
+            (0..1000).flat_map(|i| [(i % 10) as f64, ((i / 10) % 10) as f64, (i / 100) as f64]).collect();
         let d = distance_matrix(&grid3, 1000, 3);
         let c3 = correlation_dimension(&d, 1000, 0.01, 0.1);
         assert!((c3 - 3.0).abs() < 0.5, "{c3}");

@@ -13,9 +13,9 @@ use std::f64::consts::PI;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::body::{Body, Motor, TrigLanes, JOINTS};
+use crate::config::ExploreSpec;
 use crate::lanes::{F64s, LANES};
 use crate::rng::{LaneRngs, WalkRng, Ziggurat};
-use crate::config::ExploreSpec;
 
 /// Exact sin/cos recomputation period of the incremental update. Between two, the pose error
 /// grows by at most ~1e-11 (relative) a step: 256 steps stay far inside [`NEAR_SKIN_MARGIN_MM`].
@@ -102,7 +102,8 @@ pub fn wrap_angle(x: f64) -> f64 {
 
 /// The seed of walk `walk` of a run seeded `seed` (SplitMix64 of both).
 pub fn walk_seed(seed: u64, walk: u64) -> u64 {
-    let mut z = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(walk.wrapping_add(1).wrapping_mul(0xBF58_476D_1CE4_E5B9));
+    let mut z =
+        seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(walk.wrapping_add(1).wrapping_mul(0xBF58_476D_1CE4_E5B9));
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
@@ -191,7 +192,15 @@ const CHUNK_CONTACTS: usize = 8192;
 /// # Safety
 /// `AVX2` only where the processor has AVX2.
 #[inline(always)]
-unsafe fn run_walks_lanes<const AVX2: bool>(body: &Body, seed: u64, walks: &[u64], spec: &ExploreSpec, outs: &mut [Contacts], progress: &AtomicU64, emit: &mut dyn FnMut(usize, &mut Contacts)) {
+unsafe fn run_walks_lanes<const AVX2: bool>(
+    body: &Body,
+    seed: u64,
+    walks: &[u64],
+    spec: &ExploreSpec,
+    outs: &mut [Contacts],
+    progress: &AtomicU64,
+    emit: &mut dyn FnMut(usize, &mut Contacts),
+) {
     let active = walks.len();
     assert!((1..=LANES).contains(&active) && outs.len() >= active);
     let walkers: [Walk; LANES] = std::array::from_fn(|l| Walk::new(seed, walks[l.min(active - 1)], spec));
@@ -306,16 +315,35 @@ unsafe fn run_walks_lanes<const AVX2: bool>(body: &Body, seed: u64, walks: &[u64
 /// [`run_walks_lanes`] compiled for AVX2 (four f64 lanes per instruction).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn run_walks_avx2(body: &Body, seed: u64, walks: &[u64], spec: &ExploreSpec, outs: &mut [Contacts], progress: &AtomicU64, emit: &mut dyn FnMut(usize, &mut Contacts)) {
+unsafe fn run_walks_avx2(
+    body: &Body,
+    seed: u64,
+    walks: &[u64],
+    spec: &ExploreSpec,
+    outs: &mut [Contacts],
+    progress: &AtomicU64,
+    emit: &mut dyn FnMut(usize, &mut Contacts),
+) {
     run_walks_lanes::<true>(body, seed, walks, spec, outs, progress, emit)
 }
 
 /// Runs `walks` (at most [`LANES`], consecutive) in lock step with the best instructions this
 /// processor has; the result does not depend on which are used (no fused multiply-adds: the
 /// compiler does not contract, so every lane rounds as scalar code does).
-fn run_walks(body: &Body, seed: u64, walks: &[u64], spec: &ExploreSpec, outs: &mut [Contacts], progress: &AtomicU64, emit: &mut dyn FnMut(usize, &mut Contacts)) {
+fn run_walks(
+    body: &Body,
+    seed: u64,
+    walks: &[u64],
+    spec: &ExploreSpec,
+    outs: &mut [Contacts],
+    progress: &AtomicU64,
+    emit: &mut dyn FnMut(usize, &mut Contacts),
+) {
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") && std::env::var_os("SM_NO_AVX2").is_none() {
+    if std::is_x86_feature_detected!("avx2")
+        && std::is_x86_feature_detected!("fma")
+        && std::env::var_os("SM_NO_AVX2").is_none()
+    {
         // SAFETY: the processor has AVX2 and FMA (checked just above).
         return unsafe { run_walks_avx2(body, seed, walks, spec, outs, progress, emit) };
     }
@@ -334,7 +362,14 @@ pub fn explore(body: &Body, seed: u64, spec: &ExploreSpec, threads: usize, progr
 /// walk, chunk by chunk, on the calling thread), so that a consumer such as the online mapper
 /// sees the order of the experience while memory holds only what is in flight: the walk being
 /// consumed streams through, walks that finish early wait whole. `sink(walk, chunk, last)`.
-pub fn explore_each(body: &Body, seed: u64, spec: &ExploreSpec, threads: usize, progress: &AtomicU64, mut sink: impl FnMut(u64, Contacts, bool)) {
+pub fn explore_each(
+    body: &Body,
+    seed: u64,
+    spec: &ExploreSpec,
+    threads: usize,
+    progress: &AtomicU64,
+    mut sink: impl FnMut(u64, Contacts, bool),
+) {
     let threads = threads.clamp(1, spec.walks.div_ceil(LANES as u64).max(1) as usize);
     let next = AtomicU64::new(0);
     // (walk, chunk, last chunk of the walk)
@@ -358,11 +393,14 @@ pub fn explore_each(body: &Body, seed: u64, spec: &ExploreSpec, threads: usize, 
                         let mut open = true;
                         let mut emit = |l: usize, c: &mut Contacts| {
                             if open && !c.is_empty() {
-                                open = sender.send((walks[l], std::mem::replace(c, Contacts::new(body.fields())), false)).is_ok();
+                                open = sender
+                                    .send((walks[l], std::mem::replace(c, Contacts::new(body.fields())), false))
+                                    .is_ok();
                             }
                         };
                         run_walks(body, seed, &walks, spec, &mut outs, progress, &mut emit);
-                        if !open || walks.iter().any(|&w| sender.send((w, Contacts::new(body.fields()), true)).is_err()) {
+                        if !open || walks.iter().any(|&w| sender.send((w, Contacts::new(body.fields()), true)).is_err())
+                        {
                             break;
                         }
                     })
@@ -532,7 +570,15 @@ mod tests {
                     if avx2 {
                         run_walks_avx2(&body, 9, &walks, &config.explore, &mut outs, &AtomicU64::new(0), &mut emit);
                     } else {
-                        run_walks_lanes::<false>(&body, 9, &walks, &config.explore, &mut outs, &AtomicU64::new(0), &mut emit);
+                        run_walks_lanes::<false>(
+                            &body,
+                            9,
+                            &walks,
+                            &config.explore,
+                            &mut outs,
+                            &AtomicU64::new(0),
+                            &mut emit,
+                        );
                     }
                 }
                 got

@@ -95,7 +95,13 @@ impl KernelMap {
     }
 
     /// Builds the set-by-set layout from per-set member lists.
-    pub fn from_sets(fields: usize, delta: f64, targets: Vec<f32>, target_motor: Vec<[f32; JOINTS]>, sets: &[Vec<[f32; JOINTS]>]) -> KernelMap {
+    pub fn from_sets(
+        fields: usize,
+        delta: f64,
+        targets: Vec<f32>,
+        target_motor: Vec<[f32; JOINTS]>,
+        sets: &[Vec<[f32; JOINTS]>],
+    ) -> KernelMap {
         let mut set_offsets = Vec::with_capacity(sets.len() + 1);
         let mut members = Vec::with_capacity(sets.iter().map(Vec::len).sum());
         set_offsets.push(0);
@@ -218,10 +224,7 @@ pub fn farthest_point_selection(contacts: &Contacts, targets: usize, delta: Delt
             break;
         }
         // The next target: the contact farthest from every target (ties: lowest index).
-        let best = far
-            .iter()
-            .filter(|(d, _)| *d > 0.0)
-            .max_by(|a, b| a.0.total_cmp(&b.0).then(b.1.cmp(&a.1)));
+        let best = far.iter().filter(|(d, _)| *d > 0.0).max_by(|a, b| a.0.total_cmp(&b.0).then(b.1.cmp(&a.1)));
         let Some(&(d, i)) = best else { break };
         if let Delta::Fixed(delta) = delta {
             if (d as f64) < delta {
@@ -303,7 +306,8 @@ mod tests {
     /// Plain O(N·n) farthest-point selection, the reference.
     fn naive_fps(c: &Contacts, targets: usize) -> Vec<usize> {
         let mut chosen = vec![0usize];
-        let mut d: Vec<f32> = (0..c.len()).map(|i| sensation_distance2(c.sensation_of(0), c.sensation_of(i)).sqrt()).collect();
+        let mut d: Vec<f32> =
+            (0..c.len()).map(|i| sensation_distance2(c.sensation_of(0), c.sensation_of(i)).sqrt()).collect();
         while chosen.len() < targets {
             let mut best = (0.0f32, usize::MAX);
             for (i, &v) in d.iter().enumerate() {

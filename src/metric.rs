@@ -142,7 +142,8 @@ pub(crate) const FAR: f32 = 1e6;
 
 impl SetColumns {
     pub fn new(rows: Vec<[f32; CHORDAL]>) -> SetColumns {
-        let mut s = SetColumns { chunks: Vec::with_capacity(rows.len().div_ceil(LANES)), rows: Vec::with_capacity(rows.len()) };
+        let mut s =
+            SetColumns { chunks: Vec::with_capacity(rows.len().div_ceil(LANES)), rows: Vec::with_capacity(rows.len()) };
         for r in rows {
             s.push(r);
         }
@@ -206,7 +207,14 @@ pub(crate) fn chunk_distances2(p: &[f32; CHORDAL], chunk: &[[f32; LANES]; CHORDA
 /// One member `p` (index `ia`) of the first set against every chunk of `b`, keeping the best
 /// pair per lane.
 #[inline(always)]
-fn closest_pair_visit(b: &SetColumns, ia: u32, p: &[f32; CHORDAL], best: &mut [f32; LANES], best_a: &mut [u32; LANES], best_b: &mut [u32; LANES]) {
+fn closest_pair_visit(
+    b: &SetColumns,
+    ia: u32,
+    p: &[f32; CHORDAL],
+    best: &mut [f32; LANES],
+    best_a: &mut [u32; LANES],
+    best_b: &mut [u32; LANES],
+) {
     for (c, chunk) in b.chunks.iter().enumerate() {
         let acc = chunk_distances2(p, chunk);
         for l in 0..LANES {
@@ -301,7 +309,10 @@ unsafe fn closest_pair_avx2(a: &SetColumns, a_slots: Option<&[u32]>, b: &SetColu
 #[cfg(target_arch = "x86_64")]
 #[inline(never)]
 #[target_feature(enable = "avx2,fma")]
-pub(crate) unsafe fn chunk_dots4_avx2(q: [&[f32; CHORDAL]; 4], chunk: &[[f32; LANES]; CHORDAL]) -> [[std::arch::x86_64::__m256; 2]; 4] {
+pub(crate) unsafe fn chunk_dots4_avx2(
+    q: [&[f32; CHORDAL]; 4],
+    chunk: &[[f32; LANES]; CHORDAL],
+) -> [[std::arch::x86_64::__m256; 2]; 4] {
     use std::arch::x86_64::*;
     let [q0, q1, q2, q3] = q;
     let z = _mm256_setzero_ps();
@@ -311,7 +322,12 @@ pub(crate) unsafe fn chunk_dots4_avx2(q: [&[f32; CHORDAL]; 4], chunk: &[[f32; LA
     for k in 0..CHORDAL {
         // SAFETY: each row of a chunk is 16 contiguous f32.
         let (lo, hi) = unsafe { (_mm256_loadu_ps(chunk[k].as_ptr()), _mm256_loadu_ps(chunk[k].as_ptr().add(8))) };
-        let (s0, s1, s2, s3) = (_mm256_broadcast_ss(&q0[k]), _mm256_broadcast_ss(&q1[k]), _mm256_broadcast_ss(&q2[k]), _mm256_broadcast_ss(&q3[k]));
+        let (s0, s1, s2, s3) = (
+            _mm256_broadcast_ss(&q0[k]),
+            _mm256_broadcast_ss(&q1[k]),
+            _mm256_broadcast_ss(&q2[k]),
+            _mm256_broadcast_ss(&q3[k]),
+        );
         a0 = _mm256_fmadd_ps(s0, lo, a0);
         a1 = _mm256_fmadd_ps(s1, lo, a1);
         a2 = _mm256_fmadd_ps(s2, lo, a2);
@@ -343,7 +359,11 @@ pub(crate) unsafe fn at_least_avx2(dots: [std::arch::x86_64::__m256; 2], floor: 
 #[cfg(target_arch = "x86_64")]
 #[inline]
 #[target_feature(enable = "avx2")]
-pub(crate) unsafe fn any_at_least4_avx2(dots: &[[std::arch::x86_64::__m256; 2]; 4], floors: [f32; 4], valid: u32) -> u32 {
+pub(crate) unsafe fn any_at_least4_avx2(
+    dots: &[[std::arch::x86_64::__m256; 2]; 4],
+    floors: [f32; 4],
+    valid: u32,
+) -> u32 {
     use std::arch::x86_64::*;
     let mut m = 0u32;
     if valid == 0xffff {
@@ -495,7 +515,8 @@ unsafe fn nearest_members_avx2(queries: &[[f32; CHORDAL]], b: &SetColumns, out: 
             // SAFETY: AVX2 and FMA are enabled on this function; the block holds four queries.
             let dots = unsafe { chunk_dots4_avx2([&block[0], &block[1], &block[2], &block[3]], chunk) };
             // SAFETY: as above.
-            let mut near = unsafe { any_at_least4_avx2(&dots, [floor[r], floor[r + 1], floor[r + 2], floor[r + 3]], valid) };
+            let mut near =
+                unsafe { any_at_least4_avx2(&dots, [floor[r], floor[r + 1], floor[r + 2], floor[r + 3]], valid) };
             while near != 0 {
                 let b = near.trailing_zeros() as usize;
                 near &= near - 1;
@@ -515,7 +536,14 @@ unsafe fn nearest_members_avx2(queries: &[[f32; CHORDAL]], b: &SetColumns, out: 
 #[cfg(target_arch = "x86_64")]
 #[inline]
 #[target_feature(enable = "avx2")]
-unsafe fn nearest_exact_avx2(q: &[f32; CHORDAL], chunk: &[[f32; LANES]; CHORDAL], c: usize, valid: u32, o: &mut (f32, u32), f: &mut f32) {
+unsafe fn nearest_exact_avx2(
+    q: &[f32; CHORDAL],
+    chunk: &[[f32; LANES]; CHORDAL],
+    c: usize,
+    valid: u32,
+    o: &mut (f32, u32),
+    f: &mut f32,
+) {
     // SAFETY: AVX2 is enabled on this function.
     let acc = unsafe { chunk_distances2_avx2(q, chunk) };
     let mut least = (f32::INFINITY, 0usize);
@@ -536,7 +564,10 @@ unsafe fn nearest_exact_avx2(q: &[f32; CHORDAL], chunk: &[[f32; LANES]; CHORDAL]
 #[cfg(target_arch = "x86_64")]
 #[inline]
 #[target_feature(enable = "avx512f")]
-pub(crate) unsafe fn chunk_distances2_avx512(p: &[f32; CHORDAL], chunk: &[[f32; LANES]; CHORDAL]) -> std::arch::x86_64::__m512 {
+pub(crate) unsafe fn chunk_distances2_avx512(
+    p: &[f32; CHORDAL],
+    chunk: &[[f32; LANES]; CHORDAL],
+) -> std::arch::x86_64::__m512 {
     use std::arch::x86_64::*;
     let mut acc = _mm512_setzero_ps();
     for k in 0..CHORDAL {
@@ -595,10 +626,14 @@ unsafe fn nearest_members_avx512(queries: &[[f32; CHORDAL]], b: &SetColumns, out
 #[cfg(target_arch = "x86_64")]
 #[inline]
 #[target_feature(enable = "avx512f")]
-pub(crate) unsafe fn chunk_dots4_avx512(q: [&[f32; CHORDAL]; 4], chunk: &[[f32; LANES]; CHORDAL]) -> [std::arch::x86_64::__m512; 4] {
+pub(crate) unsafe fn chunk_dots4_avx512(
+    q: [&[f32; CHORDAL]; 4],
+    chunk: &[[f32; LANES]; CHORDAL],
+) -> [std::arch::x86_64::__m512; 4] {
     use std::arch::x86_64::*;
     let [q0, q1, q2, q3] = q;
-    let (mut d0, mut d1, mut d2, mut d3) = (_mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps());
+    let (mut d0, mut d1, mut d2, mut d3) =
+        (_mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps());
     for k in 0..CHORDAL {
         // SAFETY: each row of a chunk is 16 contiguous f32.
         let row = unsafe { _mm512_loadu_ps(chunk[k].as_ptr()) };
@@ -615,7 +650,14 @@ pub(crate) unsafe fn chunk_dots4_avx512(q: [&[f32; CHORDAL]; 4], chunk: &[[f32; 
 #[cfg(target_arch = "x86_64")]
 #[inline]
 #[target_feature(enable = "avx512f")]
-unsafe fn nearest_exact_avx512(q: &[f32; CHORDAL], chunk: &[[f32; LANES]; CHORDAL], c: usize, valid: u16, o: &mut (f32, u32), f: &mut f32) {
+unsafe fn nearest_exact_avx512(
+    q: &[f32; CHORDAL],
+    chunk: &[[f32; LANES]; CHORDAL],
+    c: usize,
+    valid: u16,
+    o: &mut (f32, u32),
+    f: &mut f32,
+) {
     use std::arch::x86_64::*;
     // SAFETY: AVX-512F is enabled on this function.
     let acc = unsafe { chunk_distances2_avx512(q, chunk) };
@@ -901,7 +943,12 @@ fn is_symmetric(m: &SquareMatrix) -> bool {
 /// transpose of tile (I, J) bit for bit (IEEE addition commutes): phase 2 computes row K and
 /// mirrors it into column K, phase 3 computes the tiles with I ≤ J only, and the lower tiles are
 /// mirrored at the end.
-fn blocked_floyd_warshall<const T: usize>(weights: &SquareMatrix, threads: usize, symmetric: bool, isa: Isa) -> SquareMatrix {
+fn blocked_floyd_warshall<const T: usize>(
+    weights: &SquareMatrix,
+    threads: usize,
+    symmetric: bool,
+    isa: Isa,
+) -> SquareMatrix {
     use std::sync::atomic::{AtomicUsize, Ordering};
     use std::sync::RwLock;
     let n = weights.n;
@@ -979,7 +1026,8 @@ fn blocked_floyd_warshall<const T: usize>(weights: &SquareMatrix, threads: usize
                             let task = claims[2 * k + 1].fetch_add(1, Ordering::Relaxed);
                             let Some(&(i, j)) = phase3.get(task) else { break };
                             let (i, j) = (others(i, k), others(j, k));
-                            let (a, bt) = (tile(i, k).read().expect("tile lock"), tile(k, j).read().expect("tile lock"));
+                            let (a, bt) =
+                                (tile(i, k).read().expect("tile lock"), tile(k, j).read().expect("tile lock"));
                             min_plus(&mut tile(i, j).write().expect("tile lock"), &a, &bt, isa);
                         }
                         barrier.wait();
@@ -1017,7 +1065,8 @@ fn min_plus_body<const T: usize, const R: usize, const W: usize>(c: &mut Tile<T>
     for ib in 0..T / R {
         let a_rows: [&[f32; T]; R] = std::array::from_fn(|r| &a[ib * R + r]);
         for jb in 0..T / W {
-            let mut acc: [[f32; W]; R] = std::array::from_fn(|r| c[ib * R + r][jb * W..][..W].try_into().expect("W columns"));
+            let mut acc: [[f32; W]; R] =
+                std::array::from_fn(|r| c[ib * R + r][jb * W..][..W].try_into().expect("W columns"));
             for (k, b_row) in b.iter().enumerate() {
                 let bk: &[f32; W] = b_row[jb * W..][..W].try_into().expect("W columns");
                 for (acc_row, a_row) in acc.iter_mut().zip(&a_rows) {
@@ -1137,7 +1186,11 @@ mod tests {
                 // Clustered around a centre so that rho has structure; angles near ±π exercise the wrap.
                 let centre: [f32; JOINTS] = std::array::from_fn(|_| rng.random_range(-3.1..3.1));
                 (0..size)
-                    .map(|_| std::array::from_fn(|p| crate::explore::wrap_angle((centre[p] + rng.random_range(-0.4..0.4)) as f64) as f32))
+                    .map(|_| {
+                        std::array::from_fn(|p| {
+                            crate::explore::wrap_angle((centre[p] + rng.random_range(-0.4..0.4)) as f64) as f32
+                        })
+                    })
                     .collect()
             })
             .collect();
@@ -1163,7 +1216,9 @@ mod tests {
     #[test]
     fn pair_kernels_agree_across_instruction_sets() {
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(17);
-        let mut draw = |n: usize| -> Vec<[f32; CHORDAL]> { (0..n).map(|_| chordal(&std::array::from_fn(|_| rng.random_range(-3.1f32..3.1)))).collect() };
+        let mut draw = |n: usize| -> Vec<[f32; CHORDAL]> {
+            (0..n).map(|_| chordal(&std::array::from_fn(|_| rng.random_range(-3.1f32..3.1)))).collect()
+        };
         let (mut a, mut b) = (draw(37), draw(53));
         // Ties: two members of b at the same place, met by two members of a.
         b[50] = b[7];
@@ -1178,13 +1233,27 @@ mod tests {
             .enumerate()
             .map(|(r, q)| {
                 let nearest = b.rows().iter().map(|x| chordal_distance2(q, x)).fold(f32::INFINITY, f32::min);
-                (if r % 3 == 0 { f32::INFINITY } else if r % 3 == 1 { 2.0 } else { f32::from_bits(nearest.to_bits() + 1) }, u32::MAX)
+                (
+                    if r % 3 == 0 {
+                        f32::INFINITY
+                    } else if r % 3 == 1 {
+                        2.0
+                    } else {
+                        f32::from_bits(nearest.to_bits() + 1)
+                    },
+                    u32::MAX,
+                )
             })
             .collect();
         let portable = {
             let mut out = bounded.clone();
             nearest_members_body(&queries, &b, &mut out);
-            (closest_pair_body(&a, None, &b), closest_pair_body(&a, Some(&[3, 9, 30]), &b), set_min_distance2_body(&a, &b), out)
+            (
+                closest_pair_body(&a, None, &b),
+                closest_pair_body(&a, Some(&[3, 9, 30]), &b),
+                set_min_distance2_body(&a, &b),
+                out,
+            )
         };
         let avx2 = std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma");
         if avx2 {
@@ -1192,7 +1261,12 @@ mod tests {
             // SAFETY: AVX2 and FMA are present (checked above).
             let got = unsafe {
                 nearest_members_avx2(&queries, &b, &mut out);
-                (closest_pair_avx2(&a, None, &b), closest_pair_avx2(&a, Some(&[3, 9, 30]), &b), set_min_distance2_avx2(&a, &b), out)
+                (
+                    closest_pair_avx2(&a, None, &b),
+                    closest_pair_avx2(&a, Some(&[3, 9, 30]), &b),
+                    set_min_distance2_avx2(&a, &b),
+                    out,
+                )
             };
             assert_eq!(portable, got, "avx2");
         }
@@ -1201,26 +1275,36 @@ mod tests {
             // SAFETY: AVX-512F, AVX2 and FMA are present (checked above).
             let got = unsafe {
                 nearest_members_avx512(&queries, &b, &mut out);
-                (closest_pair_avx512(&a, None, &b), closest_pair_avx512(&a, Some(&[3, 9, 30]), &b), set_min_distance2_avx512(&a, &b), out)
+                (
+                    closest_pair_avx512(&a, None, &b),
+                    closest_pair_avx512(&a, Some(&[3, 9, 30]), &b),
+                    set_min_distance2_avx512(&a, &b),
+                    out,
+                )
             };
             assert_eq!(portable, got, "avx512");
         }
         assert!(portable.3.iter().any(|o| o.1 == u32::MAX) && portable.3.iter().any(|o| o.1 != u32::MAX));
-        assert!(portable.3.iter().skip(2).step_by(3).all(|o| o.1 != u32::MAX), "the member a float inside its bound is found");
+        assert!(
+            portable.3.iter().skip(2).step_by(3).all(|o| o.1 != u32::MAX),
+            "the member a float inside its bound is found"
+        );
     }
 
     #[test]
     fn nearest_members_equals_a_plain_scan_ties_to_the_lowest_index() {
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(5);
         for (queries, members) in [(1usize, 1usize), (3, 7), (4, 8), (5, 9), (9, 41), (13, 64)] {
-            let rows: Vec<[f32; CHORDAL]> = (0..members).map(|_| chordal(&std::array::from_fn(|_| rng.random_range(-3.1f32..3.1)))).collect();
+            let rows: Vec<[f32; CHORDAL]> =
+                (0..members).map(|_| chordal(&std::array::from_fn(|_| rng.random_range(-3.1f32..3.1)))).collect();
             // A duplicate, for the tie.
             let mut rows = rows;
             if members > 2 {
                 rows[members - 1] = rows[1];
             }
             let b = SetColumns::new(rows.clone());
-            let mut qs: Vec<[f32; CHORDAL]> = (0..queries).map(|_| chordal(&std::array::from_fn(|_| rng.random_range(-3.1f32..3.1)))).collect();
+            let mut qs: Vec<[f32; CHORDAL]> =
+                (0..queries).map(|_| chordal(&std::array::from_fn(|_| rng.random_range(-3.1f32..3.1)))).collect();
             qs[0] = rows[members.min(2) - 1];
             // No bound, then a bound of the median distance (only nearer members may answer).
             for bounded in [false, true] {
@@ -1229,7 +1313,11 @@ mod tests {
                     .map(|q| {
                         let mut d: Vec<f32> = rows.iter().map(|r| chordal_distance2(q, r)).collect();
                         d.sort_by(f32::total_cmp);
-                        if bounded { d[d.len() / 2] } else { f32::INFINITY }
+                        if bounded {
+                            d[d.len() / 2]
+                        } else {
+                            f32::INFINITY
+                        }
                     })
                     .collect();
                 let mut out: Vec<(f32, u32)> = bounds.iter().map(|&b| (b, u32::MAX)).collect();
@@ -1273,7 +1361,9 @@ mod tests {
         let m = compute(&map, None, 2);
         let n = map.len();
         let adjacency: Vec<Vec<(u32, f32)>> = (0..n)
-            .map(|i| (0..n).filter(|&j| j != i && m.rho.get(i, j).is_finite()).map(|j| (j as u32, m.rho.get(i, j))).collect())
+            .map(|i| {
+                (0..n).filter(|&j| j != i && m.rho.get(i, j).is_finite()).map(|j| (j as u32, m.rho.get(i, j))).collect()
+            })
             .collect();
         let fw = floyd_warshall(&m.rho);
         let mut dist = vec![0f32; n];
@@ -1346,11 +1436,23 @@ mod tests {
                     let small = blocked_floyd_warshall::<32>(&w, threads, symmetric, isa);
                     assert_close_to_reference(&small, &reference, &what);
                     if threads > 1 {
-                        assert_eq!(small, blocked_floyd_warshall::<32>(&w, 1, symmetric, isa), "{what}, tile 32, {threads} threads");
+                        assert_eq!(
+                            small,
+                            blocked_floyd_warshall::<32>(&w, 1, symmetric, isa),
+                            "{what}, tile 32, {threads} threads"
+                        );
                     }
-                    assert_eq!(blocked_floyd_warshall::<FW_TILE>(&w, threads, symmetric, Isa::Portable), first, "{what}, portable");
+                    assert_eq!(
+                        blocked_floyd_warshall::<FW_TILE>(&w, threads, symmetric, Isa::Portable),
+                        first,
+                        "{what}, portable"
+                    );
                     if symmetric {
-                        assert_eq!(blocked_floyd_warshall::<FW_TILE>(&w, threads, false, isa), first, "{what}, general path");
+                        assert_eq!(
+                            blocked_floyd_warshall::<FW_TILE>(&w, threads, false, isa),
+                            first,
+                            "{what}, general path"
+                        );
                     }
                 }
             }

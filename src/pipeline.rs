@@ -158,22 +158,31 @@ pub const CCA_INPUT_DIMS_PER_OUTPUT: usize = 2;
 /// MDS of rho~ and CCA of its MDS coordinates in [`CCA_INPUT_DIMS_PER_OUTPUT`] × dim (started
 /// from the MDS), aligned over the truth and measured (trustworthiness, continuity at k = 10,
 /// Horn/Umeyama residual); the better of the two by T + C is reported.
-pub fn evaluate(config: &Config, body: &Body, map: &KernelMap, metric: &Metric, timer_out: &mut BTreeMap<String, f64>) -> Evaluation {
+pub fn evaluate(
+    config: &Config,
+    body: &Body,
+    map: &KernelMap,
+    metric: &Metric,
+    timer_out: &mut BTreeMap<String, f64>,
+) -> Evaluation {
     evaluate_rho_tilde(config, body.fingertip_count(), &metric.rho_tilde.to_f64(), target_truth(body, map), timer_out)
 }
 
 /// [`evaluate`] from rho~ (n × n) and the targets' truth (n × 3 · `tips`, as [`target_truth`]
 /// gives it): the embedding stage alone, for re-running it on a saved map.
-pub fn evaluate_rho_tilde(config: &Config, tips: usize, rho_tilde: &[f64], truth: Vec<f64>, timer_out: &mut BTreeMap<String, f64>) -> Evaluation {
+pub fn evaluate_rho_tilde(
+    config: &Config,
+    tips: usize,
+    rho_tilde: &[f64],
+    truth: Vec<f64>,
+    timer_out: &mut BTreeMap<String, f64>,
+) -> Evaluation {
     let truth_dim = 3 * tips;
     let n = truth.len() / truth_dim.max(1);
     let dim = config.embed.dim;
     let rho_tilde = &rho_tilde[..(n * n).min(rho_tilde.len())];
-    let truth_distances = if tips == 1 {
-        embed::distance_matrix(&truth, n, 3)
-    } else {
-        embed::unordered_pair_distance_matrix(&truth, n)
-    };
+    let truth_distances =
+        if tips == 1 { embed::distance_matrix(&truth, n, 3) } else { embed::unordered_pair_distance_matrix(&truth, n) };
     let t = Instant::now();
     let mds = embed::classical_mds(rho_tilde, n, dim);
     timer_out.insert("mds".into(), t.elapsed().as_secs_f64());
@@ -194,9 +203,19 @@ pub fn evaluate_rho_tilde(config: &Config, tips: usize, rho_tilde: &[f64], truth
         let cont = embed::continuity(&truth_distances, &d, n, k);
         // Align in the truth's dimension (pad with zeros if the embedding has fewer).
         if dim > truth_dim {
-            return (EmbeddingQuality { trustworthiness: trust, continuity: cont, residual_rms_over_size: f64::NAN, mirrored: false }, vec![f64::NAN; n * truth_dim], truth.clone());
+            return (
+                EmbeddingQuality {
+                    trustworthiness: trust,
+                    continuity: cont,
+                    residual_rms_over_size: f64::NAN,
+                    mirrored: false,
+                },
+                vec![f64::NAN; n * truth_dim],
+                truth.clone(),
+            );
         }
-        let padded: Vec<f64> = (0..n).flat_map(|i| (0..truth_dim).map(move |c| if c < dim { points[i * dim + c] } else { 0.0 })).collect();
+        let padded: Vec<f64> =
+            (0..n).flat_map(|i| (0..truth_dim).map(move |c| if c < dim { points[i * dim + c] } else { 0.0 })).collect();
         let (alignment, matched_truth) = if tips == 1 {
             (embed::align_similarity(&padded, &truth, n, truth_dim, true), truth.clone())
         } else {
@@ -233,7 +252,8 @@ pub fn evaluate_rho_tilde(config: &Config, tips: usize, rho_tilde: &[f64], truth
             best_at = i;
         }
     }
-    let (q_mds, q_cca, q_cca_rho) = (candidates[0].1 .0.clone(), candidates[1].1 .0.clone(), candidates[2].1 .0.clone());
+    let (q_mds, q_cca, q_cca_rho) =
+        (candidates[0].1 .0.clone(), candidates[1].1 .0.clone(), candidates[2].1 .0.clone());
     let (method, (best, aligned, matched_truth)) = candidates.swap_remove(best_at);
     let metrics = EmbeddingMetrics {
         dim,
@@ -314,7 +334,14 @@ pub fn planning_map<'m>(config: &Config, map: &'m KernelMap) -> std::borrow::Cow
 
 /// Plans from kernel set `start` to `goal` and executes the plan through the body. The planner
 /// sees [`planning_map`].
-pub fn plan_and_execute(config: &Config, body: &Body, map: &KernelMap, metric: &Metric, start: usize, goal: usize) -> Result<PlanRun, plan::PlanError> {
+pub fn plan_and_execute(
+    config: &Config,
+    body: &Body,
+    map: &KernelMap,
+    metric: &Metric,
+    start: usize,
+    goal: usize,
+) -> Result<PlanRun, plan::PlanError> {
     let map = planning_map(config, map);
     let index = plan::Index::new(&map, &metric.rho, &config.plan);
     plan_and_execute_with(config, body, &index, start, goal)
@@ -330,8 +357,15 @@ const PRACTICE_SEED: u64 = 0x7072_6163_7469_6365;
 /// ([`plan::Index::practice`]): the reported move plans on what their hops showed. Everything
 /// reported describes the commands of the reported move; the practice is summed up in
 /// `practice_*`.
-pub fn plan_and_execute_with(config: &Config, body: &Body, index: &plan::Index, start: usize, goal: usize) -> Result<PlanRun, plan::PlanError> {
-    let practice = index.practice(config.plan.practice_moves, config.seed ^ PRACTICE_SEED, &mut BodyWorld::new(config, body));
+pub fn plan_and_execute_with(
+    config: &Config,
+    body: &Body,
+    index: &plan::Index,
+    start: usize,
+    goal: usize,
+) -> Result<PlanRun, plan::PlanError> {
+    let practice =
+        index.practice(config.plan.practice_moves, config.seed ^ PRACTICE_SEED, &mut BodyWorld::new(config, body));
     let planned = index.plan(start, goal, 16)?;
     let monitored = index.execute(&planned, goal, &mut BodyWorld::new(config, body));
     let (plan, execution) = (monitored.executed, monitored.execution);
@@ -369,7 +403,14 @@ pub fn plan_and_execute_with(config: &Config, body: &Body, index: &plan::Index, 
 /// What `metrics.json` says of the map, its embedding and the plan, the same whoever made them
 /// (`sm-batch` or the process set's report writer); the caller adds how the run went (mapper,
 /// samples, contacts, rate, threads, memory, timings, extra sections).
-pub fn map_metrics(config: &Config, map: &KernelMap, delta_rule: String, metric: &Metric, evaluation: &Evaluation, plan_run: Option<&PlanRun>) -> Metrics {
+pub fn map_metrics(
+    config: &Config,
+    map: &KernelMap,
+    delta_rule: String,
+    metric: &Metric,
+    evaluation: &Evaluation,
+    plan_run: Option<&PlanRun>,
+) -> Metrics {
     let sizes: Vec<usize> = (0..map.len()).map(|i| map.set_size(i)).collect();
     Metrics {
         name: config.name.clone(),
@@ -415,20 +456,40 @@ pub fn growth_milestones(total: u64) -> Vec<u64> {
 }
 
 /// Measures a map for growth.csv (MDS only: it is the cheap one).
-pub fn growth_point(config: &Config, body: &Body, map: &KernelMap, rho: &metric::SquareMatrix, samples: u64, contacts: usize, threads: usize) -> GrowthPoint {
+pub fn growth_point(
+    config: &Config,
+    body: &Body,
+    map: &KernelMap,
+    rho: &metric::SquareMatrix,
+    samples: u64,
+    contacts: usize,
+    threads: usize,
+) -> GrowthPoint {
     let n = map.len();
     let rho_edges = (0..n).map(|i| (i + 1..n).filter(|&j| rho.get(i, j).is_finite()).count()).sum();
     let (trust, cont) = if n > 25 {
         let rho_tilde = metric::shortest_paths(rho, threads).to_f64();
         let mds = embed::classical_mds(&rho_tilde, n, config.embed.dim);
         let truth = target_truth(body, map);
-        let truth_d = if body.fingertip_count() == 1 { embed::distance_matrix(&truth, n, 3) } else { embed::unordered_pair_distance_matrix(&truth, n) };
+        let truth_d = if body.fingertip_count() == 1 {
+            embed::distance_matrix(&truth, n, 3)
+        } else {
+            embed::unordered_pair_distance_matrix(&truth, n)
+        };
         let d = embed::distance_matrix(&mds, n, config.embed.dim);
         (embed::trustworthiness(&truth_d, &d, n, 10), embed::continuity(&truth_d, &d, n, 10))
     } else {
         (f64::NAN, f64::NAN)
     };
-    GrowthPoint { samples, contacts, kernel_sets: n, members: map.members.len(), rho_edges, trustworthiness: trust, continuity: cont }
+    GrowthPoint {
+        samples,
+        contacts,
+        kernel_sets: n,
+        members: map.members.len(),
+        rho_edges,
+        trustworthiness: trust,
+        continuity: cont,
+    }
 }
 
 /// Members per set entering rho at the intermediate growth points of a batch run.
@@ -463,7 +524,11 @@ pub fn build_batch(config: &Config, body: &Body, contacts: &Contacts, threads: u
     let map = map::build_kernel_sets(contacts, config.map.targets, config.map.delta);
     let delta_rule = match config.map.delta {
         Delta::Fixed(_) => "config".to_string(),
-        Delta::Auto => format!("auto: the smallest distance between the {} farthest-point targets of all {} contacts", map.len(), contacts.len()),
+        Delta::Auto => format!(
+            "auto: the smallest distance between the {} farthest-point targets of all {} contacts",
+            map.len(),
+            contacts.len()
+        ),
     };
     BuiltMap { map, delta_rule, growth, rho: None, contacts: contacts.len() }
 }
@@ -471,7 +536,14 @@ pub fn build_batch(config: &Config, body: &Body, contacts: &Contacts, threads: u
 /// Explores and maps at once: each walk's contacts go to the online mapper as soon as the walk
 /// is done, in walk order, so memory holds the map and the walks in flight, not the exploration.
 /// With `snapshot`, the final state of the mapper is saved there (a restartable map).
-pub fn explore_online(config: &Config, body: &Body, threads: usize, progress: &Progress, snapshot: Option<&Path>, extra: &mut BTreeMap<String, serde_json::Value>) -> Result<BuiltMap, PipelineError> {
+pub fn explore_online(
+    config: &Config,
+    body: &Body,
+    threads: usize,
+    progress: &Progress,
+    snapshot: Option<&Path>,
+    extra: &mut BTreeMap<String, serde_json::Value>,
+) -> Result<BuiltMap, PipelineError> {
     let mut online = OnlineMapper::new(config)?;
     online.set_record_events(false);
     online.set_threads(threads);
@@ -510,7 +582,13 @@ pub fn explore_online(config: &Config, body: &Body, threads: usize, progress: &P
         online.save(path)?;
     }
     extra.insert("online".into(), serde_json::to_value(online.stats()).unwrap_or_default());
-    Ok(BuiltMap { map: online.to_kernel_map(), delta_rule: online.delta_rule(), growth, rho: Some(online.rho()), contacts })
+    Ok(BuiltMap {
+        map: online.to_kernel_map(),
+        delta_rule: online.delta_rule(),
+        growth,
+        rho: Some(online.rho()),
+        contacts,
+    })
 }
 
 /// Runs the whole method and writes the run folder; returns the metrics written.
@@ -525,7 +603,9 @@ pub fn run(config: &Config, options: &RunOptions, progress: &Progress) -> Result
     let built = match options.mapper {
         Mapper::Batch => {
             progress.stage("explore");
-            let mut contacts = timer.time("explore", || explore::explore(&body, config.seed, &config.explore, options.threads, &progress.samples_done));
+            let mut contacts = timer.time("explore", || {
+                explore::explore(&body, config.seed, &config.explore, options.threads, &progress.samples_done)
+            });
             perceive_contacts(config, &mut contacts);
             if contacts.len() < 2 {
                 return Err(PipelineError::TooFewContacts(contacts.len()));
@@ -535,7 +615,16 @@ pub fn run(config: &Config, options: &RunOptions, progress: &Progress) -> Result
         }
         Mapper::Online => {
             progress.stage("explore+map");
-            let built = timer.time("explore_and_online_map", || explore_online(config, &body, options.threads, progress, Some(&options.out.join("map.snapshot")), &mut extra))?;
+            let built = timer.time("explore_and_online_map", || {
+                explore_online(
+                    config,
+                    &body,
+                    options.threads,
+                    progress,
+                    Some(&options.out.join("map.snapshot")),
+                    &mut extra,
+                )
+            })?;
             if built.map.len() < 2 {
                 return Err(PipelineError::TooFewContacts(built.contacts));
             }
@@ -547,7 +636,9 @@ pub fn run(config: &Config, options: &RunOptions, progress: &Progress) -> Result
     progress.stage("rho");
     let metric = timer.time("rho_and_rho_tilde", || match built_rho {
         // The online mapper keeps rho itself; only rho~ is computed here.
-        Some(rho) => Metric { rho_tilde: metric::shortest_paths(&rho, options.threads), rho, members_used: map.members.len() },
+        Some(rho) => {
+            Metric { rho_tilde: metric::shortest_paths(&rho, options.threads), rho, members_used: map.members.len() }
+        }
         None => metric::compute(&map, config.map.rho_members, options.threads),
     });
     growth.push(growth_point(config, &body, &map, &metric.rho, config.explore.samples(), contacts, options.threads));
@@ -581,7 +672,13 @@ pub fn run(config: &Config, options: &RunOptions, progress: &Progress) -> Result
 }
 
 /// kernel_sets.csv and plan.csv.
-pub fn write_tables(config: &Config, out: &Path, map: &KernelMap, evaluation: &Evaluation, plan_run: Option<&PlanRun>) -> Result<(), PipelineError> {
+pub fn write_tables(
+    config: &Config,
+    out: &Path,
+    map: &KernelMap,
+    evaluation: &Evaluation,
+    plan_run: Option<&PlanRun>,
+) -> Result<(), PipelineError> {
     let tips = config.fingertips.count();
     let truth_dim = 3 * tips;
     let mut header = vec!["id".to_string(), "size".to_string()];
@@ -630,10 +727,21 @@ pub fn write_tables(config: &Config, out: &Path, map: &KernelMap, evaluation: &E
 
 /// growth.csv and growth.png.
 pub fn write_growth(config: &Config, out: &Path, growth: &[GrowthPoint]) -> Result<(), PipelineError> {
-    let header: Vec<String> = ["samples", "contacts", "kernel_sets", "members", "rho_edges", "trustworthiness", "continuity"].map(String::from).to_vec();
+    let header: Vec<String> =
+        ["samples", "contacts", "kernel_sets", "members", "rho_edges", "trustworthiness", "continuity"]
+            .map(String::from)
+            .to_vec();
     let mut csv = Csv::new(&header);
     for g in growth {
-        csv.row(&[g.samples.to_string(), g.contacts.to_string(), g.kernel_sets.to_string(), g.members.to_string(), g.rho_edges.to_string(), report::num(g.trustworthiness), report::num(g.continuity)]);
+        csv.row(&[
+            g.samples.to_string(),
+            g.contacts.to_string(),
+            g.kernel_sets.to_string(),
+            g.members.to_string(),
+            g.rho_edges.to_string(),
+            report::num(g.trustworthiness),
+            report::num(g.continuity),
+        ]);
     }
     csv.write(&out.join("growth.csv"))?;
     let samples: Vec<f64> = growth.iter().map(|g| g.samples as f64).collect();
@@ -650,19 +758,36 @@ pub fn write_growth(config: &Config, out: &Path, growth: &[GrowthPoint]) -> Resu
 
 fn outline(config: &Config) -> figures::BodyOutline {
     match config.body.shape {
-        Shape::Sphere => figures::BodyOutline::Sphere { center: config.body.center_mm, radius: config.body.size_mm / 2.0 },
-        Shape::Cube => figures::BodyOutline::Cube { center: config.body.center_mm, half_edge: config.body.size_mm / 2.0 },
+        Shape::Sphere => {
+            figures::BodyOutline::Sphere { center: config.body.center_mm, radius: config.body.size_mm / 2.0 }
+        }
+        Shape::Cube => {
+            figures::BodyOutline::Cube { center: config.body.center_mm, half_edge: config.body.size_mm / 2.0 }
+        }
     }
 }
 
 /// representation.png (Fig. 5 / 6) and plan.png (Fig. 8).
-pub fn write_figures(config: &Config, body: &Body, out: &Path, map: &KernelMap, evaluation: &Evaluation, plan_run: Option<&PlanRun>, metrics: &Metrics) -> Result<(), PipelineError> {
+pub fn write_figures(
+    config: &Config,
+    body: &Body,
+    out: &Path,
+    map: &KernelMap,
+    evaluation: &Evaluation,
+    plan_run: Option<&PlanRun>,
+    metrics: &Metrics,
+) -> Result<(), PipelineError> {
     let n = map.len();
     let outline = outline(config);
     let e = &metrics.embedding;
     let title = format!(
         "{}: {} kernel sets, {} embedding, trustworthiness {:.3}, continuity {:.3}, residual {:.3} d_body",
-        config.name, n, e.method.to_uppercase(), e.trustworthiness, e.continuity, e.residual_rms_over_size
+        config.name,
+        n,
+        e.method.to_uppercase(),
+        e.trustworthiness,
+        e.continuity,
+        e.residual_rms_over_size
     );
     let t = &evaluation.truth;
     let a = &evaluation.aligned;
@@ -671,7 +796,8 @@ pub fn write_figures(config: &Config, body: &Body, out: &Path, map: &KernelMap, 
         let embedded: Vec<[f64; 3]> = (0..n).map(|i| [a[3 * i], a[3 * i + 1], a[3 * i + 2]]).collect();
         figures::representation_one_tip(&out.join("representation.png"), &title, &truth, &embedded, &outline)?;
     } else {
-        let pair = |v: &[f64], i: usize| [[v[6 * i], v[6 * i + 1], v[6 * i + 2]], [v[6 * i + 3], v[6 * i + 4], v[6 * i + 5]]];
+        let pair =
+            |v: &[f64], i: usize| [[v[6 * i], v[6 * i + 1], v[6 * i + 2]], [v[6 * i + 3], v[6 * i + 4], v[6 * i + 5]]];
         let truth: Vec<[[f64; 3]; 2]> = (0..n).map(|i| pair(t, i)).collect();
         let embedded: Vec<[[f64; 3]; 2]> = (0..n).map(|i| pair(a, i)).collect();
         figures::representation_two_tips(&out.join("representation.png"), &title, &truth, &embedded, &outline)?;
@@ -689,8 +815,24 @@ pub fn write_figures(config: &Config, body: &Body, out: &Path, map: &KernelMap, 
             if m.reached { "goal reached" } else { "goal NOT reached" }
         );
         let tips: Vec<Vec<[f64; 3]>> = p.tips.iter().map(|t| t.tips().to_vec()).collect();
-        let targets: Vec<[f64; 3]> = (0..n).map(|i| [t[3 * body.fingertip_count() * i], t[3 * body.fingertip_count() * i + 1], t[3 * body.fingertip_count() * i + 2]]).collect();
-        figures::planned_trajectory(&out.join("plan.png"), &title, &tips, &p.execution.contact, &targets, &p.execution.goal_distance, &outline)?;
+        let targets: Vec<[f64; 3]> = (0..n)
+            .map(|i| {
+                [
+                    t[3 * body.fingertip_count() * i],
+                    t[3 * body.fingertip_count() * i + 1],
+                    t[3 * body.fingertip_count() * i + 2],
+                ]
+            })
+            .collect();
+        figures::planned_trajectory(
+            &out.join("plan.png"),
+            &title,
+            &tips,
+            &p.execution.contact,
+            &targets,
+            &p.execution.goal_distance,
+            &outline,
+        )?;
     }
     Ok(())
 }
@@ -702,7 +844,16 @@ mod tests {
 
     /// A small map of `scenario` (~150 kernel sets) and its rho.
     fn small(scenario: &str, variant: &str) -> (Config, Body, KernelMap, Metric) {
-        let sets: Vec<String> = ["explore.walks=4", "explore.steps=50000", "map.targets=150", "map.rho_members=8", &format!("plan.variant=\"{variant}\"")].iter().map(|s| s.to_string()).collect();
+        let sets: Vec<String> = [
+            "explore.walks=4",
+            "explore.steps=50000",
+            "map.targets=150",
+            "map.rho_members=8",
+            &format!("plan.variant=\"{variant}\""),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config").join(scenario);
         let config = Config::load(&path, &sets).unwrap();
         let body = Body::new(&config);
@@ -734,7 +885,11 @@ mod tests {
                 assert_eq!(m.max_step_mm, largest_step_mm(&run.tips));
                 assert_eq!(m.reached, run.execution.reached);
                 if config.plan.variant == PlanVariant::Published {
-                    assert_eq!((m.recoveries, m.retreat_commands, m.planned_steps), (0, 0, n), "{scenario}: the published variant runs open loop");
+                    assert_eq!(
+                        (m.recoveries, m.retreat_commands, m.planned_steps),
+                        (0, 0, n),
+                        "{scenario}: the published variant runs open loop"
+                    );
                 } else if m.recoveries == 0 {
                     assert_eq!((m.retreat_commands, m.planned_steps), (0, n), "{scenario}");
                 } else {

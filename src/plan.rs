@@ -359,7 +359,8 @@ impl MotorMetric {
             let mut places = 0usize;
             for &i in &samples {
                 let found = tree.nearest_n::<SquaredEuclidean>(&points[i], neighbours_wanted(LEARN_NEIGHBOURS + 1));
-                let others: Vec<usize> = found.iter().map(|nb| nb.item as usize).filter(|&j| j != i).take(LEARN_NEIGHBOURS).collect();
+                let others: Vec<usize> =
+                    found.iter().map(|nb| nb.item as usize).filter(|&j| j != i).take(LEARN_NEIGHBOURS).collect();
                 if let Some(&j) = others.first() {
                     nearest.push(metric.distance(&map.members[i], &map.members[j]));
                 }
@@ -587,7 +588,14 @@ impl MemberGraph {
                 fill[j as usize] += 1;
             }
         }
-        let mut graph = MemberGraph { metric, kernel, k, offsets: vec![0; n + 1], edges: Vec::with_capacity(edges.len()), experience: Vec::new() };
+        let mut graph = MemberGraph {
+            metric,
+            kernel,
+            k,
+            offsets: vec![0; n + 1],
+            edges: Vec::with_capacity(edges.len()),
+            experience: Vec::new(),
+        };
         for i in 0..n {
             let list = &mut edges[offsets[i]..offsets[i + 1]];
             list.sort_unstable_by_key(|e| e.0);
@@ -613,7 +621,10 @@ impl MemberGraph {
     /// The hops from member `i` with their cost as experience made it: a hop felt in contact
     /// costs [`FELT_HOP_FACTOR`] of its cost, one that lost contact is left out.
     fn hops(&self, i: usize) -> impl Iterator<Item = (u32, f32)> + '_ {
-        self.edges[self.offsets[i]..self.offsets[i + 1]].iter().map(|e| (e.to, e.cost())).filter(|e| e.1 != f32::INFINITY)
+        self.edges[self.offsets[i]..self.offsets[i + 1]]
+            .iter()
+            .map(|e| (e.to, e.cost()))
+            .filter(|e| e.1 != f32::INFINITY)
     }
 
     /// Records what executing the hop between members `u` and `v` showed (both directions; a
@@ -657,7 +668,12 @@ impl MemberGraph {
     /// cheapest member of that set is settled, and returns it: the costs and next members are
     /// then final for it and for every member of its chain (about half the work on average, which
     /// is what a goal waits for before its first command).
-    fn cost_to_go_until(&self, map: &KernelMap, goal: usize, until: Option<usize>) -> (Vec<f32>, Vec<u32>, Option<usize>) {
+    fn cost_to_go_until(
+        &self,
+        map: &KernelMap,
+        goal: usize,
+        until: Option<usize>,
+    ) -> (Vec<f32>, Vec<u32>, Option<usize>) {
         let n = self.kernel.len();
         let mut dist = vec![f32::INFINITY; n];
         let mut next = vec![u32::MAX; n];
@@ -749,7 +765,8 @@ impl MemberGraph {
 /// largest is left out of the search (the distances it would add are that small).
 fn all_nearest(map: &KernelMap, metric: &MotorMetric, k: usize) -> Vec<u32> {
     let n = map.members.len();
-    let (least, weakest) = metric.weights.iter().enumerate().fold((0, f32::INFINITY), |b, (p, &w)| if w < b.1 { (p, w) } else { b });
+    let (least, weakest) =
+        metric.weights.iter().enumerate().fold((0, f32::INFINITY), |b, (p, &w)| if w < b.1 { (p, w) } else { b });
     let largest = metric.weights.iter().copied().fold(0f32, f32::max);
     let points: Vec<[f32; CHORDAL]> = map.members.iter().map(|q| metric.coords(q)).collect();
     let tree = if weakest < 0.1 * largest {
@@ -762,7 +779,9 @@ fn all_nearest(map: &KernelMap, metric: &MotorMetric, k: usize) -> Vec<u32> {
     let query = |i: usize, row: &mut [u32]| {
         let found = match &tree {
             MemberTree::Full(t) => t.nearest_n::<SquaredEuclidean>(&points[i], neighbours_wanted(k + 1)),
-            MemberTree::Reduced(t) => t.nearest_n::<SquaredEuclidean>(&drop_joint(&points[i], least), neighbours_wanted(k + 1)),
+            MemberTree::Reduced(t) => {
+                t.nearest_n::<SquaredEuclidean>(&drop_joint(&points[i], least), neighbours_wanted(k + 1))
+            }
         };
         for (slot, nb) in row.iter_mut().zip(found.iter().filter(|nb| nb.item as usize != i)) {
             *slot = nb.item;
@@ -817,7 +836,8 @@ impl<'a> Index<'a> {
             PlanVariant::MemberPath => index.members = MemberGraph::new(&index.map),
             PlanVariant::Published => {
                 let sizes: Vec<usize> = (0..index.map.len()).map(|i| index.map.set_size(i)).collect();
-                index.set_graphs = k_candidates(spec.neighbors).into_iter().map(|k| (k, knn_graph(&index.rho, k, &sizes))).collect();
+                index.set_graphs =
+                    k_candidates(spec.neighbors).into_iter().map(|k| (k, knn_graph(&index.rho, k, &sizes))).collect();
             }
         }
         index
@@ -870,7 +890,8 @@ impl<'a> Index<'a> {
             for &q0 in &start_members {
                 let (commands, max_set_jump) = published_commands(map, &route, q0, self.spec.interpolation);
                 let max_jump = largest_jump(&commands);
-                let candidate = Plan { route: route.clone(), route_rho, neighbors: *k, commands, max_jump, max_set_jump };
+                let candidate =
+                    Plan { route: route.clone(), route_rho, neighbors: *k, commands, max_jump, max_set_jump };
                 let better = match &best {
                     None => true,
                     Some(b) => (candidate.max_set_jump, candidate.commands.len()) < (b.max_set_jump, b.commands.len()),
@@ -1019,7 +1040,12 @@ impl<'a> Index<'a> {
             let first = *chain.first()?;
             Some((g, chain, first))
         }) else {
-            return Monitored { executed: plan.clone(), execution: execute(plan, map, goal, world), recoveries: 0, retreat_commands: 0 };
+            return Monitored {
+                executed: plan.clone(),
+                execution: execute(plan, map, goal, world),
+                recoveries: 0,
+                retreat_commands: 0,
+            };
         };
         let steps = self.spec.interpolation + 1;
         let motor = |i: usize| to_f64(&map.members[i]);
@@ -1041,7 +1067,8 @@ impl<'a> Index<'a> {
             max_set_jump = max_set_jump.max(distance(&motor(from), &motor(to)));
             let mut lost = false;
             for s in 1..=steps {
-                let contact = observer.send(world, Command { q: interpolated(&motor(from), &motor(to), s, steps), kernel: kernel(to) });
+                let contact = observer
+                    .send(world, Command { q: interpolated(&motor(from), &motor(to), s, steps), kernel: kernel(to) });
                 lost |= !contact;
                 if contact || recoveries >= MAX_RECOVERIES || without_progress >= MAX_RECOVERIES_WITHOUT_PROGRESS {
                     continue;
@@ -1092,14 +1119,28 @@ impl<'a> Index<'a> {
                 route.push(c.kernel);
             }
         }
-        let executed = Plan { route_rho: self.route_rho(&route), route, neighbors: graph.k, max_jump: largest_jump(&commands), max_set_jump, commands };
+        let executed = Plan {
+            route_rho: self.route_rho(&route),
+            route,
+            neighbors: graph.k,
+            max_jump: largest_jump(&commands),
+            max_set_jump,
+            commands,
+        };
         Monitored { executed, execution: observer.finish(), recoveries, retreat_commands }
     }
 }
 
 /// Plans from kernel set `start` to kernel set `goal` (see [`Index::plan`]), building the
 /// [`Index`] for this one call.
-pub fn plan(map: &KernelMap, rho: &SquareMatrix, start: usize, goal: usize, spec: &PlanSpec, starts: usize) -> Result<Plan, PlanError> {
+pub fn plan(
+    map: &KernelMap,
+    rho: &SquareMatrix,
+    start: usize,
+    goal: usize,
+    spec: &PlanSpec,
+    starts: usize,
+) -> Result<Plan, PlanError> {
     for s in [start, goal] {
         if s >= map.len() || map.set_size(s) == 0 {
             return Err(PlanError::BadSet(s));
@@ -1179,7 +1220,9 @@ impl<'m> Observer<'m> {
         let s = world.execute(&c.q);
         let contact = s.iter().any(|&v| v != 0.0);
         self.execution.contact.push(contact);
-        self.execution.goal_distance.push(self.goal_sensation.map_or(f64::INFINITY, |g| (sensation_distance2(&s, g) as f64).sqrt()));
+        self.execution
+            .goal_distance
+            .push(self.goal_sensation.map_or(f64::INFINITY, |g| (sensation_distance2(&s, g) as f64).sqrt()));
         self.execution.sensations.push(s);
         self.commands.push(c);
         contact
@@ -1210,9 +1253,8 @@ mod tests {
 
     /// A chain of 6 sets along q1, 3 members each (q2 varies inside a set).
     fn chain_map() -> KernelMap {
-        let sets: Vec<Vec<[f32; JOINTS]>> = (0..6)
-            .map(|i| (0..3).map(|m| [i as f32 * 0.2, m as f32 * 0.05, 0.0, 0.0, 0.0, 0.0]).collect())
-            .collect();
+        let sets: Vec<Vec<[f32; JOINTS]>> =
+            (0..6).map(|i| (0..3).map(|m| [i as f32 * 0.2, m as f32 * 0.05, 0.0, 0.0, 0.0, 0.0]).collect()).collect();
         let targets: Vec<f32> = (0..6).flat_map(|i| [i as f32 + 1.0, 1.0]).collect();
         KernelMap::from_sets(2, 1.0, targets, sets.iter().map(|s| s[0]).collect(), &sets)
     }
@@ -1354,7 +1396,13 @@ mod tests {
         let mut sets = Vec::new();
         let mut targets = Vec::new();
         for _ in 0..n {
-            let q: [f32; JOINTS] = std::array::from_fn(|p| if p < 2 { (uniform() - 0.5) as f32 } else { ((uniform() * 2.0 - 1.0) * std::f64::consts::PI) as f32 });
+            let q: [f32; JOINTS] = std::array::from_fn(|p| {
+                if p < 2 {
+                    (uniform() - 0.5) as f32
+                } else {
+                    ((uniform() * 2.0 - 1.0) * std::f64::consts::PI) as f32
+                }
+            });
             targets.extend([2.0 * q[0], q[1], 0.5 * (q[0] + q[1])]);
             sets.push(vec![q]);
         }
@@ -1435,7 +1483,8 @@ mod tests {
         let map = chain_map();
         let rho = crate::metric::compute(&map, None, 1).rho;
         let runs = |remember: bool| {
-            let index = Index::new(&map, &rho, &PlanSpec { remember_hops: remember, ..spec(PlanVariant::MemberPath, 3) });
+            let index =
+                Index::new(&map, &rho, &PlanSpec { remember_hops: remember, ..spec(PlanVariant::MemberPath, 3) });
             let first = index.execute(&index.plan(0, 5, 1).unwrap(), 5, &mut Ridge);
             let second = index.execute(&index.plan(0, 5, 1).unwrap(), 5, &mut Ridge);
             (first, second)
@@ -1462,7 +1511,10 @@ mod tests {
         assert!(ex.contact.iter().any(|&c| !c), "the first plan should meet the ridge");
         // Answers that do not match the plan are not recorded, nor by an index that forgets.
         assert_eq!(index.remember_open_loop(&first, &ex.contact[1..]), 0);
-        assert_eq!(Index::new(&map, &rho, &spec(PlanVariant::MemberPath, 3)).remember_open_loop(&first, &ex.contact), 0);
+        assert_eq!(
+            Index::new(&map, &rho, &spec(PlanVariant::MemberPath, 3)).remember_open_loop(&first, &ex.contact),
+            0
+        );
         // Goal after goal, open loop: no plan goes over a hop already lost, and the planner ends
         // up on the one way over the ridge that keeps contact.
         let hops = |p: &Plan| index.chain_of(p).unwrap().windows(2).map(|w| (w[0], w[1])).collect::<Vec<_>>();
@@ -1554,7 +1606,10 @@ mod tests {
 
     #[test]
     fn linear_solves() {
-        assert_eq!(solve_linear([[2.0, 1.0], [1.0, 3.0]], [3.0, 5.0]).map(|x| x.map(|v| (v * 1e9).round() / 1e9)), Some([0.8, 1.4]));
+        assert_eq!(
+            solve_linear([[2.0, 1.0], [1.0, 3.0]], [3.0, 5.0]).map(|x| x.map(|v| (v * 1e9).round() / 1e9)),
+            Some([0.8, 1.4])
+        );
         assert_eq!(solve_linear([[1.0, 2.0], [2.0, 4.0]], [1.0, 2.0]), None);
         assert_eq!(solve_linear([[0.0; 2]; 2], [1.0, 2.0]), None);
     }

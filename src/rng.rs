@@ -222,7 +222,12 @@ impl LaneRngs {
         use std::arch::x86_64::*;
         const _: () = assert!(LANES == 4);
         let p = self.s.as_mut_ptr() as *mut __m256i;
-        let (s0, s1, s2, s3) = (_mm256_loadu_si256(p), _mm256_loadu_si256(p.add(1)), _mm256_loadu_si256(p.add(2)), _mm256_loadu_si256(p.add(3)));
+        let (s0, s1, s2, s3) = (
+            _mm256_loadu_si256(p),
+            _mm256_loadu_si256(p.add(1)),
+            _mm256_loadu_si256(p.add(2)),
+            _mm256_loadu_si256(p.add(3)),
+        );
         let sum = _mm256_add_epi64(s0, s3);
         let r = _mm256_add_epi64(_mm256_or_si256(_mm256_slli_epi64::<23>(sum), _mm256_srli_epi64::<41>(sum)), s0);
         let t = _mm256_slli_epi64::<17>(s1);
@@ -237,7 +242,8 @@ impl LaneRngs {
         _mm256_storeu_si256(p.add(2), s2);
         _mm256_storeu_si256(p.add(3), s3);
         let layer = _mm256_and_si256(r, _mm256_set1_epi64x(0xFF));
-        let one_two = _mm256_castsi256_pd(_mm256_or_si256(_mm256_srli_epi64::<12>(r), _mm256_set1_epi64x(0x3FF0_0000_0000_0000)));
+        let one_two =
+            _mm256_castsi256_pd(_mm256_or_si256(_mm256_srli_epi64::<12>(r), _mm256_set1_epi64x(0x3FF0_0000_0000_0000)));
         let u = _mm256_sub_pd(_mm256_mul_pd(_mm256_set1_pd(2.0), one_two), _mm256_set1_pd(3.0));
         let width = _mm256_i64gather_pd::<8>(z.x.as_ptr(), layer);
         let ratio = _mm256_i64gather_pd::<8>(z.ratio.as_ptr(), layer);
@@ -273,7 +279,8 @@ mod tests {
     /// Φ(x) by Abramowitz & Stegun 7.1.26 (|error| < 1.5e-7).
     fn normal_cdf(x: f64) -> f64 {
         let t = 1.0 / (1.0 + 0.327_591_1 * x.abs() / std::f64::consts::SQRT_2);
-        let poly = t * (0.254_829_592 + t * (-0.284_496_736 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+        let poly =
+            t * (0.254_829_592 + t * (-0.284_496_736 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
         let erf = 1.0 - poly * (-(x * x) / 2.0).exp();
         if x >= 0.0 {
             0.5 * (1.0 + erf)

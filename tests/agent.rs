@@ -11,7 +11,16 @@ use sensorimotor::config::Config;
 use sensorimotor::ipc::service::Role;
 use util::*;
 
-const RUN_FOLDER: &[&str] = &["config.toml", "metrics.json", "kernel_sets.csv", "plan.csv", "growth.csv", "representation.png", "plan.png", "growth.png"];
+const RUN_FOLDER: &[&str] = &[
+    "config.toml",
+    "metrics.json",
+    "kernel_sets.csv",
+    "plan.csv",
+    "growth.csv",
+    "representation.png",
+    "plan.png",
+    "growth.png",
+];
 
 /// run.sh end to end: the run folder, lost = 0, the same map as `sm-batch --mapper online`, and
 /// nothing left behind.
@@ -21,7 +30,12 @@ fn run_script_writes_the_run_folder_and_leaves_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let mut cmd = Command::new(repo("scripts/run.sh"));
-    cmd.arg(repo("config/sphere-one-finger.toml")).arg("--out").arg(&out).args(["--agent", &agent, "--no-build", "--quiet"]);
+    cmd.arg(repo("config/sphere-one-finger.toml")).arg("--out").arg(&out).args([
+        "--agent",
+        &agent,
+        "--no-build",
+        "--quiet",
+    ]);
     for s in SMALL {
         cmd.args(["--set", s]);
     }
@@ -49,7 +63,10 @@ fn run_script_writes_the_run_folder_and_leaves_nothing() {
         let (x, y) = (m["embedding"][key].as_f64().unwrap(), b["embedding"][key].as_f64().unwrap());
         assert!((x - y).abs() < 0.01, "{key}: agent {x}, sm-batch {y}");
     }
-    assert_eq!(std::fs::read_to_string(out.join("growth.csv")).unwrap(), std::fs::read_to_string(batch.join("growth.csv")).unwrap());
+    assert_eq!(
+        std::fs::read_to_string(out.join("growth.csv")).unwrap(),
+        std::fs::read_to_string(batch.join("growth.csv")).unwrap()
+    );
     assert_nothing_left(&agent);
 }
 
@@ -63,29 +80,48 @@ fn killed_mapper_resumes_from_its_snapshot() {
     let snapshot = p.path("mapper.snapshot").display().to_string();
     let mut mapper_args = args.clone();
     // A small queue so that the body feels the mapper's absence at once.
-    mapper_args.extend(["--snapshot".into(), snapshot, "--snapshot-every".into(), "0.05".into(), "--pending-batches".into(), "4".into()]);
+    mapper_args.extend([
+        "--snapshot".into(),
+        snapshot,
+        "--snapshot-every".into(),
+        "0.05".into(),
+        "--pending-batches".into(),
+        "4".into(),
+    ]);
     let mut planner_args = args.clone();
     planner_args.extend(["--batch-steps".into(), "2048".into(), "--babble-interval-ms".into(), "5".into()]);
     p.spawn("sm-body", &args, "body");
     p.spawn("sm-mapper", &mapper_args, "mapper");
     p.spawn("sm-planner", &planner_args, "planner");
     wait_ready(&p, &[Role::Body, Role::Mapper, Role::Planner]);
-    wait_until(&p, "a first snapshot on disk", Duration::from_secs(30), |s| counter(s, "mapper", "snapshots_saved") >= 1 && counter(s, "mapper", "samples_ingested") >= 20_000);
+    wait_until(&p, "a first snapshot on disk", Duration::from_secs(30), |s| {
+        counter(s, "mapper", "snapshots_saved") >= 1 && counter(s, "mapper", "samples_ingested") >= 20_000
+    });
     p.child("mapper").kill().unwrap();
     p.child("mapper").wait().unwrap();
     // The body and the planner are still there, alive and answering (their statuses move on).
-    let before = wait_until(&p, "statuses after the kill", Duration::from_secs(5), |s| s.contains_key("body") && s.contains_key("planner"));
+    let before = wait_until(&p, "statuses after the kill", Duration::from_secs(5), |s| {
+        s.contains_key("body") && s.contains_key("planner")
+    });
     std::thread::sleep(Duration::from_millis(800));
     assert!(p.alive("body") && p.alive("planner"), "{}", p.logs());
-    let after = wait_until(&p, "fresh statuses", Duration::from_secs(5), |s| counter(s, "body", "sequence") > counter(&before, "body", "sequence") && counter(s, "planner", "sequence") > counter(&before, "planner", "sequence"));
-    assert!(counter(&after, "body", "samples") < 200_000, "the exploration finished before the kill: the test proves nothing");
+    let after = wait_until(&p, "fresh statuses", Duration::from_secs(5), |s| {
+        counter(s, "body", "sequence") > counter(&before, "body", "sequence")
+            && counter(s, "planner", "sequence") > counter(&before, "planner", "sequence")
+    });
+    assert!(
+        counter(&after, "body", "samples") < 200_000,
+        "the exploration finished before the kill: the test proves nothing"
+    );
     let stalled = counter(&after, "body", "samples");
     std::thread::sleep(Duration::from_millis(300));
     assert_eq!(counter(&statuses(&p.agent), "body", "samples"), stalled, "the body went on without a mapper");
     // A new mapper resumes.
     p.children.retain(|(l, _)| l != "mapper");
     p.spawn("sm-mapper", &mapper_args, "mapper2");
-    let done = wait_until(&p, "the end of the exploration", Duration::from_secs(60), |s| counter(s, "mapper", "exploration_complete") == 1 && counter(s, "mapper", "pending") == 0);
+    let done = wait_until(&p, "the end of the exploration", Duration::from_secs(60), |s| {
+        counter(s, "mapper", "exploration_complete") == 1 && counter(s, "mapper", "pending") == 0
+    });
     assert_eq!(counter(&done, "mapper", "restored"), 1, "{}", p.logs());
     assert!(p.log("mapper2").contains("resumed from"), "{}", p.log("mapper2"));
     assert_eq!(counter(&done, "body", "given_up_batches"), 0);
@@ -120,8 +156,14 @@ fn another_scenario_is_refused() {
     let other_args = common_args(&p.agent, &other);
     let o = Command::new(bin("sm-mapper")).args(&other_args).output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
-    let mine = Config::load(&repo("config/sphere-one-finger.toml"), &SMALL.iter().map(|s| s.to_string()).collect::<Vec<_>>()).unwrap().fingerprint();
-    let theirs = Config::load(&repo("config/sphere-one-finger.toml"), &other.iter().map(|s| s.to_string()).collect::<Vec<_>>()).unwrap().fingerprint();
+    let mine =
+        Config::load(&repo("config/sphere-one-finger.toml"), &SMALL.iter().map(|s| s.to_string()).collect::<Vec<_>>())
+            .unwrap()
+            .fingerprint();
+    let theirs =
+        Config::load(&repo("config/sphere-one-finger.toml"), &other.iter().map(|s| s.to_string()).collect::<Vec<_>>())
+            .unwrap()
+            .fingerprint();
     assert_eq!(o.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains(&format!("{mine:016x}")) && stderr.contains(&format!("{theirs:016x}")), "{stderr}");
     // The body is unharmed and refused nothing it should have taken.
@@ -144,11 +186,20 @@ fn launcher_signals_stop_the_agent() {
     let long = ["explore.walks=50", "explore.steps=1000000", "map.targets=200"];
     let launch = |out: &str, sets: &[&str]| {
         let mut cmd = Command::new(repo("scripts/run.sh"));
-        cmd.arg(repo("config/sphere-one-finger.toml")).arg("--out").arg(dir.path().join(out)).args(["--agent", &agent, "--no-build", "--quiet"]);
+        cmd.arg(repo("config/sphere-one-finger.toml")).arg("--out").arg(dir.path().join(out)).args([
+            "--agent",
+            &agent,
+            "--no-build",
+            "--quiet",
+        ]);
         for s in sets {
             cmd.args(["--set", s]);
         }
-        cmd.env("SM_BIN_DIR", &bin_dir).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().expect("run.sh")
+        cmd.env("SM_BIN_DIR", &bin_dir)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("run.sh")
     };
     let babbling = |agent: &str| {
         let until = Instant::now() + Duration::from_secs(30);
@@ -208,7 +259,8 @@ fn the_planner_remembers_what_the_body_answered() {
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{stdout}\n{}\n{}", String::from_utf8_lossy(&o.stderr), p.logs());
     assert!(stdout.contains("12 goals") && stdout.contains("first 3 goals"), "{stdout}");
-    let st = wait_until(&p, "the last result counted", Duration::from_secs(10), |s| counter(s, "planner", "plans") >= 12);
+    let st =
+        wait_until(&p, "the last result counted", Duration::from_secs(10), |s| counter(s, "planner", "plans") >= 12);
     // Every plan has at least one hop, and each was recorded once its answers came back.
     assert!(counter(&st, "planner", "hops_remembered") >= 12, "{st:?}");
     for (role, status) in p.stop_all() {

@@ -17,7 +17,8 @@ fn stderr(o: &Output) -> String {
 }
 
 /// A scenario small enough for a test: ~1400 contacts, 150 kernel sets.
-const SMALL: &[&str] = &["--set", "explore.walks=4", "--set", "explore.steps=50000", "--set", "map.targets=150", "--quiet"];
+const SMALL: &[&str] =
+    &["--set", "explore.walks=4", "--set", "explore.steps=50000", "--set", "map.targets=150", "--quiet"];
 
 fn run_small(extra: &[&str]) -> (tempfile::TempDir, PathBuf, serde_json::Value) {
     let dir = tempfile::tempdir().unwrap();
@@ -28,7 +29,8 @@ fn run_small(extra: &[&str]) -> (tempfile::TempDir, PathBuf, serde_json::Value) 
     args.extend_from_slice(extra);
     let o = sm_batch(&args);
     assert!(o.status.success(), "sm-batch failed: {}", stderr(&o));
-    let metrics: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
     (dir, out, metrics)
 }
 
@@ -47,7 +49,17 @@ fn assert_png(path: &Path) {
 #[test]
 fn batch_run_writes_the_whole_folder() {
     let (_dir, out, m) = run_small(&[]);
-    for key in ["samples", "contacts", "kernel_sets", "delta", "kernel_size", "embedding", "intrinsic_dimension", "timings_s", "plan"] {
+    for key in [
+        "samples",
+        "contacts",
+        "kernel_sets",
+        "delta",
+        "kernel_size",
+        "embedding",
+        "intrinsic_dimension",
+        "timings_s",
+        "plan",
+    ] {
         assert!(m.get(key).is_some(), "metrics.json lacks {key}");
     }
     assert_eq!(m["samples"], 200_000);
@@ -60,7 +72,8 @@ fn batch_run_writes_the_whole_folder() {
     // A coarse map of a sphere is still a sphere: at this size T is 0.80–0.87 over seeds 1–6
     // (an embedding unrelated to the body scores ~0.5).
     assert!(m["embedding"]["trustworthiness"].as_f64().unwrap() > 0.75, "{}", m["embedding"]);
-    for key in ["steps", "kernel_path_length", "contact_fraction", "max_step_mm", "final_sensation_distance", "reached"] {
+    for key in ["steps", "kernel_path_length", "contact_fraction", "max_step_mm", "final_sensation_distance", "reached"]
+    {
         assert!(m["plan"].get(key).is_some(), "plan lacks {key}");
     }
     let (header, rows) = csv(&out.join("kernel_sets.csv"));
@@ -110,10 +123,20 @@ fn same_seed_same_map_whatever_the_threads() {
     // The online mapper's snapshot is bit-identical too.
     let (_c, out_c, _) = run_small(&["--threads", "1", "--mapper", "online", "--set", "map.calibration_contacts=500"]);
     let (_d, out_d, _) = run_small(&["--threads", "3", "--mapper", "online", "--set", "map.calibration_contacts=500"]);
-    let (x, y) = (std::fs::read(out_c.join("map.snapshot")).unwrap(), std::fs::read(out_d.join("map.snapshot")).unwrap());
+    let (x, y) =
+        (std::fs::read(out_c.join("map.snapshot")).unwrap(), std::fs::read(out_d.join("map.snapshot")).unwrap());
     assert!(x.len() > 1000);
     assert!(x == y, "snapshots differ");
-    let (_e, out_e, _) = run_small(&["--threads", "2", "--mapper", "online", "--set", "map.calibration_contacts=500", "--set", "seed=2"]);
+    let (_e, out_e, _) = run_small(&[
+        "--threads",
+        "2",
+        "--mapper",
+        "online",
+        "--set",
+        "map.calibration_contacts=500",
+        "--set",
+        "seed=2",
+    ]);
     assert!(std::fs::read(out_e.join("map.snapshot")).unwrap() != x, "another seed gives another map");
 }
 
@@ -172,7 +195,8 @@ fn reference(config: &str, extra: &[&str]) -> serde_json::Value {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let config = repo(config);
-    let mut args = vec!["--config", &config, "--out", out.to_str().unwrap(), "--set", "explore.steps=100000", "--quiet"];
+    let mut args =
+        vec!["--config", &config, "--out", out.to_str().unwrap(), "--set", "explore.steps=100000", "--quiet"];
     args.extend_from_slice(extra);
     let o = sm_batch(&args);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -216,7 +240,10 @@ fn practice_moves_are_reported_and_the_move_after_them_loses_contact_less() {
     assert!(p["practice_hops_felt"].as_u64().unwrap() > 0 && p["practice_hops_lost"].as_u64().unwrap() > 0, "{p}");
     assert_eq!(p["reached"], true, "{p}");
     // Same map, same start and goal: what practice taught shows in the reported move.
-    assert_eq!((n["start_kernel"].clone(), n["goal_kernel"].clone()), (p["start_kernel"].clone(), p["goal_kernel"].clone()));
+    assert_eq!(
+        (n["start_kernel"].clone(), n["goal_kernel"].clone()),
+        (p["start_kernel"].clone(), p["goal_kernel"].clone())
+    );
     let out = |m: &serde_json::Value| m["commands_out_of_contact"].as_u64().unwrap();
     assert!(out(p) < out(n), "out of contact after practice {} against {} before", out(p), out(n));
 }

@@ -38,7 +38,16 @@ impl Babbler {
     pub fn new(config: &Config, batch_steps: usize, breaks: &[u64]) -> Babbler {
         let mut breaks = breaks.to_vec();
         breaks.sort_unstable();
-        Babbler { seed: config.seed, spec: config.explore, batch_steps: batch_steps.max(1), walk: 0, step: 0, walker: None, breaks, issued: 0 }
+        Babbler {
+            seed: config.seed,
+            spec: config.explore,
+            batch_steps: batch_steps.max(1),
+            walk: 0,
+            step: 0,
+            walker: None,
+            breaks,
+            issued: 0,
+        }
     }
 
     pub fn done(&self) -> bool {
@@ -111,7 +120,15 @@ impl BabbleThread {
                 }
             }
         })?;
-        Ok(BabbleThread { ready, recycle, handle: Some(handle), finished: false, issued: 0, walks: config.explore.walks, total: config.explore.samples() })
+        Ok(BabbleThread {
+            ready,
+            recycle,
+            handle: Some(handle),
+            finished: false,
+            issued: 0,
+            walks: config.explore.walks,
+            total: config.explore.samples(),
+        })
     }
 
     /// The next ready batch, if any.
@@ -127,7 +144,10 @@ impl BabbleThread {
     }
 
     /// The next batch, waiting at most `timeout` for the generator.
-    pub fn next_timeout(&mut self, timeout: std::time::Duration) -> Option<(BatchInfo, Vec<crate::ipc::wire::MotorCommand>)> {
+    pub fn next_timeout(
+        &mut self,
+        timeout: std::time::Duration,
+    ) -> Option<(BatchInfo, Vec<crate::ipc::wire::MotorCommand>)> {
         match self.ready.recv_timeout(timeout) {
             Ok(batch) => Some(batch),
             Err(crossbeam_channel::RecvTimeoutError::Disconnected) => {

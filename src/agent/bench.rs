@@ -100,10 +100,21 @@ impl Drop for Set {
 }
 
 fn bin_dir(o: &BenchOptions) -> PathBuf {
-    o.bin_dir.clone().unwrap_or_else(|| std::env::current_exe().ok().and_then(|p| p.parent().map(Path::to_path_buf)).unwrap_or_else(|| PathBuf::from("target/release")))
+    o.bin_dir.clone().unwrap_or_else(|| {
+        std::env::current_exe()
+            .ok()
+            .and_then(|p| p.parent().map(Path::to_path_buf))
+            .unwrap_or_else(|| PathBuf::from("target/release"))
+    })
 }
 
-fn start(o: &BenchOptions, agent: &str, sets: &[String], planner_extra: &[&str], mapper_extra: &[&str]) -> Result<Set, AgentError> {
+fn start(
+    o: &BenchOptions,
+    agent: &str,
+    sets: &[String],
+    planner_extra: &[&str],
+    mapper_extra: &[&str],
+) -> Result<Set, AgentError> {
     let dir = bin_dir(o);
     let mut common: Vec<String> = vec!["--config".into(), o.config.display().to_string()];
     for s in sets {
@@ -139,7 +150,12 @@ fn status_of(agent: &Agent, role: Role) -> Option<crate::ipc::wire::Status> {
     tap::statuses(agent, Duration::from_millis(300)).ok()?.into_iter().find(|(r, _)| *r == role).map(|(_, s)| s)
 }
 
-fn wait_for(agent: &Agent, timeout: Duration, what: &str, ok: impl Fn(&crate::ipc::wire::Status, &crate::ipc::wire::Status, &crate::ipc::wire::Status) -> bool) -> Result<(crate::ipc::wire::Status, crate::ipc::wire::Status, crate::ipc::wire::Status), AgentError> {
+fn wait_for(
+    agent: &Agent,
+    timeout: Duration,
+    what: &str,
+    ok: impl Fn(&crate::ipc::wire::Status, &crate::ipc::wire::Status, &crate::ipc::wire::Status) -> bool,
+) -> Result<(crate::ipc::wire::Status, crate::ipc::wire::Status, crate::ipc::wire::Status), AgentError> {
     let until = Instant::now() + timeout;
     loop {
         if let Ok(list) = tap::statuses(agent, Duration::from_millis(300)) {
@@ -191,7 +207,8 @@ pub fn run(o: &BenchOptions) -> Result<BenchReport, AgentError> {
     let idle_name = format!("bench-idle-{}", std::process::id());
     let idle_agent = Agent::new(&idle_name, o.iceoryx_config.as_deref())?;
     {
-        let sets = vec!["explore.walks=1".to_string(), "explore.steps=400000".to_string(), "map.targets=200".to_string()];
+        let sets =
+            vec!["explore.walks=1".to_string(), "explore.steps=400000".to_string(), "map.targets=200".to_string()];
         let _set = start(o, &idle_name, &sets, &["--batch-steps", "1024", "--babble-interval-ms", "10"], &[])?;
         wait_for(&idle_agent, Duration::from_secs(60), "idle batches", |_, m, _| c(m, "batches_received") >= 200)?;
         let m = status_of(&idle_agent, Role::Mapper).ok_or_else(|| AgentError::Failed("no mapper status".into()))?;
@@ -206,9 +223,21 @@ pub fn run(o: &BenchOptions) -> Result<BenchReport, AgentError> {
         let sets = vec!["explore.steps=100000".to_string(), format!("plan.variant=\"{variant}\"")];
         let cfg = Config::load(&o.config, &sets).map_err(|e| AgentError::Failed(e.to_string()))?;
         let _set = start(o, &name, &sets, &[], &[])?;
-        wait_for(&a, Duration::from_secs(600), "the 10^7 map", |_, m, p| c(m, "exploration_complete") == 1 && c(m, "pending") == 0 && c(p, "map_synced") == 1 && c(p, "map_kernel_sets") == c(m, "kernel_sets") && c(p, "map_members") == c(m, "members"))?;
-        let common = CommonOptions { agent: name.clone(), iceoryx_config: o.iceoryx_config.clone(), exit_with_parent: false, config_source: o.config.display().to_string() };
-        let answers = goal::run(&cfg, &common, &goal::GoalSpec::Random { count: o.goals, seed: 7 }, Duration::from_secs(60))?;
+        wait_for(&a, Duration::from_secs(600), "the 10^7 map", |_, m, p| {
+            c(m, "exploration_complete") == 1
+                && c(m, "pending") == 0
+                && c(p, "map_synced") == 1
+                && c(p, "map_kernel_sets") == c(m, "kernel_sets")
+                && c(p, "map_members") == c(m, "members")
+        })?;
+        let common = CommonOptions {
+            agent: name.clone(),
+            iceoryx_config: o.iceoryx_config.clone(),
+            exit_with_parent: false,
+            config_source: o.config.display().to_string(),
+        };
+        let answers =
+            goal::run(&cfg, &common, &goal::GoalSpec::Random { count: o.goals, seed: 7 }, Duration::from_secs(60))?;
         let mut first = crate::agent::Latencies::default();
         let mut plan = crate::agent::Latencies::default();
         for x in &answers {
@@ -244,7 +273,17 @@ fn throughput_round(o: &BenchOptions, config: &Config, round: usize) -> Result<B
     let contacts = explore::explore(&body, config.seed, &config.explore, o.threads, &AtomicU64::new(0));
     let explore_s = t.elapsed().as_secs_f64();
     report.in_process_explore_samples_per_second = total as f64 / explore_s;
-    crate::say!("{}\n", format_args!("| in-process exploration | {:.1} M samples/s | {} samples, {} contacts, {} threads, {:.2} s |", total as f64 / explore_s / 1e6, total, contacts.len(), o.threads, explore_s));
+    crate::say!(
+        "{}\n",
+        format_args!(
+            "| in-process exploration | {:.1} M samples/s | {} samples, {} contacts, {} threads, {:.2} s |",
+            total as f64 / explore_s / 1e6,
+            total,
+            contacts.len(),
+            o.threads,
+            explore_s
+        )
+    );
     if o.in_process_mapper {
         let mut m = OnlineMapper::new(config)?;
         m.set_record_events(false);
@@ -283,24 +322,35 @@ fn throughput_round(o: &BenchOptions, config: &Config, round: usize) -> Result<B
     {
         let mapper_args: Vec<&str> = o.mapper_args.iter().map(String::as_str).collect();
         let _set = start(o, &agent_name, &o.throughput_sets, &[], &mapper_args)?;
-        let (b, _, _) = wait_for(&agent, Duration::from_secs(3600), "the babbling", |b, _, p| c(p, "babble_samples") == total && c(b, "samples") >= total && c(p, "commands_outstanding") == 0)?;
+        let (b, _, _) = wait_for(&agent, Duration::from_secs(3600), "the babbling", |b, _, p| {
+            c(p, "babble_samples") == total && c(b, "samples") >= total && c(p, "commands_outstanding") == 0
+        })?;
         let motor_s = (c(&b, "babble_end_unix_ns").saturating_sub(c(&b, "babble_start_unix_ns"))) as f64 / 1e9;
-        let full_load = status_of(&agent, Role::Mapper).map(|m| (c(&m, "latency_p50_ns") as f64 / 1e3, c(&m, "latency_p99_ns") as f64 / 1e3)).unwrap_or_default();
-        let (b, m, _) = wait_for(&agent, Duration::from_secs(7200), "the mapper", |b, m, _| c(m, "exploration_complete") == 1 && c(m, "pending") == 0 && c(b, "samples_unacked") == 0)?;
+        let full_load = status_of(&agent, Role::Mapper)
+            .map(|m| (c(&m, "latency_p50_ns") as f64 / 1e3, c(&m, "latency_p99_ns") as f64 / 1e3))
+            .unwrap_or_default();
+        let (b, m, _) = wait_for(&agent, Duration::from_secs(7200), "the mapper", |b, m, _| {
+            c(m, "exploration_complete") == 1 && c(m, "pending") == 0 && c(b, "samples_unacked") == 0
+        })?;
         let end_s = (c(&m, "mapped_unix_ns").saturating_sub(c(&b, "babble_start_unix_ns"))) as f64 / 1e9;
         report.process_set_motor_samples_per_second = total as f64 / motor_s;
         report.process_set_end_to_end_samples_per_second = total as f64 / end_s;
-        report.motor_rate_over_in_process = report.process_set_motor_samples_per_second / report.in_process_explore_samples_per_second;
-        report.end_to_end_over_in_process = report.process_set_end_to_end_samples_per_second / report.in_process_streamed_samples_per_second;
+        report.motor_rate_over_in_process =
+            report.process_set_motor_samples_per_second / report.in_process_explore_samples_per_second;
+        report.end_to_end_over_in_process =
+            report.process_set_end_to_end_samples_per_second / report.in_process_streamed_samples_per_second;
         report.lost = c(&b, "samples_unacked") + c(&b, "given_up_batches");
         report.latency_full_load_us = full_load;
-        crate::say!("{}\n", format_args!(
-            "| process set, body executing babbling | {:.1} M samples/s | {:.0}% of in process; {:.2} s; lost {} |",
-            report.process_set_motor_samples_per_second / 1e6,
-            100.0 * report.motor_rate_over_in_process,
-            motor_s,
-            report.lost
-        ));
+        crate::say!(
+            "{}\n",
+            format_args!(
+                "| process set, body executing babbling | {:.1} M samples/s | {:.0}% of in process; {:.2} s; lost {} |",
+                report.process_set_motor_samples_per_second / 1e6,
+                100.0 * report.motor_rate_over_in_process,
+                motor_s,
+                report.lost
+            )
+        );
         crate::say!("{}\n", format_args!(
             "| process set, end to end (mapper done) | {:.1} M samples/s | {:.0}% of in process streamed; {:.2} s; {} kernel sets, {} members |",
             report.process_set_end_to_end_samples_per_second / 1e6,

@@ -19,12 +19,17 @@ use std::collections::VecDeque;
 use std::f64::consts::{PI, TAU};
 use std::time::{Duration, Instant};
 
-use crate::agent::{peak_memory_kib, AgentError, CommonOptions, Runtime, SequenceTracker, Seen, Stop, DEBUG, INFO, WARN};
+use crate::agent::{
+    peak_memory_kib, AgentError, CommonOptions, Runtime, Seen, SequenceTracker, Stop, DEBUG, INFO, WARN,
+};
 use crate::agent_log;
 use crate::body::{Body, Motor, Trig, JOINTS};
 use crate::config::{Config, MAX_FIELDS};
 use crate::ipc::service::{self, flow, names, qos, Role, Wakers};
-use crate::ipc::wire::{self, state, CommandHeader, Kind, MotorCommand, Origin, SampleAck, SampleHeader, SampleRecord, TruthHeader, TruthRecord};
+use crate::ipc::wire::{
+    self, state, CommandHeader, Kind, MotorCommand, Origin, SampleAck, SampleHeader, SampleRecord, TruthHeader,
+    TruthRecord,
+};
 
 /// Exact sin/cos recomputation period of the incremental update.
 pub const RESYNC_COMMANDS: usize = 64;
@@ -233,7 +238,11 @@ impl BodyState {
 
     /// Samples executed that the mapper has not confirmed receiving.
     fn unacked_samples(&self) -> u64 {
-        self.retained.iter().filter(|b| b.header.envelope.sequence >= self.link.next_expected).map(|b| b.header.executed).sum()
+        self.retained
+            .iter()
+            .filter(|b| b.header.envelope.sequence >= self.link.next_expected)
+            .map(|b| b.header.executed)
+            .sum()
     }
 
     fn on_ack(&mut self, ack: &SampleAck, me: u64) {
@@ -252,7 +261,12 @@ impl BodyState {
                 self.produced = s;
                 self.send_cursor = s;
                 self.sent_high = s;
-                agent_log!(INFO, "body", "mapper {:016x} expects sample batch {s}: starting the stream there", ack.envelope.incarnation);
+                agent_log!(
+                    INFO,
+                    "body",
+                    "mapper {:016x} expects sample batch {s}: starting the stream there",
+                    ack.envelope.incarnation
+                );
             } else {
                 let oldest = self.retained.front().map_or(self.produced, |b| b.header.envelope.sequence);
                 if s < oldest {
@@ -261,12 +275,24 @@ impl BodyState {
                     self.send_cursor = oldest;
                 } else if s > self.produced {
                     self.counters.given_up_batches += s - self.send_cursor;
-                    agent_log!(WARN, "body", "mapper {:016x} expects batch {s}, beyond this body's stream ({}): skipping ahead", ack.envelope.incarnation, self.produced);
+                    agent_log!(
+                        WARN,
+                        "body",
+                        "mapper {:016x} expects batch {s}, beyond this body's stream ({}): skipping ahead",
+                        ack.envelope.incarnation,
+                        self.produced
+                    );
                     self.produced = s;
                     self.send_cursor = s;
                 } else {
                     if s < self.send_cursor {
-                        agent_log!(INFO, "body", "mapper {:016x} resumes at batch {s}: replaying {} retained batches", ack.envelope.incarnation, self.send_cursor - s);
+                        agent_log!(
+                            INFO,
+                            "body",
+                            "mapper {:016x} resumes at batch {s}: replaying {} retained batches",
+                            ack.envelope.incarnation,
+                            self.send_cursor - s
+                        );
                     }
                     self.send_cursor = s;
                 }
@@ -328,7 +354,13 @@ pub fn run(config: &Config, options: &BodyOptions) -> Result<BodyCounters, Agent
         mapper_alive: false,
     };
     let me = rt.incarnation;
-    agent_log!(INFO, "body", "ready (agent {}, scenario {:016x}, incarnation {me:016x})", rt.agent.name, rt.fingerprint);
+    agent_log!(
+        INFO,
+        "body",
+        "ready (agent {}, scenario {:016x}, incarnation {me:016x})",
+        rt.agent.name,
+        rt.fingerprint
+    );
 
     let stop = loop {
         if let Some(stop) = rt.should_stop() {
@@ -370,7 +402,8 @@ pub fn run(config: &Config, options: &BodyOptions) -> Result<BodyCounters, Agent
             wake_readers.notify();
         }
         // Execute the next command batch if its samples can go out.
-        let can_execute = st.send_cursor == st.produced && st.credit(st.produced) && st.retained_contacts < options.retain_contacts;
+        let can_execute =
+            st.send_cursor == st.produced && st.credit(st.produced) && st.retained_contacts < options.retain_contacts;
         if !can_execute {
             st.counters.idle_no_credit += 1;
         }
@@ -388,7 +421,14 @@ pub fn run(config: &Config, options: &BodyOptions) -> Result<BodyCounters, Agent
                         }
                     } else if header.count != payload.len() as u64 || Origin::from_u32(header.origin).is_none() {
                         st.counters.malformed_commands += 1;
-                        agent_log!(WARN, "body", "refused a malformed command batch (count {} for {} commands, origin {})", header.count, payload.len(), header.origin);
+                        agent_log!(
+                            WARN,
+                            "body",
+                            "refused a malformed command batch (count {} for {} commands, origin {})",
+                            header.count,
+                            payload.len(),
+                            header.origin
+                        );
                     } else {
                         if let Seen::AfterGap { missing } = st.commands.see(&header.envelope) {
                             st.counters.command_gaps += missing;
@@ -465,14 +505,27 @@ pub fn run(config: &Config, options: &BodyOptions) -> Result<BodyCounters, Agent
         }
         // Is the mapper there? (Only looked at when its credits stopped.)
         let waiting = !can_execute && st.send_cursor == st.produced;
-        if waiting && st.link.last_ack.is_none_or(|t| t.elapsed() > Duration::from_secs(1)) && st.last_liveness_check.is_none_or(|t| t.elapsed() > Duration::from_secs(1)) {
+        if waiting
+            && st.link.last_ack.is_none_or(|t| t.elapsed() > Duration::from_secs(1))
+            && st.last_liveness_check.is_none_or(|t| t.elapsed() > Duration::from_secs(1))
+        {
             st.last_liveness_check = Some(Instant::now());
             let alive = service::alive_node(&rt.agent, "sm-mapper", std::process::id());
             if alive != st.mapper_alive || st.link.incarnation == 0 {
-                agent_log!(DEBUG, "body", "mapper {}", if alive { "alive, no credit yet" } else { "not running: waiting for one" });
+                agent_log!(
+                    DEBUG,
+                    "body",
+                    "mapper {}",
+                    if alive { "alive, no credit yet" } else { "not running: waiting for one" }
+                );
             }
             if !alive && st.mapper_alive {
-                agent_log!(WARN, "body", "the mapper is gone: holding {} retained batches, waiting for a mapper", st.retained.len());
+                agent_log!(
+                    WARN,
+                    "body",
+                    "the mapper is gone: holding {} retained batches, waiting for a mapper",
+                    st.retained.len()
+                );
             }
             st.mapper_alive = alive;
             // A fresh mapper will announce its position; treat the old one as gone.
@@ -481,7 +534,12 @@ pub fn run(config: &Config, options: &BodyOptions) -> Result<BodyCounters, Agent
             }
         }
         peers.poll_mismatch(rt.fingerprint);
-        let state_now = if st.link.incarnation == 0 || (!can_execute && st.send_cursor == st.produced && !st.credit(st.produced)) { state::WAITING } else { state::RUNNING };
+        let state_now =
+            if st.link.incarnation == 0 || (!can_execute && st.send_cursor == st.produced && !st.credit(st.produced)) {
+                state::WAITING
+            } else {
+                state::RUNNING
+            };
         let c = &st.counters;
         rt.publish_status(
             if st.link.incarnation == 0 { state::READY } else { state_now },
@@ -517,7 +575,12 @@ pub fn run(config: &Config, options: &BodyOptions) -> Result<BodyCounters, Agent
             rt.sleep(Duration::from_millis(20));
         }
     };
-    rt.publish_status(state::STOPPING, &[("samples", st.counters.samples), ("contacts", st.counters.contacts)], Duration::ZERO, true);
+    rt.publish_status(
+        state::STOPPING,
+        &[("samples", st.counters.samples), ("contacts", st.counters.contacts)],
+        Duration::ZERO,
+        true,
+    );
     agent_log!(
         INFO,
         "body",
@@ -535,7 +598,11 @@ pub fn run(config: &Config, options: &BodyOptions) -> Result<BodyCounters, Agent
     Ok(st.counters)
 }
 
-fn publish_samples(publisher: &iceoryx2::port::publisher::Publisher<service::Srv, [SampleRecord], SampleHeader>, b: &Retained, fields: usize) -> bool {
+fn publish_samples(
+    publisher: &iceoryx2::port::publisher::Publisher<service::Srv, [SampleRecord], SampleHeader>,
+    b: &Retained,
+    fields: usize,
+) -> bool {
     let Ok(mut sample) = publisher.loan_slice_uninit(b.index.len()) else { return false };
     let mut header = b.header;
     header.envelope.sent_unix_ns = wire::now_unix_ns();
@@ -580,7 +647,11 @@ mod tests {
                 assert_eq!(out.truth.len(), out.contacts());
                 for k in 0..out.contacts() {
                     let step = (b * 7_000) as u64 + out.index[k] as u64;
-                    got.push(out.motor[k], &out.sensation[k * config.fields()..(k + 1) * config.fields()], w * config.explore.steps + step);
+                    got.push(
+                        out.motor[k],
+                        &out.sensation[k * config.fields()..(k + 1) * config.fields()],
+                        w * config.explore.steps + step,
+                    );
                 }
             }
         }
@@ -604,7 +675,8 @@ mod tests {
     fn planned_batches_carry_the_truth_of_every_command() {
         let config = Config::default();
         let mut ex = Executor::new(&config);
-        let commands: Vec<MotorCommand> = (0..10).map(|i| MotorCommand { q: [i as f64 * 0.3 - 1.5, 0.5, -0.3, 3.0, -2.0, 1.0] }).collect();
+        let commands: Vec<MotorCommand> =
+            (0..10).map(|i| MotorCommand { q: [i as f64 * 0.3 - 1.5, 0.5, -0.3, 3.0, -2.0, 1.0] }).collect();
         let mut out = Executed::default();
         ex.execute(&commands, true, &mut out);
         assert_eq!(out.truth.len(), 10);

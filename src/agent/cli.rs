@@ -43,7 +43,15 @@ impl CommonArgs {
         for s in &self.sets {
             source.push_str(&format!(" --set {s}"));
         }
-        Ok((config, CommonOptions { agent: self.agent.clone(), iceoryx_config: self.iceoryx_config.clone(), exit_with_parent: self.exit_with_parent, config_source: source }))
+        Ok((
+            config,
+            CommonOptions {
+                agent: self.agent.clone(),
+                iceoryx_config: self.iceoryx_config.clone(),
+                exit_with_parent: self.exit_with_parent,
+                config_source: source,
+            },
+        ))
     }
 }
 
@@ -62,8 +70,12 @@ pub fn parse<A: clap::Parser>() -> Result<A, ExitCode> {
 /// The exit status of an error.
 pub fn exit_code(e: &AgentError) -> ExitCode {
     match e {
-        AgentError::ScenarioMismatch { .. } | AgentError::Ipc(IpcError::BadAgentName(_) | IpcError::Config { .. }) => ExitCode::from(2),
-        AgentError::Map(MapError::ScenarioMismatch { .. } | MapError::SnapshotVersion { .. } | MapError::NotASnapshot { .. }) => ExitCode::from(2),
+        AgentError::ScenarioMismatch { .. } | AgentError::Ipc(IpcError::BadAgentName(_) | IpcError::Config { .. }) => {
+            ExitCode::from(2)
+        }
+        AgentError::Map(
+            MapError::ScenarioMismatch { .. } | MapError::SnapshotVersion { .. } | MapError::NotASnapshot { .. },
+        ) => ExitCode::from(2),
         _ => ExitCode::from(1),
     }
 }

@@ -17,12 +17,14 @@ use std::time::{Duration, Instant};
 use serde_json::{json, Value};
 
 use crate::agent::replica::MapFollower;
-use crate::agent::{AgentError, CommonOptions, Runtime, SequenceTracker, Seen, Stop, INFO, WARN};
+use crate::agent::{AgentError, CommonOptions, Runtime, Seen, SequenceTracker, Stop, INFO, WARN};
 use crate::agent_log;
 use crate::body::{Body, Tips, JOINTS};
 use crate::config::{Config, Delta, PlanVariant};
 use crate::ipc::service::{self, names, qos, Role, Wakers};
-use crate::ipc::wire::{self, goal, plan_status, state, Goal, Kind, Origin, PlanResultHeader, PlanStep, Status, TruthHeader, TruthRecord};
+use crate::ipc::wire::{
+    self, goal, plan_status, state, Goal, Kind, Origin, PlanResultHeader, PlanStep, Status, TruthHeader, TruthRecord,
+};
 use crate::map::KernelMap;
 use crate::metric::{self, Metric};
 use crate::pipeline::{self, GrowthPoint, PlanRun};
@@ -49,7 +51,15 @@ pub struct CollectOptions {
 
 impl Default for CollectOptions {
     fn default() -> Self {
-        CollectOptions { common: CommonOptions::default(), out: PathBuf::from("runs/agent"), progress: true, plan: true, threads: 2, plan_timeout: Duration::from_secs(120), peer_timeout: Duration::from_secs(30) }
+        CollectOptions {
+            common: CommonOptions::default(),
+            out: PathBuf::from("runs/agent"),
+            progress: true,
+            plan: true,
+            threads: 2,
+            plan_timeout: Duration::from_secs(120),
+            peer_timeout: Duration::from_secs(30),
+        }
     }
 }
 
@@ -111,7 +121,8 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
     // Subscribed to right before the planned move: the babbling's truth is not needed here.
     let truth_factory = service::open_slices::<TruthRecord, TruthHeader>(node, names::TRUTH, qos::TRUTH)?;
     let mut truth: Option<iceoryx2::port::subscriber::Subscriber<service::Srv, [TruthRecord], TruthHeader>> = None;
-    let results_factory = service::open_slices::<PlanStep, PlanResultHeader>(node, names::PLAN_RESULTS, qos::PLAN_RESULTS)?;
+    let results_factory =
+        service::open_slices::<PlanStep, PlanResultHeader>(node, names::PLAN_RESULTS, qos::PLAN_RESULTS)?;
     let results = service::subscriber(&results_factory, names::PLAN_RESULTS, qos::PLAN_RESULTS)?;
     let goals_factory = service::open_single::<Goal>(node, names::GOALS, qos::GOALS)?;
     let goals = service::single_publisher(&goals_factory, names::GOALS)?;
@@ -142,7 +153,10 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
             if options.progress && terminal {
                 eprintln!();
             }
-            return Err(AgentError::Failed(format!("stopped before the run was complete ({})", if stop == Stop::Signal { "signal" } else { "launcher gone" })));
+            return Err(AgentError::Failed(format!(
+                "stopped before the run was complete ({})",
+                if stop == Stop::Signal { "signal" } else { "launcher gone" }
+            )));
         }
         peers.poll_mismatch(rt.fingerprint);
         // Truth of planned moves (babbling truth is only counted).
@@ -170,7 +184,11 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
                     if options.progress && terminal {
                         eprintln!();
                     }
-                    return Err(AgentError::Failed(format!("the {} has not reported for {:?}: it is not running (see its log)", role.name(), options.peer_timeout)));
+                    return Err(AgentError::Failed(format!(
+                        "the {} has not reported for {:?}: it is not running (see its log)",
+                        role.name(),
+                        options.peer_timeout
+                    )));
                 }
             }
         }
@@ -212,13 +230,22 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
             Phase::Exploring => {
                 // The mapper's records of its map at each growth milestone, pulled in order.
                 let recorded = counter(mapper_status.as_ref(), "growth_recorded") as usize;
-                let complete = counter(mapper_status.as_ref(), "exploration_complete") == 1 && counter(mapper_status.as_ref(), "pending") == 0;
+                let complete = counter(mapper_status.as_ref(), "exploration_complete") == 1
+                    && counter(mapper_status.as_ref(), "pending") == 0;
                 if growth_pending && !follower.loading() {
                     growth_pending = false;
                     if let Some(h) = follower.last_snapshot().copied() {
                         let map = follower.replica().to_kernel_map();
                         if h.request_id == wire::GROWTH_SNAPSHOT | next_milestone as u64 && map.len() >= 2 {
-                            growth.push(pipeline::growth_point(config, &body, &map, &follower.replica().rho(), h.samples, h.contacts as usize, options.threads));
+                            growth.push(pipeline::growth_point(
+                                config,
+                                &body,
+                                &map,
+                                &follower.replica().rho(),
+                                h.samples,
+                                h.contacts as usize,
+                                options.threads,
+                            ));
                         }
                     }
                     next_milestone += 1;
@@ -231,7 +258,10 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
                 if !growth_pending && next_milestone < recorded.min(milestones.len().saturating_sub(1)) {
                     follower.request_id(wire::GROWTH_SNAPSHOT | next_milestone as u64);
                     growth_pending = true;
-                } else if complete && !growth_pending && next_milestone >= recorded.min(milestones.len().saturating_sub(1)) {
+                } else if complete
+                    && !growth_pending
+                    && next_milestone >= recorded.min(milestones.len().saturating_sub(1))
+                {
                     explore_done_at = Some(Instant::now());
                     follower.request();
                     phase = Phase::FinalSnapshot;
@@ -243,7 +273,14 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
                         if h.exploration_complete == 1 {
                             let map = follower.replica().to_kernel_map();
                             let rho = follower.replica().rho();
-                            agent_log!(INFO, "collect", "map: {} kernel sets, {} members, delta {:.4}", map.len(), map.members.len(), map.delta);
+                            agent_log!(
+                                INFO,
+                                "collect",
+                                "map: {} kernel sets, {} members, delta {:.4}",
+                                map.len(),
+                                map.members.len(),
+                                map.delta
+                            );
                             final_map = Some((map, rho, h));
                             phase = if options.plan { Phase::WaitPlanner } else { Phase::Done };
                         } else {
@@ -258,7 +295,8 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
                 let synced = counter(planner_status.as_ref(), "map_synced") == 1
                     && counter(planner_status.as_ref(), "map_kernel_sets") == map.len() as u64
                     && counter(planner_status.as_ref(), "map_members") == map.members.len() as u64
-                    && (counter(planner_status.as_ref(), "index_current") == 1 || explore_done_at.is_some_and(|t| t.elapsed() > Duration::from_secs(20)));
+                    && (counter(planner_status.as_ref(), "index_current") == 1
+                        || explore_done_at.is_some_and(|t| t.elapsed() > Duration::from_secs(20)));
                 if synced && map.len() >= 2 && truth.is_none() {
                     let t = service::subscriber(&truth_factory, names::TRUTH, qos::TRUTH)?;
                     let _ = t.has_samples();
@@ -266,7 +304,14 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
                 } else if synced && map.len() >= 2 {
                     let (start, target) = pipeline::farthest_targets(&body, map);
                     let request_id = rt.incarnation ^ 0x5a5a;
-                    let g = Goal { envelope: rt.envelope(Kind::Goal, 0), request_id, kind: goal::SET, start_set: start as u32, goal_set: target as u32, ..Default::default() };
+                    let g = Goal {
+                        envelope: rt.envelope(Kind::Goal, 0),
+                        request_id,
+                        kind: goal::SET,
+                        start_set: start as u32,
+                        goal_set: target as u32,
+                        ..Default::default()
+                    };
                     if service::send_single(&goals, g) {
                         wake_planner.notify();
                         agent_log!(INFO, "collect", "task: kernel set {start} -> {target} (the two farthest targets)");
@@ -284,7 +329,11 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
                     }
                 }
                 if let Some((h, _)) = result.as_ref() {
-                    phase = if h.status == plan_status::NO_PLAN || h.status == plan_status::NO_FEEDBACK { Phase::Done } else { Phase::PlanTruth { until: Instant::now() + Duration::from_secs(2) } };
+                    phase = if h.status == plan_status::NO_PLAN || h.status == plan_status::NO_FEEDBACK {
+                        Phase::Done
+                    } else {
+                        Phase::PlanTruth { until: Instant::now() + Duration::from_secs(2) }
+                    };
                 } else if sent.elapsed() > options.plan_timeout {
                     agent_log!(WARN, "collect", "no plan result after {:?}", options.plan_timeout);
                     phase = Phase::Done;
@@ -298,7 +347,12 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
             }
             Phase::Done => break,
         }
-        rt.publish_status(state::RUNNING, &[("growth_points", growth.len() as u64), ("truth_gaps", truth_tracker.gaps)], Duration::from_millis(100), false);
+        rt.publish_status(
+            state::RUNNING,
+            &[("growth_points", growth.len() as u64), ("truth_gaps", truth_tracker.gaps)],
+            Duration::from_millis(100),
+            false,
+        );
         rt.sleep(Duration::from_millis(10));
     }
     if options.progress && terminal {
@@ -327,14 +381,26 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
 
     // Evaluation, as sm-batch.
     let t = Instant::now();
-    let metric = Metric { rho_tilde: metric::shortest_paths(&rho, options.threads), rho, members_used: map.members.len() };
+    let metric =
+        Metric { rho_tilde: metric::shortest_paths(&rho, options.threads), rho, members_used: map.members.len() };
     timings.insert("rho_tilde".into(), t.elapsed().as_secs_f64());
-    growth.push(pipeline::growth_point(config, &body, &map, &metric.rho, total, snapshot.contacts as usize, options.threads));
+    growth.push(pipeline::growth_point(
+        config,
+        &body,
+        &map,
+        &metric.rho,
+        total,
+        snapshot.contacts as usize,
+        options.threads,
+    ));
     let evaluation = pipeline::evaluate(config, &body, &map, &metric, &mut timings);
-    let plan_run = result.as_ref().filter(|(h, _)| h.status == plan_status::REACHED || h.status == plan_status::NOT_REACHED).map(|(h, steps)| {
-        let records = plan_truth.get(&(h.request_id, h.command_sequence));
-        plan_run_of(config, &body, h, steps, records)
-    });
+    let plan_run = result
+        .as_ref()
+        .filter(|(h, _)| h.status == plan_status::REACHED || h.status == plan_status::NOT_REACHED)
+        .map(|(h, steps)| {
+            let records = plan_truth.get(&(h.request_id, h.command_sequence));
+            plan_run_of(config, &body, h, steps, records)
+        });
 
     let babble_start = counter(body_status.as_ref(), "babble_start_unix_ns");
     let babble_end = counter(body_status.as_ref(), "babble_end_unix_ns");
@@ -411,7 +477,11 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
             json!({ "plan": h.plan_ns as f64 / 1e6, "goal_to_first_command": h.first_command_ns as f64 / 1e6, "execute": h.execute_ns as f64 / 1e6, "map_kernel_sets": h.map_kernel_sets, "map_members": h.map_members, "status": plan_status_name(h.status) }),
         );
     }
-    let peak_kib = [body_status.as_ref(), mapper_status.as_ref(), planner_status.as_ref()].iter().map(|s| counter(*s, "peak_memory_kib")).sum::<u64>() + crate::agent::peak_memory_kib();
+    let peak_kib = [body_status.as_ref(), mapper_status.as_ref(), planner_status.as_ref()]
+        .iter()
+        .map(|s| counter(*s, "peak_memory_kib"))
+        .sum::<u64>()
+        + crate::agent::peak_memory_kib();
     let mut metrics = Metrics {
         mapper: "online".into(),
         samples: total,
@@ -447,7 +517,13 @@ fn plan_status_name(s: u32) -> &'static str {
 
 /// The planned move as `pipeline::PlanRun`, with the truth the body published (or, for commands
 /// whose truth did not arrive, the body model's).
-fn plan_run_of(config: &Config, body: &Body, h: &PlanResultHeader, steps: &[PlanStep], truth: Option<&Vec<TruthRecord>>) -> PlanRun {
+fn plan_run_of(
+    config: &Config,
+    body: &Body,
+    h: &PlanResultHeader,
+    steps: &[PlanStep],
+    truth: Option<&Vec<TruthRecord>>,
+) -> PlanRun {
     let commands: Vec<Command> = steps.iter().map(|s| Command { q: s.q, kernel: s.kernel as usize }).collect();
     let mut route: Vec<usize> = Vec::new();
     for c in &commands {
@@ -455,7 +531,14 @@ fn plan_run_of(config: &Config, body: &Body, h: &PlanResultHeader, steps: &[Plan
             route.push(c.kernel);
         }
     }
-    let plan = Plan { route, route_rho: h.route_rho, neighbors: h.neighbors as usize, commands, max_jump: h.max_motor_jump, max_set_jump: 0.0 };
+    let plan = Plan {
+        route,
+        route_rho: h.route_rho,
+        neighbors: h.neighbors as usize,
+        commands,
+        max_jump: h.max_motor_jump,
+        max_set_jump: 0.0,
+    };
     let execution = Execution {
         sensations: Vec::new(),
         contact: steps.iter().map(|s| s.contact != 0).collect(),
@@ -467,9 +550,14 @@ fn plan_run_of(config: &Config, body: &Body, h: &PlanResultHeader, steps: &[Plan
     let tips: Vec<Tips> = steps
         .iter()
         .enumerate()
-        .map(|(k, s)| match truth.and_then(|t| t.get(k)).filter(|r| r.index as usize == k && r.tips as usize == body.fingertip_count()) {
-            Some(r) => Tips { count: r.tips as usize, tip_in_base: r.tip_mm },
-            None => body.tips(&s.q),
+        .map(|(k, s)| {
+            match truth
+                .and_then(|t| t.get(k))
+                .filter(|r| r.index as usize == k && r.tips as usize == body.fingertip_count())
+            {
+                Some(r) => Tips { count: r.tips as usize, tip_in_base: r.tip_mm },
+                None => body.tips(&s.q),
+            }
         })
         .collect();
     let max_step_mm = crate::pipeline::largest_step_mm(&tips);

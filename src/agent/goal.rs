@@ -15,10 +15,19 @@ use crate::ipc::wire::{self, goal, plan_status, Goal, Kind, PlanResultHeader, Pl
 /// What to ask.
 #[derive(Debug, Clone)]
 pub enum GoalSpec {
-    Set { start: Option<u32>, goal: u32 },
-    Sensation { start: Option<u32>, sensation: Vec<f32> },
+    Set {
+        start: Option<u32>,
+        goal: u32,
+    },
+    Sensation {
+        start: Option<u32>,
+        sensation: Vec<f32>,
+    },
     /// `count` random goals between random sets.
-    Random { count: usize, seed: u64 },
+    Random {
+        count: usize,
+        seed: u64,
+    },
 }
 
 /// One answered goal.
@@ -29,7 +38,12 @@ pub struct Answer {
 }
 
 /// Sends goals and waits for each result (at most `timeout` each).
-pub fn run(config: &Config, common: &CommonOptions, spec: &GoalSpec, timeout: Duration) -> Result<Vec<Answer>, AgentError> {
+pub fn run(
+    config: &Config,
+    common: &CommonOptions,
+    spec: &GoalSpec,
+    timeout: Duration,
+) -> Result<Vec<Answer>, AgentError> {
     quiet_iceoryx();
     let agent = Agent::new(&common.agent, common.iceoryx_config.as_deref())?;
     let node = agent.node("sm-goal")?;
@@ -49,12 +63,19 @@ pub fn run(config: &Config, common: &CommonOptions, spec: &GoalSpec, timeout: Du
         return Err(AgentError::Failed(format!("no planner is running in agent {:?}", agent.name)));
     };
     if p.envelope.fingerprint != fingerprint {
-        return Err(AgentError::ScenarioMismatch { agent: agent.name.clone(), role: "planner", found: p.envelope.fingerprint, expected: fingerprint, config: common.config_source.clone() });
+        return Err(AgentError::ScenarioMismatch {
+            agent: agent.name.clone(),
+            role: "planner",
+            found: p.envelope.fingerprint,
+            expected: fingerprint,
+            config: common.config_source.clone(),
+        });
     }
     let sets = p.counter("map_kernel_sets").unwrap_or(0) as u32;
     let goals_factory = service::open_single::<Goal>(&node, names::GOALS, qos::GOALS)?;
     let goals = service::single_publisher(&goals_factory, names::GOALS)?;
-    let results_factory = service::open_slices::<PlanStep, PlanResultHeader>(&node, names::PLAN_RESULTS, qos::PLAN_RESULTS)?;
+    let results_factory =
+        service::open_slices::<PlanStep, PlanResultHeader>(&node, names::PLAN_RESULTS, qos::PLAN_RESULTS)?;
     let results = service::subscriber(&results_factory, names::PLAN_RESULTS, qos::PLAN_RESULTS)?;
     let wake = Wakers::new(&node, &[Role::Planner])?;
     let _ = results.has_samples();
@@ -62,14 +83,29 @@ pub fn run(config: &Config, common: &CommonOptions, spec: &GoalSpec, timeout: Du
     let incarnation = wire::new_incarnation();
 
     let mut list: Vec<Goal> = Vec::new();
-    let base = |i: u64| Goal { envelope: wire::Envelope::new(Kind::Goal, fingerprint, incarnation, i), request_id: incarnation.wrapping_add(i), ..Default::default() };
+    let base = |i: u64| Goal {
+        envelope: wire::Envelope::new(Kind::Goal, fingerprint, incarnation, i),
+        request_id: incarnation.wrapping_add(i),
+        ..Default::default()
+    };
     match spec {
-        GoalSpec::Set { start, goal: g } => list.push(Goal { kind: goal::SET, start_set: start.unwrap_or(goal::FROM_CURRENT), goal_set: *g, ..base(0) }),
+        GoalSpec::Set { start, goal: g } => {
+            list.push(Goal { kind: goal::SET, start_set: start.unwrap_or(goal::FROM_CURRENT), goal_set: *g, ..base(0) })
+        }
         GoalSpec::Sensation { start, sensation } => {
             if sensation.len() != config.fields() || sensation.len() > MAX_FIELDS {
-                return Err(AgentError::Failed(format!("the sensation has {} values, the body has {} fields", sensation.len(), config.fields())));
+                return Err(AgentError::Failed(format!(
+                    "the sensation has {} values, the body has {} fields",
+                    sensation.len(),
+                    config.fields()
+                )));
             }
-            let mut g = Goal { kind: goal::SENSATION, start_set: start.unwrap_or(goal::FROM_CURRENT), fields: sensation.len() as u32, ..base(0) };
+            let mut g = Goal {
+                kind: goal::SENSATION,
+                start_set: start.unwrap_or(goal::FROM_CURRENT),
+                fields: sensation.len() as u32,
+                ..base(0)
+            };
             g.sensation[..sensation.len()].copy_from_slice(sensation);
             list.push(g);
         }
@@ -146,17 +182,34 @@ pub fn report(answers: &[Answer]) -> String {
     let contact: f64 = answers.iter().map(|a| a.header.contact_fraction).sum::<f64>() / answers.len().max(1) as f64;
     let sets = answers.first().map_or(0, |a| a.header.map_kernel_sets);
     let members = answers.first().map_or(0, |a| a.header.map_members);
-    out.push_str(&format!("{} goals on a map of {sets} kernel sets, {members} members: {reached} reached, mean contact fraction {:.3}\n", answers.len(), contact));
+    out.push_str(&format!(
+        "{} goals on a map of {sets} kernel sets, {members} members: {reached} reached, mean contact fraction {:.3}\n",
+        answers.len(),
+        contact
+    ));
     if answers.len() >= 8 {
         // The planner remembers what its hops felt (`plan.remember_hops`): later goals on the
         // same map keep contact more.
         let quarter = answers.len() / 4;
         let mean = |a: &[Answer]| a.iter().map(|a| a.header.contact_fraction).sum::<f64>() / a.len() as f64;
-        out.push_str(&format!("mean contact fraction, first {quarter} goals {:.3}, last {quarter} {:.3}\n", mean(&answers[..quarter]), mean(&answers[answers.len() - quarter..])));
+        out.push_str(&format!(
+            "mean contact fraction, first {quarter} goals {:.3}, last {quarter} {:.3}\n",
+            mean(&answers[..quarter]),
+            mean(&answers[answers.len() - quarter..])
+        ));
     }
     out.push_str("                          p50 ms    p99 ms    max ms\n");
-    out.push_str(&format!("goal -> first command  {:>8.2}  {:>8.2}  {:>8.2}\n", first.quantile(0.5) as f64 / 1e6, first.quantile(0.99) as f64 / 1e6, first.quantile(1.0) as f64 / 1e6));
-    out.push_str(&format!("planning               {:>8.2}  {:>8.2}  {:>8.2}\n", plan.quantile(0.5) as f64 / 1e6, plan.quantile(0.99) as f64 / 1e6, plan.quantile(1.0) as f64 / 1e6));
+    out.push_str(&format!(
+        "goal -> first command  {:>8.2}  {:>8.2}  {:>8.2}\n",
+        first.quantile(0.5) as f64 / 1e6,
+        first.quantile(0.99) as f64 / 1e6,
+        first.quantile(1.0) as f64 / 1e6
+    ));
+    out.push_str(&format!(
+        "planning               {:>8.2}  {:>8.2}  {:>8.2}\n",
+        plan.quantile(0.5) as f64 / 1e6,
+        plan.quantile(0.99) as f64 / 1e6,
+        plan.quantile(1.0) as f64 / 1e6
+    ));
     out
 }
-

@@ -27,7 +27,10 @@ use crate::agent_log;
 use crate::body::JOINTS;
 use crate::config::Config;
 use crate::ipc::service::{self, flow, names, qos, Role, Wakers};
-use crate::ipc::wire::{self, change, state, Kind, MapChange, MapHeader, Origin, SampleAck, SampleHeader, SampleRecord, SnapshotHeader, SnapshotRequest};
+use crate::ipc::wire::{
+    self, change, state, Kind, MapChange, MapHeader, Origin, SampleAck, SampleHeader, SampleRecord, SnapshotHeader,
+    SnapshotRequest,
+};
 use crate::map::online::{MapEvent, OnlineMapper};
 
 use super::replica::{encode_target, Replica};
@@ -58,7 +61,15 @@ pub struct MapperOptions {
 
 impl Default for MapperOptions {
     fn default() -> Self {
-        MapperOptions { common: CommonOptions::default(), snapshot: None, snapshot_every: Duration::from_secs(2), pending_batches: 64, growth: false, ingest_nice: 0, flush_threads: 1 }
+        MapperOptions {
+            common: CommonOptions::default(),
+            snapshot: None,
+            snapshot_every: Duration::from_secs(2),
+            pending_batches: 64,
+            growth: false,
+            ingest_nice: 0,
+            flush_threads: 1,
+        }
     }
 }
 
@@ -76,7 +87,14 @@ pub fn encode_events(events: &[MapEvent], out: &mut Vec<MapChange>) {
     let mut rho: HashMap<(u32, u32), f32> = HashMap::new();
     for e in events {
         match e {
-            MapEvent::NewMember { set, motor, replaced } => out.push(MapChange { kind: change::MEMBER, set: *set, other: replaced.unwrap_or(u32::MAX), count: 0, value: 0.0, data: *motor }),
+            MapEvent::NewMember { set, motor, replaced } => out.push(MapChange {
+                kind: change::MEMBER,
+                set: *set,
+                other: replaced.unwrap_or(u32::MAX),
+                count: 0,
+                value: 0.0,
+                data: *motor,
+            }),
             MapEvent::Rho { i, j, value } => {
                 rho.insert(((*i).min(*j), (*i).max(*j)), *value);
             }
@@ -127,7 +145,16 @@ struct Served {
 
 /// The whole map as a snapshot to serve.
 #[allow(clippy::too_many_arguments)]
-fn build_snapshot(rt: &Runtime, mapper: &OnlineMapper, request_id: u64, feed_sequence: u64, samples: u64, exploration_complete: bool, fields: usize, pinned: bool) -> Served {
+fn build_snapshot(
+    rt: &Runtime,
+    mapper: &OnlineMapper,
+    request_id: u64,
+    feed_sequence: u64,
+    samples: u64,
+    exploration_complete: bool,
+    fields: usize,
+    pinned: bool,
+) -> Served {
     let map = mapper.to_kernel_map();
     let records = Replica::encode(&map, &mapper.rho());
     let header = SnapshotHeader {
@@ -254,7 +281,12 @@ fn receive_samples(setup: RxSetup, tx: Sender<Pending>, shared: Arc<RxShared>, r
             let seq = h.envelope.sequence;
             if body_incarnation != h.envelope.incarnation {
                 if body_incarnation != 0 {
-                    agent_log!(INFO, "mapper", "a new body ({:016x}) continues the stream at batch {seq}", h.envelope.incarnation);
+                    agent_log!(
+                        INFO,
+                        "mapper",
+                        "a new body ({:016x}) continues the stream at batch {seq}",
+                        h.envelope.incarnation
+                    );
                 }
                 body_incarnation = h.envelope.incarnation;
             }
@@ -271,8 +303,20 @@ fn receive_samples(setup: RxSetup, tx: Sender<Pending>, shared: Arc<RxShared>, r
             let payload = sample.payload();
             let valid = h.fields as usize == fields
                 && h.contacts == payload.len() as u64
-                && payload.iter().all(|r| (r.index as u64) < h.executed && r.motor.iter().all(|v| v.is_finite()) && r.sensation[..fields].iter().all(|v| v.is_finite()));
-            let mut p = Pending { sequence: seq, origin: h.origin, walk: h.walk, first_step: h.first_step, executed: h.executed, motor: Vec::new(), sensation: Vec::new() };
+                && payload.iter().all(|r| {
+                    (r.index as u64) < h.executed
+                        && r.motor.iter().all(|v| v.is_finite())
+                        && r.sensation[..fields].iter().all(|v| v.is_finite())
+                });
+            let mut p = Pending {
+                sequence: seq,
+                origin: h.origin,
+                walk: h.walk,
+                first_step: h.first_step,
+                executed: h.executed,
+                motor: Vec::new(),
+                sensation: Vec::new(),
+            };
             if valid {
                 shared.batches_received.fetch_add(1, Ordering::Relaxed);
                 shared.samples_received.fetch_add(h.executed, Ordering::Relaxed);
@@ -294,10 +338,23 @@ fn receive_samples(setup: RxSetup, tx: Sender<Pending>, shared: Arc<RxShared>, r
         }
         shared.next_expected.store(received_next, Ordering::Relaxed);
         // The credit: the queue's free room, at most the window.
-        let durable = if shared.durable_is_received.load(Ordering::Relaxed) { received_next } else { shared.durable.load(Ordering::Relaxed) };
+        let durable = if shared.durable_is_received.load(Ordering::Relaxed) {
+            received_next
+        } else {
+            shared.durable.load(Ordering::Relaxed)
+        };
         let window = flow::SAMPLE_WINDOW.min(setup.capacity.saturating_sub(tx.len()) as u64);
-        if last_ack.is_none_or(|(t, n, d, w)| n != received_next || d != durable || w != window || t.elapsed() > Duration::from_millis(50)) {
-            let ack = SampleAck { envelope: envelope(Kind::SampleAck, ack_sequence), body_incarnation, next_expected: received_next, durable, window, pending: tx.len() as u64 };
+        if last_ack.is_none_or(|(t, n, d, w)| {
+            n != received_next || d != durable || w != window || t.elapsed() > Duration::from_millis(50)
+        }) {
+            let ack = SampleAck {
+                envelope: envelope(Kind::SampleAck, ack_sequence),
+                body_incarnation,
+                next_expected: received_next,
+                durable,
+                window,
+                pending: tx.len() as u64,
+            };
             ack_sequence += 1;
             if service::send_single(&acks, ack) {
                 wake_body.notify();
@@ -332,14 +389,24 @@ pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, A
     let mut mapper = match &options.snapshot {
         Some(path) if path.exists() => {
             let m = OnlineMapper::load(path, config)?;
-            if let Some(s) = std::fs::read_to_string(sidecar_path(path)).ok().and_then(|t| serde_json::from_str::<Sidecar>(&t).ok()) {
+            if let Some(s) =
+                std::fs::read_to_string(sidecar_path(path)).ok().and_then(|t| serde_json::from_str::<Sidecar>(&t).ok())
+            {
                 if s.next_sequence == m.next_sequence() {
                     sidecar = s;
                 }
             }
             sidecar.next_sequence = m.next_sequence();
             restored = true;
-            agent_log!(INFO, "mapper", "resumed from {}: {} kernel sets, {} members, next sample batch {}", path.display(), m.len(), m.members(), m.next_sequence());
+            agent_log!(
+                INFO,
+                "mapper",
+                "resumed from {}: {} kernel sets, {} members, next sample batch {}",
+                path.display(),
+                m.len(),
+                m.members(),
+                m.next_sequence()
+            );
             m
         }
         _ => OnlineMapper::new(config)?,
@@ -355,7 +422,8 @@ pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, A
     let node = &rt.node;
     let changes_factory = service::open_slices::<MapChange, MapHeader>(node, names::MAP_CHANGES, qos::MAP_CHANGES)?;
     let changes = service::slice_publisher(&changes_factory, names::MAP_CHANGES, flow::MAP_RECORDS_PER_BATCH, 2)?;
-    let requests_factory = service::open_single::<SnapshotRequest>(node, names::SNAPSHOT_REQUESTS, qos::SNAPSHOT_REQUESTS)?;
+    let requests_factory =
+        service::open_single::<SnapshotRequest>(node, names::SNAPSHOT_REQUESTS, qos::SNAPSHOT_REQUESTS)?;
     let requests = service::subscriber(&requests_factory, names::SNAPSHOT_REQUESTS, qos::SNAPSHOT_REQUESTS)?;
     let snapshot_factory = service::open_slices::<MapChange, SnapshotHeader>(node, names::SNAPSHOT, qos::SNAPSHOT)?;
     let snapshots = service::slice_publisher(&snapshot_factory, names::SNAPSHOT, flow::MAP_RECORDS_PER_BATCH, 2)?;
@@ -368,7 +436,14 @@ pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, A
     shared.durable_is_received.store(options.snapshot.is_none(), Ordering::Relaxed);
     let (tx, pending) = crossbeam_channel::bounded::<Pending>(options.pending_batches);
     let (ready_tx, ready_rx) = crossbeam_channel::bounded(1);
-    let setup = RxSetup { agent: rt.agent.clone(), fingerprint: rt.fingerprint, incarnation: rt.incarnation, fields, start: mapper.next_sequence(), capacity: options.pending_batches };
+    let setup = RxSetup {
+        agent: rt.agent.clone(),
+        fingerprint: rt.fingerprint,
+        incarnation: rt.incarnation,
+        fields,
+        start: mapper.next_sequence(),
+        capacity: options.pending_batches,
+    };
     let rx_shared = shared.clone();
     let rx_thread = std::thread::Builder::new()
         .name("mapper-receive".into())
@@ -391,7 +466,14 @@ pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, A
     let mut saved_at = mapper.next_sequence();
     let mut served: Vec<Served> = Vec::new();
     let mut records: Vec<MapChange> = Vec::new();
-    agent_log!(INFO, "mapper", "ready (agent {}, scenario {:016x}, expecting sample batch {})", rt.agent.name, rt.fingerprint, mapper.next_sequence());
+    agent_log!(
+        INFO,
+        "mapper",
+        "ready (agent {}, scenario {:016x}, expecting sample batch {})",
+        rt.agent.name,
+        rt.fingerprint,
+        mapper.next_sequence()
+    );
 
     let stop = loop {
         if let Some(stop) = rt.should_stop() {
@@ -406,7 +488,9 @@ pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, A
                 continue;
             }
             busy = true;
-            served.retain(|s| s.built.elapsed() < if s.pinned { Duration::from_secs(600) } else { Duration::from_secs(30) });
+            served.retain(|s| {
+                s.built.elapsed() < if s.pinned { Duration::from_secs(600) } else { Duration::from_secs(30) }
+            });
             let is_growth = r.request_id & 0xffff_ffff_0000_0000 == wire::GROWTH_SNAPSHOT;
             if !served.iter().any(|s| s.request_id == r.request_id) {
                 if is_growth {
@@ -418,9 +502,26 @@ pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, A
                         served.remove(i);
                     }
                 }
-                served.push(build_snapshot(&rt, &mapper, r.request_id, feed_sequence, c.samples_ingested, exploration_complete, fields, false));
+                served.push(build_snapshot(
+                    &rt,
+                    &mapper,
+                    r.request_id,
+                    feed_sequence,
+                    c.samples_ingested,
+                    exploration_complete,
+                    fields,
+                    false,
+                ));
                 c.snapshots_served += 1;
-                agent_log!(DEBUG, "mapper", "snapshot {:016x} for pid {}: {} sets, {} records", r.request_id, r.requester_pid, mapper.len(), served.last().map_or(0, |s| s.records.len()));
+                agent_log!(
+                    DEBUG,
+                    "mapper",
+                    "snapshot {:016x} for pid {}: {} sets, {} records",
+                    r.request_id,
+                    r.requester_pid,
+                    mapper.len(),
+                    served.last().map_or(0, |s| s.records.len())
+                );
             }
             if let Some(s) = served.iter().find(|s| s.request_id == r.request_id) {
                 let end = r.first_part.saturating_add(r.parts_wanted.min(flow::SNAPSHOT_WINDOW)).min(s.header.parts);
@@ -467,7 +568,9 @@ pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, A
             grouped_contacts += p.motor.len();
             let babble = p.origin == Origin::Babble as u32;
             let global_end = p.walk * steps + p.first_step + p.executed;
-            milestone_hit = options.growth && babble && milestones.get(growth_recorded).is_some_and(|&m| m == global_end && m < total);
+            milestone_hit = options.growth
+                && babble
+                && milestones.get(growth_recorded).is_some_and(|&m| m == global_end && m < total);
             if !milestone_hit {
                 while options.growth && babble && milestones.get(growth_recorded).is_some_and(|&m| m < global_end) {
                     growth_recorded += 1;
@@ -494,7 +597,14 @@ pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, A
                 exploration_complete = true;
                 exploration_complete_ns = wire::now_unix_ns();
                 mapper.finish_calibration();
-                agent_log!(INFO, "mapper", "exploration ingested: {} kernel sets, {} members, delta {:.4}", mapper.len(), mapper.members(), mapper.delta().unwrap_or(f64::NAN));
+                agent_log!(
+                    INFO,
+                    "mapper",
+                    "exploration ingested: {} kernel sets, {} members, delta {:.4}",
+                    mapper.len(),
+                    mapper.members(),
+                    mapper.delta().unwrap_or(f64::NAN)
+                );
             }
             let events = mapper.drain_events();
             if !events.is_empty() {
@@ -539,7 +649,13 @@ pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, A
         let received_next = get(&shared.next_expected);
         let durable = if options.snapshot.is_none() { received_next } else { get(&shared.durable) };
         rt.publish_status(
-            if pending.is_empty() && exploration_complete { state::DONE } else if busy { state::RUNNING } else { state::READY },
+            if pending.is_empty() && exploration_complete {
+                state::DONE
+            } else if busy {
+                state::RUNNING
+            } else {
+                state::READY
+            },
             &[
                 ("samples_received", get(&shared.samples_received)),
                 ("samples_ingested", c.samples_ingested),
@@ -582,13 +698,31 @@ pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, A
     // The saved state covers what was ingested; received batches still pending are replayed by the
     // body to the next mapper (they are past `durable`).
     if !pending.is_empty() {
-        agent_log!(INFO, "mapper", "{} received batches not ingested ({})", pending.len(), if stop == Stop::Signal { "signal" } else { "launcher gone" });
+        agent_log!(
+            INFO,
+            "mapper",
+            "{} received batches not ingested ({})",
+            pending.len(),
+            if stop == Stop::Signal { "signal" } else { "launcher gone" }
+        );
     }
     if let Some(path) = &options.snapshot {
         save(&mapper, path, c.samples_ingested, exploration_complete, &mut c)?;
     }
-    rt.publish_status(state::STOPPING, &[("samples_ingested", c.samples_ingested), ("kernel_sets", mapper.len() as u64)], Duration::ZERO, true);
-    agent_log!(INFO, "mapper", "stopping: {} samples ingested, {} kernel sets, {} members", c.samples_ingested, mapper.len(), mapper.members());
+    rt.publish_status(
+        state::STOPPING,
+        &[("samples_ingested", c.samples_ingested), ("kernel_sets", mapper.len() as u64)],
+        Duration::ZERO,
+        true,
+    );
+    agent_log!(
+        INFO,
+        "mapper",
+        "stopping: {} samples ingested, {} kernel sets, {} members",
+        c.samples_ingested,
+        mapper.len(),
+        mapper.members()
+    );
     Ok(c)
 }
 
@@ -610,7 +744,13 @@ fn lower_this_thread_priority(nice: i32) {
     let _ = nice;
 }
 
-fn save(mapper: &OnlineMapper, path: &Path, samples_ingested: u64, exploration_complete: bool, c: &mut MapperCounters) -> Result<(), AgentError> {
+fn save(
+    mapper: &OnlineMapper,
+    path: &Path,
+    samples_ingested: u64,
+    exploration_complete: bool,
+    c: &mut MapperCounters,
+) -> Result<(), AgentError> {
     mapper.save(path)?;
     let sidecar = Sidecar { next_sequence: mapper.next_sequence(), samples_ingested, exploration_complete };
     let text = serde_json::to_string(&sidecar).unwrap_or_default();

@@ -84,7 +84,12 @@ pub struct CommonOptions {
 
 impl Default for CommonOptions {
     fn default() -> Self {
-        CommonOptions { agent: "default".into(), iceoryx_config: None, exit_with_parent: false, config_source: "(defaults)".into() }
+        CommonOptions {
+            agent: "default".into(),
+            iceoryx_config: None,
+            exit_with_parent: false,
+            config_source: "(defaults)".into(),
+        }
     }
 }
 
@@ -252,7 +257,13 @@ impl Runtime {
         if !force && self.last_status.is_some_and(|t| t.elapsed() < every) {
             return;
         }
-        let mut s = Status { envelope: self.envelope(Kind::Status, self.status_sequence), pid: std::process::id(), state, started_unix_ns: self.started_unix_ns, ..Default::default() };
+        let mut s = Status {
+            envelope: self.envelope(Kind::Status, self.status_sequence),
+            pid: std::process::id(),
+            state,
+            started_unix_ns: self.started_unix_ns,
+            ..Default::default()
+        };
         let mut all: Vec<(&str, u64)> = counters.to_vec();
         all.push(("slept_ns", self.slept_ns.get()));
         all.push(("sleeps", self.sleeps.get()));
@@ -279,7 +290,13 @@ impl Runtime {
         let until = Instant::now() + wait;
         loop {
             if let Some((role, found)) = peers.poll_mismatch(self.fingerprint) {
-                return Err(AgentError::ScenarioMismatch { agent: self.agent.name.clone(), role: role.name(), found, expected: self.fingerprint, config: common.config_source.clone() });
+                return Err(AgentError::ScenarioMismatch {
+                    agent: self.agent.name.clone(),
+                    role: role.name(),
+                    found,
+                    expected: self.fingerprint,
+                    config: common.config_source.clone(),
+                });
             }
             if Instant::now() >= until {
                 return Ok(());
@@ -293,8 +310,14 @@ impl Runtime {
         let name = format!("sm-{}", self.role.name());
         let me = std::process::id();
         if let Ok(nodes) = service::list_nodes(&self.agent) {
-            if let Some(other) = nodes.iter().find(|n| n.alive && n.name == name && n.pid.is_some_and(|p| p as u32 != me)) {
-                return Err(AgentError::AlreadyRunning { agent: self.agent.name.clone(), role: self.role.name(), pid: other.pid.unwrap_or(0) as u32 });
+            if let Some(other) =
+                nodes.iter().find(|n| n.alive && n.name == name && n.pid.is_some_and(|p| p as u32 != me))
+            {
+                return Err(AgentError::AlreadyRunning {
+                    agent: self.agent.name.clone(),
+                    role: self.role.name(),
+                    pid: other.pid.unwrap_or(0) as u32,
+                });
             }
         }
         Ok(())
@@ -328,7 +351,12 @@ impl Peers {
 
     /// The latest status of `role` no older than `max_age`.
     pub fn get(&self, role: Role, max_age: Duration) -> Option<&Status> {
-        self.latest.iter().find(|(r, _)| *r == role).and_then(|(_, s)| s.as_ref()).filter(|(_, t)| t.elapsed() <= max_age).map(|(s, _)| s)
+        self.latest
+            .iter()
+            .find(|(r, _)| *r == role)
+            .and_then(|(_, s)| s.as_ref())
+            .filter(|(_, t)| t.elapsed() <= max_age)
+            .map(|(s, _)| s)
     }
 
     pub fn get_any(&self, role: Role) -> Option<&Status> {
@@ -352,7 +380,9 @@ pub struct SequenceTracker {
 pub enum Seen {
     InOrder,
     /// `missing` messages before this one never arrived.
-    AfterGap { missing: u64 },
+    AfterGap {
+        missing: u64,
+    },
     Duplicate,
     /// The first message of a new sender incarnation.
     NewSender,

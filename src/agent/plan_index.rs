@@ -49,9 +49,19 @@ mod tests {
 
     #[test]
     fn same_plans_as_plan_plan() {
-        let sets: Vec<String> = ["explore.walks=4", "explore.steps=50000", "map.targets=120", "map.calibration_contacts=400"].iter().map(|s| s.to_string()).collect();
+        let sets: Vec<String> =
+            ["explore.walks=4", "explore.steps=50000", "map.targets=120", "map.calibration_contacts=400"]
+                .iter()
+                .map(|s| s.to_string())
+                .collect();
         let config = Config::from_toml_str("", Path::new("test.toml"), &sets).unwrap();
-        let c = crate::explore::explore(&crate::body::Body::new(&config), 1, &config.explore, 2, &std::sync::atomic::AtomicU64::new(0));
+        let c = crate::explore::explore(
+            &crate::body::Body::new(&config),
+            1,
+            &config.explore,
+            2,
+            &std::sync::atomic::AtomicU64::new(0),
+        );
         let mut m = OnlineMapper::new(&config).unwrap();
         m.ingest_contacts(&c, 64).unwrap();
         m.finish_calibration();

@@ -22,7 +22,10 @@ use crate::agent_log;
 use crate::body::Motor;
 use crate::config::{Config, PlanVariant};
 use crate::ipc::service::{self, flow, names, qos, Role, Wakers};
-use crate::ipc::wire::{self, goal, plan_status, state, CommandHeader, Goal, Kind, MotorCommand, Origin, PlanResultHeader, PlanStep, SampleHeader, SampleRecord};
+use crate::ipc::wire::{
+    self, goal, plan_status, state, CommandHeader, Goal, Kind, MotorCommand, Origin, PlanResultHeader, PlanStep,
+    SampleHeader, SampleRecord,
+};
 use crate::map::KernelMap;
 use crate::metric::motor_distance;
 use crate::plan::{self, Plan, World};
@@ -146,7 +149,8 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
     let samples = service::subscriber(&samples_factory, names::SAMPLES, qos::SAMPLES)?;
     let goals_factory = service::open_single::<Goal>(node, names::GOALS, qos::GOALS)?;
     let goals = service::subscriber(&goals_factory, names::GOALS, qos::GOALS)?;
-    let results_factory = service::open_slices::<PlanStep, PlanResultHeader>(node, names::PLAN_RESULTS, qos::PLAN_RESULTS)?;
+    let results_factory =
+        service::open_slices::<PlanStep, PlanResultHeader>(node, names::PLAN_RESULTS, qos::PLAN_RESULTS)?;
     let results = service::slice_publisher(&results_factory, names::PLAN_RESULTS, 1024, 2)?;
     let mut follower = MapFollower::new(node, config, "planner", rt.incarnation, true)?;
     let wake_body = Wakers::new(node, &[Role::Body])?;
@@ -156,7 +160,15 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
 
     let fields = config.fields();
     let mut babbler = match options.explore {
-        true => Some(BabbleThread::spawn(config, options.batch_steps, &crate::pipeline::growth_milestones(config.explore.samples()), 8).map_err(|e| AgentError::Failed(format!("cannot start the babbling thread: {e}")))?),
+        true => Some(
+            BabbleThread::spawn(
+                config,
+                options.batch_steps,
+                &crate::pipeline::growth_milestones(config.explore.samples()),
+                8,
+            )
+            .map_err(|e| AgentError::Failed(format!("cannot start the babbling thread: {e}")))?,
+        ),
         false => None,
     };
     let mut c = PlannerCounters::default();
@@ -176,7 +188,14 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
     let mut last_version = 0u64;
     let mut last_change = Instant::now();
     let mut pending_babble: Option<(crate::agent::babble::BatchInfo, Vec<MotorCommand>)> = None;
-    agent_log!(INFO, "planner", "ready (agent {}, scenario {:016x}, {})", rt.agent.name, rt.fingerprint, if options.explore { "explore mode" } else { "goals only" });
+    agent_log!(
+        INFO,
+        "planner",
+        "ready (agent {}, scenario {:016x}, {})",
+        rt.agent.name,
+        rt.fingerprint,
+        if options.explore { "explore mode" } else { "goals only" }
+    );
 
     let stop = loop {
         if let Some(stop) = rt.should_stop() {
@@ -246,7 +265,13 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
         // Rebuild in the background once the map has settled, when babbling does not need the
         // cores (a goal during babbling builds it on the spot).
         let babbling = babbler.as_ref().is_some_and(|b| !b.done());
-        if !babbling && building.is_none() && follower.synced() && !follower.replica().is_empty() && index.as_ref().is_none_or(|i| i.version != version) && last_change.elapsed() > Duration::from_millis(200) {
+        if !babbling
+            && building.is_none()
+            && follower.synced()
+            && !follower.replica().is_empty()
+            && index.as_ref().is_none_or(|i| i.version != version)
+            && last_change.elapsed() > Duration::from_millis(200)
+        {
             let (tx, rx) = crossbeam_channel::bounded(1);
             let (map, rho, spec) = (follower.replica().to_kernel_map(), follower.replica().rho(), config.plan);
             let spawned = std::thread::Builder::new().name("plan-index".into()).spawn(move || {
@@ -260,7 +285,10 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
         while let Ok(Some(sample)) = goals.receive() {
             let g = *sample.payload();
             match g.envelope.check(Kind::Goal, rt.fingerprint) {
-                Ok(()) if (g.kind == goal::SET || g.kind == goal::SENSATION) && (g.kind != goal::SENSATION || g.fields as usize == fields) => {
+                Ok(())
+                    if (g.kind == goal::SET || g.kind == goal::SENSATION)
+                        && (g.kind != goal::SENSATION || g.fields as usize == fields) =>
+                {
                     c.goals += 1;
                     queue.push_back((g, Instant::now()));
                 }
@@ -277,7 +305,9 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
         // Is the body there to take commands? (Its status, history 1.)
         peers.poll_mismatch(rt.fingerprint);
         if !body_ready {
-            body_ready = peers.get(Role::Body, Duration::from_secs(2)).is_some_and(|s| s.state != state::STARTING && s.state != state::STOPPING);
+            body_ready = peers
+                .get(Role::Body, Duration::from_secs(2))
+                .is_some_and(|s| s.state != state::STARTING && s.state != state::STOPPING);
         }
         let outstanding = sequence - answered.min(sequence);
         // A planned move finished (or timed out)?
@@ -287,7 +317,9 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
                 let Some(a) = active.take() else { continue };
                 busy = true;
                 let version = a.index_version;
-                if let Some((plan, contact)) = finish_plan(&rt, a, fields, config, &results, &mut result_sequence, &mut c, &mut last_plan) {
+                if let Some((plan, contact)) =
+                    finish_plan(&rt, a, fields, config, &results, &mut result_sequence, &mut c, &mut last_plan)
+                {
                     // What the body's answers showed of each hop, for the next goals planned on
                     // the same index (`plan.remember_hops`).
                     if let Some(ix) = index.as_ref().filter(|i| i.version == version) {
@@ -314,13 +346,17 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
                     // The planning index: current, or younger than the staleness bound; otherwise
                     // (re)built now (waiting for a build in flight if there is one).
                     let version = replica.version;
-                    let fresh_enough = index.as_ref().is_some_and(|i| i.version == version || diverged_since.is_some_and(|t| t.elapsed() < INDEX_STALENESS));
+                    let fresh_enough = index.as_ref().is_some_and(|i| {
+                        i.version == version || diverged_since.is_some_and(|t| t.elapsed() < INDEX_STALENESS)
+                    });
                     if !fresh_enough {
                         let built = match building.take() {
                             Some(rx) => rx.recv().ok().filter(|i: &PlanIndex| i.version == version),
                             None => None,
                         };
-                        let built = built.unwrap_or_else(|| PlanIndex::build(replica.to_kernel_map(), replica.rho(), &config.plan, version));
+                        let built = built.unwrap_or_else(|| {
+                            PlanIndex::build(replica.to_kernel_map(), replica.rho(), &config.plan, version)
+                        });
                         c.index_builds += 1;
                         c.last_index_build_ns = built.build_ns;
                         index = Some(built);
@@ -362,8 +398,27 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
                                 wake_body.notify();
                                 last_commanded = p.commands.last().map(|c| c.q);
                                 c.command_batches += 1;
-                                agent_log!(DEBUG, "planner", "goal {}: {s} -> {t}, {} commands, planned in {:.2} ms", g.request_id, p.commands.len(), plan_ns as f64 / 1e6);
-                                active = Some(Active { goal: g, map, plan: p, start: s, target: t, command_sequence: sequence, plan_ns, first_command_ns, sent: Instant::now(), feedback: None, index_version: ix.version });
+                                agent_log!(
+                                    DEBUG,
+                                    "planner",
+                                    "goal {}: {s} -> {t}, {} commands, planned in {:.2} ms",
+                                    g.request_id,
+                                    p.commands.len(),
+                                    plan_ns as f64 / 1e6
+                                );
+                                active = Some(Active {
+                                    goal: g,
+                                    map,
+                                    plan: p,
+                                    start: s,
+                                    target: t,
+                                    command_sequence: sequence,
+                                    plan_ns,
+                                    first_command_ns,
+                                    sent: Instant::now(),
+                                    feedback: None,
+                                    index_version: ix.version,
+                                });
                                 sequence += 1;
                             } else {
                                 c.failed_sends += 1;
@@ -381,7 +436,12 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
         }
         // Babbling, when no planned move is using the arm.
         let outstanding = sequence - answered.min(sequence);
-        if active.is_none() && queue.is_empty() && body_ready && outstanding < flow::COMMAND_WINDOW && last_babble.elapsed() >= options.babble_interval {
+        if active.is_none()
+            && queue.is_empty()
+            && body_ready
+            && outstanding < flow::COMMAND_WINDOW
+            && last_babble.elapsed() >= options.babble_interval
+        {
             if let Some(b) = babbler.as_mut() {
                 // The next batch, generated ahead by the babbling thread; copied into the loan in
                 // one go. A batch that could not be sent stays pending: the walk never skips a step.
@@ -415,7 +475,13 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
                         busy = true;
                         last_babble = Instant::now();
                         if b.done() {
-                            agent_log!(INFO, "planner", "babbling issued: {} walks, {} samples", b.walks_done(), b.issued);
+                            agent_log!(
+                                INFO,
+                                "planner",
+                                "babbling issued: {} walks, {} samples",
+                                b.walks_done(),
+                                b.issued
+                            );
                         }
                     } else {
                         c.failed_sends += 1;
@@ -474,17 +540,47 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
             false,
         );
         if !busy {
-            let timeout = if babbler.as_ref().is_some_and(|b| !b.done()) && !options.babble_interval.is_zero() { options.babble_interval.min(Duration::from_millis(20)) } else { Duration::from_millis(20) };
+            let timeout = if babbler.as_ref().is_some_and(|b| !b.done()) && !options.babble_interval.is_zero() {
+                options.babble_interval.min(Duration::from_millis(20))
+            } else {
+                Duration::from_millis(20)
+            };
             rt.sleep(timeout);
         }
     };
-    rt.publish_status(state::STOPPING, &[("babble_samples", c.babble_samples), ("plans", c.plans)], Duration::ZERO, true);
-    agent_log!(INFO, "planner", "stopping ({}): {} babbling samples, {} plans ({} reached)", if stop == Stop::Signal { "signal" } else { "launcher gone" }, c.babble_samples, c.plans, c.reached);
+    rt.publish_status(
+        state::STOPPING,
+        &[("babble_samples", c.babble_samples), ("plans", c.plans)],
+        Duration::ZERO,
+        true,
+    );
+    agent_log!(
+        INFO,
+        "planner",
+        "stopping ({}): {} babbling samples, {} plans ({} reached)",
+        if stop == Stop::Signal { "signal" } else { "launcher gone" },
+        c.babble_samples,
+        c.plans,
+        c.reached
+    );
     Ok(c)
 }
 
-fn publish_no_plan(rt: &Runtime, g: &Goal, results: &iceoryx2::port::publisher::Publisher<service::Srv, [PlanStep], PlanResultHeader>, result_sequence: &mut u64, c: &mut PlannerCounters) {
-    let h = PlanResultHeader { envelope: rt.envelope(Kind::PlanResult, *result_sequence), request_id: g.request_id, status: plan_status::NO_PLAN, start_set: g.start_set, goal_set: g.goal_set, ..Default::default() };
+fn publish_no_plan(
+    rt: &Runtime,
+    g: &Goal,
+    results: &iceoryx2::port::publisher::Publisher<service::Srv, [PlanStep], PlanResultHeader>,
+    result_sequence: &mut u64,
+    c: &mut PlannerCounters,
+) {
+    let h = PlanResultHeader {
+        envelope: rt.envelope(Kind::PlanResult, *result_sequence),
+        request_id: g.request_id,
+        status: plan_status::NO_PLAN,
+        start_set: g.start_set,
+        goal_set: g.goal_set,
+        ..Default::default()
+    };
     *result_sequence += 1;
     c.no_plan += 1;
     if !service::send_slice(results, h, &[]) {
@@ -495,7 +591,16 @@ fn publish_no_plan(rt: &Runtime, g: &Goal, results: &iceoryx2::port::publisher::
 #[allow(clippy::too_many_arguments)]
 /// Publishes the result of a planned move; returns the plan and the contact flag of each of its
 /// commands when the body answered.
-fn finish_plan(rt: &Runtime, a: Active, fields: usize, config: &Config, results: &iceoryx2::port::publisher::Publisher<service::Srv, [PlanStep], PlanResultHeader>, result_sequence: &mut u64, c: &mut PlannerCounters, last_plan: &mut (u64, u64)) -> Option<(Plan, Vec<bool>)> {
+fn finish_plan(
+    rt: &Runtime,
+    a: Active,
+    fields: usize,
+    config: &Config,
+    results: &iceoryx2::port::publisher::Publisher<service::Srv, [PlanStep], PlanResultHeader>,
+    result_sequence: &mut u64,
+    c: &mut PlannerCounters,
+    last_plan: &mut (u64, u64),
+) -> Option<(Plan, Vec<bool>)> {
     let execute_ns = a.sent.elapsed().as_nanos() as u64;
     let n = a.plan.commands.len();
     let mut header = PlanResultHeader {
@@ -522,7 +627,12 @@ fn finish_plan(rt: &Runtime, a: Active, fields: usize, config: &Config, results:
     c.plans += 1;
     *last_plan = (a.plan_ns, a.first_command_ns);
     let mut contact_flags = None;
-    let mut steps: Vec<PlanStep> = a.plan.commands.iter().map(|cmd| PlanStep { kernel: cmd.kernel as u32, q: cmd.q, ..Default::default() }).collect();
+    let mut steps: Vec<PlanStep> = a
+        .plan
+        .commands
+        .iter()
+        .map(|cmd| PlanStep { kernel: cmd.kernel as u32, q: cmd.q, ..Default::default() })
+        .collect();
     match a.feedback {
         Some(contacts) => {
             let mut sensations: Vec<Vec<f32>> = vec![vec![0.0; fields]; n];
@@ -531,7 +641,8 @@ fn finish_plan(rt: &Runtime, a: Active, fields: usize, config: &Config, results:
                     *slot = s;
                 }
             }
-            let execution = plan::execute(&a.plan, &a.map, a.target, &mut Replay { sensations: sensations.into(), fields });
+            let execution =
+                plan::execute(&a.plan, &a.map, a.target, &mut Replay { sensations: sensations.into(), fields });
             for (k, step) in steps.iter_mut().enumerate() {
                 step.contact = execution.contact[k] as u32;
                 step.goal_distance = execution.goal_distance[k] as f32;

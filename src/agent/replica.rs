@@ -14,7 +14,9 @@ use iceoryx2::prelude::Node;
 use crate::body::JOINTS;
 use crate::config::Config;
 use crate::ipc::service::{self, flow, names, qos, IpcError, Role, Srv, Wakers};
-use crate::ipc::wire::{self, change, Envelope, Kind, MapChange, MapHeader, SnapshotHeader, SnapshotRequest, WireError};
+use crate::ipc::wire::{
+    self, change, Envelope, Kind, MapChange, MapHeader, SnapshotHeader, SnapshotRequest, WireError,
+};
 use crate::map::KernelMap;
 use crate::metric::SquareMatrix;
 
@@ -73,7 +75,10 @@ impl Replica {
         match c.kind {
             change::TARGET => {
                 if set != n || n >= self.cap || c.count as usize != self.fields || self.pending_target.is_some() {
-                    return Err(malformed(format!("target {set} (have {n} of at most {}, {} values for {} fields)", self.cap, c.count, self.fields)));
+                    return Err(malformed(format!(
+                        "target {set} (have {n} of at most {}, {} values for {} fields)",
+                        self.cap, c.count, self.fields
+                    )));
                 }
                 if self.rho.n == 0 {
                     self.rho = SquareMatrix::filled(self.cap, f32::INFINITY);
@@ -91,7 +96,12 @@ impl Replica {
                     return Err(malformed(format!("sensation of target {set} without its target")));
                 };
                 let count = c.count as usize;
-                if set != pending || c.other as usize != filled || count > 6 || filled + count > self.fields || c.data[..count].iter().any(|v| !v.is_finite()) {
+                if set != pending
+                    || c.other as usize != filled
+                    || count > 6
+                    || filled + count > self.fields
+                    || c.data[..count].iter().any(|v| !v.is_finite())
+                {
                     return Err(malformed(format!("sensation part of target {set} at {} ({count} values)", c.other)));
                 }
                 let at = set * self.fields + filled;
@@ -107,7 +117,11 @@ impl Replica {
                 } else if let Some(slot) = self.sets[set].get_mut(c.other as usize) {
                     *slot = c.data;
                 } else {
-                    return Err(malformed(format!("member {} of set {set} replaced, the set has {}", c.other, self.sets[set].len())));
+                    return Err(malformed(format!(
+                        "member {} of set {set} replaced, the set has {}",
+                        c.other,
+                        self.sets[set].len()
+                    )));
                 }
             }
             change::RHO => {
@@ -163,7 +177,14 @@ impl Replica {
         }
         for i in 0..n {
             for q in map.set(i) {
-                out.push(MapChange { kind: change::MEMBER, set: i as u32, other: u32::MAX, count: 0, value: 0.0, data: *q });
+                out.push(MapChange {
+                    kind: change::MEMBER,
+                    set: i as u32,
+                    other: u32::MAX,
+                    count: 0,
+                    value: 0.0,
+                    data: *q,
+                });
             }
         }
         for i in 0..n {
@@ -174,7 +195,14 @@ impl Replica {
                 for k in 0..count {
                     data[k] = rho.get(i, j + k);
                 }
-                out.push(MapChange { kind: change::RHO_ROW, set: i as u32, other: j as u32, count: count as u32, value: 0.0, data });
+                out.push(MapChange {
+                    kind: change::RHO_ROW,
+                    set: i as u32,
+                    other: j as u32,
+                    count: count as u32,
+                    value: 0.0,
+                    data,
+                });
                 j += count;
             }
         }
@@ -184,11 +212,25 @@ impl Replica {
 
 /// A TARGET record and its sensation parts.
 pub fn encode_target(set: u32, sensation: &[f32], delta: f64, motor: [f32; JOINTS], out: &mut Vec<MapChange>) {
-    out.push(MapChange { kind: change::TARGET, set, other: 0, count: sensation.len() as u32, value: delta, data: motor });
+    out.push(MapChange {
+        kind: change::TARGET,
+        set,
+        other: 0,
+        count: sensation.len() as u32,
+        value: delta,
+        data: motor,
+    });
     for (part, chunk) in sensation.chunks(6).enumerate() {
         let mut data = [0f32; 6];
         data[..chunk.len()].copy_from_slice(chunk);
-        out.push(MapChange { kind: change::TARGET_SENSATION, set, other: (part * 6) as u32, count: chunk.len() as u32, value: 0.0, data });
+        out.push(MapChange {
+            kind: change::TARGET_SENSATION,
+            set,
+            other: (part * 6) as u32,
+            count: chunk.len() as u32,
+            value: 0.0,
+            data,
+        });
     }
 }
 
@@ -256,10 +298,17 @@ pub struct MapFollower {
 impl MapFollower {
     /// `live`: follow the feed continuously (planner); otherwise only [`MapFollower::request`]
     /// brings the copy up to date (collector).
-    pub fn new(node: &Node<Srv>, config: &Config, role: &'static str, incarnation: u64, live: bool) -> Result<MapFollower, IpcError> {
+    pub fn new(
+        node: &Node<Srv>,
+        config: &Config,
+        role: &'static str,
+        incarnation: u64,
+        live: bool,
+    ) -> Result<MapFollower, IpcError> {
         let changes_factory = service::open_slices::<MapChange, MapHeader>(node, names::MAP_CHANGES, qos::MAP_CHANGES)?;
         let snapshot_factory = service::open_slices::<MapChange, SnapshotHeader>(node, names::SNAPSHOT, qos::SNAPSHOT)?;
-        let requests_factory = service::open_single::<SnapshotRequest>(node, names::SNAPSHOT_REQUESTS, qos::SNAPSHOT_REQUESTS)?;
+        let requests_factory =
+            service::open_single::<SnapshotRequest>(node, names::SNAPSHOT_REQUESTS, qos::SNAPSHOT_REQUESTS)?;
         Ok(MapFollower {
             role,
             fingerprint: config.fingerprint(),
@@ -304,7 +353,8 @@ impl MapFollower {
         self.parts.clear();
         self.part_header = None;
         self.send_request(request_id, 0);
-        self.state = SyncState::Loading { request_id, asked_until: flow::SNAPSHOT_WINDOW, last_progress: Instant::now() };
+        self.state =
+            SyncState::Loading { request_id, asked_until: flow::SNAPSHOT_WINDOW, last_progress: Instant::now() };
     }
 
     /// Gives up a pending request (e.g. a growth record that will not come).
@@ -365,12 +415,18 @@ impl MapFollower {
             self.counters.feed_batches += 1;
             self.counters.feed_records += sample.payload().len() as u64;
             // Continuity of the feed.
-            let continuous = self.feed_incarnation == h.envelope.incarnation && self.feed_next == Some(h.envelope.sequence);
+            let continuous =
+                self.feed_incarnation == h.envelope.incarnation && self.feed_next == Some(h.envelope.sequence);
             if self.feed_next.is_some() && !continuous {
-                if self.feed_incarnation == h.envelope.incarnation && h.envelope.sequence < self.feed_next.unwrap_or(0) {
+                if self.feed_incarnation == h.envelope.incarnation && h.envelope.sequence < self.feed_next.unwrap_or(0)
+                {
                     continue; // duplicate
                 }
-                self.counters.feed_gaps += if self.feed_incarnation == h.envelope.incarnation { h.envelope.sequence - self.feed_next.unwrap_or(0) } else { 1 };
+                self.counters.feed_gaps += if self.feed_incarnation == h.envelope.incarnation {
+                    h.envelope.sequence - self.feed_next.unwrap_or(0)
+                } else {
+                    1
+                };
                 if self.state == SyncState::Synced {
                     crate::agent_log!(crate::agent::DEBUG, self.role, "map feed gap or new mapper: resynchronising");
                     self.state = SyncState::NeedSnapshot;
@@ -436,20 +492,35 @@ impl MapFollower {
                 self.parts.clear();
                 self.part_header = None;
                 self.send_request(id, 0);
-                self.state = SyncState::Loading { request_id: id, asked_until: flow::SNAPSHOT_WINDOW, last_progress: Instant::now() };
+                self.state = SyncState::Loading {
+                    request_id: id,
+                    asked_until: flow::SNAPSHOT_WINDOW,
+                    last_progress: Instant::now(),
+                };
             }
             SyncState::Loading { request_id, asked_until, last_progress } => {
                 let have = self.parts.iter().take_while(|p| p.is_some()).count() as u32;
                 let total = self.part_header.map_or(0, |h| h.parts);
                 if self.part_header.is_some() && have == total {
                     changed |= self.install_snapshot();
-                } else if self.part_header.is_some() && have + flow::SNAPSHOT_WINDOW / 2 >= asked_until && asked_until < total {
+                } else if self.part_header.is_some()
+                    && have + flow::SNAPSHOT_WINDOW / 2 >= asked_until
+                    && asked_until < total
+                {
                     self.send_request(request_id, asked_until);
-                    self.state = SyncState::Loading { request_id, asked_until: asked_until + flow::SNAPSHOT_WINDOW, last_progress: Instant::now() };
+                    self.state = SyncState::Loading {
+                        request_id,
+                        asked_until: asked_until + flow::SNAPSHOT_WINDOW,
+                        last_progress: Instant::now(),
+                    };
                 } else if last_progress.elapsed() > Duration::from_millis(500) {
                     // Lost parts or a mapper that is not there (yet): ask again from the first hole.
                     self.send_request(request_id, have);
-                    self.state = SyncState::Loading { request_id, asked_until: have + flow::SNAPSHOT_WINDOW, last_progress: Instant::now() };
+                    self.state = SyncState::Loading {
+                        request_id,
+                        asked_until: have + flow::SNAPSHOT_WINDOW,
+                        last_progress: Instant::now(),
+                    };
                 }
             }
             SyncState::Synced => {}
@@ -457,7 +528,14 @@ impl MapFollower {
         changed
     }
 
-    fn note_progress(&mut self, envelope: &Envelope, ingested: u64, samples: u64, contacts: u64, complete: Option<bool>) {
+    fn note_progress(
+        &mut self,
+        envelope: &Envelope,
+        ingested: u64,
+        samples: u64,
+        contacts: u64,
+        complete: Option<bool>,
+    ) {
         self.progress.mapper_incarnation = envelope.incarnation;
         self.progress.ingested_batches = ingested;
         self.progress.samples = samples;
@@ -481,7 +559,13 @@ impl MapFollower {
         }
         self.counters.malformed += bad;
         if bad > 0 || self.fresh.len() != h.kernel_sets as usize {
-            crate::agent_log!(crate::agent::WARN, self.role, "refused a snapshot ({bad} malformed records, {} of {} sets): asking again", self.fresh.len(), h.kernel_sets);
+            crate::agent_log!(
+                crate::agent::WARN,
+                self.role,
+                "refused a snapshot ({bad} malformed records, {} of {} sets): asking again",
+                self.fresh.len(),
+                h.kernel_sets
+            );
             self.state = SyncState::NeedSnapshot;
             return false;
         }
@@ -517,7 +601,8 @@ impl MapFollower {
             self.state = SyncState::NeedSnapshot;
             self.counters.resyncs += 1;
         } else {
-            if self.live && (self.feed_incarnation != h.envelope.incarnation || self.feed_next.is_none_or(|n| n < next)) {
+            if self.live && (self.feed_incarnation != h.envelope.incarnation || self.feed_next.is_none_or(|n| n < next))
+            {
                 self.feed_incarnation = h.envelope.incarnation;
                 self.feed_next = Some(self.feed_next.map_or(next, |n| n.max(next)));
             }
@@ -560,14 +645,24 @@ mod tests {
     use std::path::Path;
 
     fn scenario() -> Config {
-        let sets: Vec<String> = ["explore.walks=2", "explore.steps=40000", "map.targets=60", "map.calibration_contacts=200"].iter().map(|s| s.to_string()).collect();
+        let sets: Vec<String> =
+            ["explore.walks=2", "explore.steps=40000", "map.targets=60", "map.calibration_contacts=200"]
+                .iter()
+                .map(|s| s.to_string())
+                .collect();
         Config::from_toml_str("", Path::new("test.toml"), &sets).unwrap()
     }
 
     #[test]
     fn snapshot_encoding_round_trips() {
         let config = scenario();
-        let c = crate::explore::explore(&crate::body::Body::new(&config), 1, &config.explore, 2, &std::sync::atomic::AtomicU64::new(0));
+        let c = crate::explore::explore(
+            &crate::body::Body::new(&config),
+            1,
+            &config.explore,
+            2,
+            &std::sync::atomic::AtomicU64::new(0),
+        );
         let mut m = OnlineMapper::new(&config).unwrap();
         m.ingest_contacts(&c, 50).unwrap();
         m.finish_calibration();
@@ -612,7 +707,13 @@ mod tests {
     #[test]
     fn feed_rebuilds_the_map() {
         let config = scenario();
-        let c = crate::explore::explore(&crate::body::Body::new(&config), 1, &config.explore, 2, &std::sync::atomic::AtomicU64::new(0));
+        let c = crate::explore::explore(
+            &crate::body::Body::new(&config),
+            1,
+            &config.explore,
+            2,
+            &std::sync::atomic::AtomicU64::new(0),
+        );
         let mut m = OnlineMapper::new(&config).unwrap();
         let mut r = Replica::new(&config);
         let mut records = Vec::new();

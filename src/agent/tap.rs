@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
 
-use crate::agent::{quiet_iceoryx, AgentError, SequenceTracker, Seen};
+use crate::agent::{quiet_iceoryx, AgentError, Seen, SequenceTracker};
 use crate::ipc::service::{self, names, Agent, Role, Srv};
 use crate::ipc::wire::*;
 
@@ -23,7 +23,10 @@ pub fn list(agent: &Agent) -> Result<String, AgentError> {
     out.push_str(&format!("agent {} (iceoryx2 prefix {}): {} services\n", agent.name, agent.prefix(), services.len()));
     for s in &services {
         if s.pattern.starts_with("PublishSubscribe") {
-            out.push_str(&format!("  {:<22} publish-subscribe  payload {:<18} header {:<20} nodes {}\n", s.name, s.payload, s.header, s.nodes));
+            out.push_str(&format!(
+                "  {:<22} publish-subscribe  payload {:<18} header {:<20} nodes {}\n",
+                s.name, s.payload, s.header, s.nodes
+            ));
         } else {
             out.push_str(&format!("  {:<22} {:<18} nodes {}\n", s.name, s.pattern.to_lowercase(), s.nodes));
         }
@@ -31,7 +34,12 @@ pub fn list(agent: &Agent) -> Result<String, AgentError> {
     let nodes = service::list_nodes(agent)?;
     out.push_str(&format!("{} nodes\n", nodes.len()));
     for n in &nodes {
-        out.push_str(&format!("  {:<14} pid {:<8} {}\n", n.name, n.pid.map_or("?".to_string(), |p| p.to_string()), if n.alive { "alive" } else { "dead" }));
+        out.push_str(&format!(
+            "  {:<14} pid {:<8} {}\n",
+            n.name,
+            n.pid.map_or("?".to_string(), |p| p.to_string()),
+            if n.alive { "alive" } else { "dead" }
+        ));
     }
     Ok(out)
 }
@@ -68,7 +76,13 @@ pub fn statuses(agent: &Agent, wait: Duration) -> Result<Vec<(Role, Status)>, Ag
 pub fn format_statuses(list: &[(Role, Status)]) -> String {
     let mut out = String::new();
     for (r, s) in list {
-        out.push_str(&format!("{} (pid {}, scenario {:016x}, {}):\n", r.name(), s.pid, s.envelope.fingerprint, state::name(s.state)));
+        out.push_str(&format!(
+            "{} (pid {}, scenario {:016x}, {}):\n",
+            r.name(),
+            s.pid,
+            s.envelope.fingerprint,
+            state::name(s.state)
+        ));
         for (k, v) in s.counters() {
             out.push_str(&format!("    {k:<24} {v}\n"));
         }
@@ -87,7 +101,9 @@ pub fn wait_ready(agent: &Agent, roles: &[Role], timeout: Duration) -> Result<()
     while Instant::now() < until {
         for (i, (r, sub)) in subs.iter_mut().enumerate() {
             if sub.is_none() {
-                *sub = service::open_existing_single::<Status>(&node, &names::status(*r)).ok().and_then(|f| f.subscriber_builder().history_request(1).create().ok());
+                *sub = service::open_existing_single::<Status>(&node, &names::status(*r))
+                    .ok()
+                    .and_then(|f| f.subscriber_builder().history_request(1).create().ok());
             }
             if let Some(s) = sub {
                 while let Ok(Some(sample)) = s.receive() {
@@ -120,7 +136,12 @@ struct Rates {
     last: String,
 }
 
-fn watch_generic<F: FnMut(&mut Rates) -> bool>(node: &Node<Srv>, name: &str, seconds: f64, mut poll: F) -> Result<(), AgentError> {
+fn watch_generic<F: FnMut(&mut Rates) -> bool>(
+    node: &Node<Srv>,
+    name: &str,
+    seconds: f64,
+    mut poll: F,
+) -> Result<(), AgentError> {
     let started = Instant::now();
     let mut tick = Instant::now();
     let mut r = Rates { messages: 0, records: 0, bytes: 0, tracker: SequenceTracker::default(), last: String::new() };
@@ -129,15 +150,18 @@ fn watch_generic<F: FnMut(&mut Rates) -> bool>(node: &Node<Srv>, name: &str, sec
         while poll(&mut r) {}
         let dt = tick.elapsed().as_secs_f64();
         if dt >= 1.0 {
-            crate::say!("{}\n", format_args!(
-                "{name}: {:.0} msg/s  {:.0} records/s  {:.2} MB/s  gaps {}  duplicates {}\n  last: {}",
-                r.messages as f64 / dt,
-                r.records as f64 / dt,
-                r.bytes as f64 / dt / 1e6,
-                r.tracker.gaps,
-                r.tracker.duplicates,
-                if r.last.is_empty() { "(nothing yet)" } else { &r.last }
-            ));
+            crate::say!(
+                "{}\n",
+                format_args!(
+                    "{name}: {:.0} msg/s  {:.0} records/s  {:.2} MB/s  gaps {}  duplicates {}\n  last: {}",
+                    r.messages as f64 / dt,
+                    r.records as f64 / dt,
+                    r.bytes as f64 / dt / 1e6,
+                    r.tracker.gaps,
+                    r.tracker.duplicates,
+                    if r.last.is_empty() { "(nothing yet)" } else { &r.last }
+                )
+            );
             r.messages = 0;
             r.records = 0;
             r.bytes = 0;
@@ -150,9 +174,18 @@ fn watch_generic<F: FnMut(&mut Rates) -> bool>(node: &Node<Srv>, name: &str, sec
     Ok(())
 }
 
-fn watch_slices<T: Debug + ZeroCopySend + 'static, H: Debug + ZeroCopySend + 'static>(node: &Node<Srv>, name: &str, seconds: f64, envelope: fn(&H) -> Envelope, describe: fn(&H) -> String) -> Result<(), AgentError> {
+fn watch_slices<T: Debug + ZeroCopySend + 'static, H: Debug + ZeroCopySend + 'static>(
+    node: &Node<Srv>,
+    name: &str,
+    seconds: f64,
+    envelope: fn(&H) -> Envelope,
+    describe: fn(&H) -> String,
+) -> Result<(), AgentError> {
     let factory = service::open_existing_slices::<T, H>(node, name)?;
-    let sub = factory.subscriber_builder().create().map_err(|e| AgentError::Failed(format!("{name}: cannot subscribe: {e}")))?;
+    let sub = factory
+        .subscriber_builder()
+        .create()
+        .map_err(|e| AgentError::Failed(format!("{name}: cannot subscribe: {e}")))?;
     watch_generic(node, name, seconds, |r| match sub.receive() {
         Ok(Some(s)) => {
             let h = s.user_header();
@@ -160,17 +193,38 @@ fn watch_slices<T: Debug + ZeroCopySend + 'static, H: Debug + ZeroCopySend + 'st
             r.messages += 1;
             r.records += s.payload().len() as u64;
             r.bytes += (std::mem::size_of_val(s.payload()) + std::mem::size_of::<H>()) as u64;
-            let text = format!("{} | {} | {} records{}", envelope_line(&envelope(h)), describe(h), s.payload().len(), s.payload().first().map_or(String::new(), |x| format!(", first {x:?}")));
-            r.last = if text.len() > 500 { format!("{}...", &text[..text.char_indices().take_while(|(i, _)| *i < 500).last().map_or(0, |(i, _)| i)]) } else { text };
+            let text = format!(
+                "{} | {} | {} records{}",
+                envelope_line(&envelope(h)),
+                describe(h),
+                s.payload().len(),
+                s.payload().first().map_or(String::new(), |x| format!(", first {x:?}"))
+            );
+            r.last = if text.len() > 500 {
+                format!(
+                    "{}...",
+                    &text[..text.char_indices().take_while(|(i, _)| *i < 500).last().map_or(0, |(i, _)| i)]
+                )
+            } else {
+                text
+            };
             true
         }
         _ => false,
     })
 }
 
-fn watch_single<T: Debug + ZeroCopySend + Copy + 'static>(node: &Node<Srv>, name: &str, seconds: f64, envelope: fn(&T) -> Envelope) -> Result<(), AgentError> {
+fn watch_single<T: Debug + ZeroCopySend + Copy + 'static>(
+    node: &Node<Srv>,
+    name: &str,
+    seconds: f64,
+    envelope: fn(&T) -> Envelope,
+) -> Result<(), AgentError> {
     let factory = service::open_existing_single::<T>(node, name)?;
-    let sub = factory.subscriber_builder().create().map_err(|e| AgentError::Failed(format!("{name}: cannot subscribe: {e}")))?;
+    let sub = factory
+        .subscriber_builder()
+        .create()
+        .map_err(|e| AgentError::Failed(format!("{name}: cannot subscribe: {e}")))?;
     watch_generic(node, name, seconds, |r| match sub.receive() {
         Ok(Some(s)) => {
             let v = *s.payload();
@@ -179,7 +233,14 @@ fn watch_single<T: Debug + ZeroCopySend + Copy + 'static>(node: &Node<Srv>, name
             r.records += 1;
             r.bytes += std::mem::size_of::<T>() as u64;
             let text = format!("{v:?}");
-            r.last = if text.len() > 600 { format!("{}...", &text[..text.char_indices().take_while(|(i, _)| *i < 600).last().map_or(0, |(i, _)| i)]) } else { text };
+            r.last = if text.len() > 600 {
+                format!(
+                    "{}...",
+                    &text[..text.char_indices().take_while(|(i, _)| *i < 600).last().map_or(0, |(i, _)| i)]
+                )
+            } else {
+                text
+            };
             true
         }
         _ => false,
@@ -187,7 +248,21 @@ fn watch_single<T: Debug + ZeroCopySend + Copy + 'static>(node: &Node<Srv>, name
 }
 
 /// The services `watch` knows, by short or full name.
-pub const WATCHABLE: &[&str] = &["commands", "samples", "truth", "ack", "changes", "requests", "snapshot", "goals", "results", "status/body", "status/mapper", "status/planner", "status/collect"];
+pub const WATCHABLE: &[&str] = &[
+    "commands",
+    "samples",
+    "truth",
+    "ack",
+    "changes",
+    "requests",
+    "snapshot",
+    "goals",
+    "results",
+    "status/body",
+    "status/mapper",
+    "status/planner",
+    "status/collect",
+];
 
 /// Watches one service for `seconds` (0: until interrupted).
 pub fn watch(agent: &Agent, which: &str, seconds: f64) -> Result<(), AgentError> {
@@ -195,15 +270,68 @@ pub fn watch(agent: &Agent, which: &str, seconds: f64) -> Result<(), AgentError>
     let node = agent.node("sm-tap")?;
     let short = which.trim_start_matches("sm/");
     match short {
-        "commands" | "motor/commands" => watch_slices::<MotorCommand, CommandHeader>(&node, names::COMMANDS, seconds, |h| h.envelope, |h| format!("origin {} walk {} first step {} count {}", h.origin, h.walk, h.first_step, h.count)),
-        "samples" | "body/samples" => watch_slices::<SampleRecord, SampleHeader>(&node, names::SAMPLES, seconds, |h| h.envelope, |h| format!("answers command {} ({} executed, {} contacts, walk {} step {})", h.command_sequence, h.executed, h.contacts, h.walk, h.first_step)),
-        "truth" | "body/truth" => watch_slices::<TruthRecord, TruthHeader>(&node, names::TRUTH, seconds, |h| h.envelope, |h| format!("command {} origin {} ({} executed)", h.command_sequence, h.origin, h.executed)),
+        "commands" | "motor/commands" => watch_slices::<MotorCommand, CommandHeader>(
+            &node,
+            names::COMMANDS,
+            seconds,
+            |h| h.envelope,
+            |h| format!("origin {} walk {} first step {} count {}", h.origin, h.walk, h.first_step, h.count),
+        ),
+        "samples" | "body/samples" => watch_slices::<SampleRecord, SampleHeader>(
+            &node,
+            names::SAMPLES,
+            seconds,
+            |h| h.envelope,
+            |h| {
+                format!(
+                    "answers command {} ({} executed, {} contacts, walk {} step {})",
+                    h.command_sequence, h.executed, h.contacts, h.walk, h.first_step
+                )
+            },
+        ),
+        "truth" | "body/truth" => watch_slices::<TruthRecord, TruthHeader>(
+            &node,
+            names::TRUTH,
+            seconds,
+            |h| h.envelope,
+            |h| format!("command {} origin {} ({} executed)", h.command_sequence, h.origin, h.executed),
+        ),
         "ack" | "mapper/ack" => watch_single::<SampleAck>(&node, names::SAMPLE_ACK, seconds, |v| v.envelope),
-        "changes" | "map/changes" => watch_slices::<MapChange, MapHeader>(&node, names::MAP_CHANGES, seconds, |h| h.envelope, |h| format!("{} sets, {} members, delta {:.4}, {} batches ingested", h.kernel_sets, h.members, h.delta, h.ingested_batches)),
-        "requests" | "map/requests" => watch_single::<SnapshotRequest>(&node, names::SNAPSHOT_REQUESTS, seconds, |v| v.envelope),
-        "snapshot" | "map/snapshot" => watch_slices::<MapChange, SnapshotHeader>(&node, names::SNAPSHOT, seconds, |h| h.envelope, |h| format!("request {:016x} part {}/{} ({} sets)", h.request_id, h.part + 1, h.parts, h.kernel_sets)),
+        "changes" | "map/changes" => watch_slices::<MapChange, MapHeader>(
+            &node,
+            names::MAP_CHANGES,
+            seconds,
+            |h| h.envelope,
+            |h| {
+                format!(
+                    "{} sets, {} members, delta {:.4}, {} batches ingested",
+                    h.kernel_sets, h.members, h.delta, h.ingested_batches
+                )
+            },
+        ),
+        "requests" | "map/requests" => {
+            watch_single::<SnapshotRequest>(&node, names::SNAPSHOT_REQUESTS, seconds, |v| v.envelope)
+        }
+        "snapshot" | "map/snapshot" => watch_slices::<MapChange, SnapshotHeader>(
+            &node,
+            names::SNAPSHOT,
+            seconds,
+            |h| h.envelope,
+            |h| format!("request {:016x} part {}/{} ({} sets)", h.request_id, h.part + 1, h.parts, h.kernel_sets),
+        ),
         "goals" | "plan/goals" => watch_single::<Goal>(&node, names::GOALS, seconds, |v| v.envelope),
-        "results" | "plan/results" => watch_slices::<PlanStep, PlanResultHeader>(&node, names::PLAN_RESULTS, seconds, |h| h.envelope, |h| format!("request {} status {} {} -> {} contact {:.2}", h.request_id, h.status, h.start_set, h.goal_set, h.contact_fraction)),
+        "results" | "plan/results" => watch_slices::<PlanStep, PlanResultHeader>(
+            &node,
+            names::PLAN_RESULTS,
+            seconds,
+            |h| h.envelope,
+            |h| {
+                format!(
+                    "request {} status {} {} -> {} contact {:.2}",
+                    h.request_id, h.status, h.start_set, h.goal_set, h.contact_fraction
+                )
+            },
+        ),
         s if s.starts_with("status/") => match Role::parse(&s["status/".len()..]) {
             Some(r) => watch_single::<Status>(&node, &names::status(r), seconds, |v| v.envelope),
             None => Err(AgentError::Failed(format!("no such role in {which:?}"))),

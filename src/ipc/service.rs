@@ -24,7 +24,6 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
-
 /// The iceoryx2 service flavour of every process (inter-process, single-threaded ports).
 pub type Srv = ipc::Service;
 
@@ -117,15 +116,34 @@ pub struct Qos {
 pub mod qos {
     use super::{flow, Qos};
     /// Buffer 2x the command window: credits keep the body's queue at most half full.
-    pub const COMMANDS: Qos = Qos { buffer: 2 * flow::COMMAND_WINDOW as usize, history: 0, max_publishers: 2, max_subscribers: 3, max_nodes: 16 };
+    pub const COMMANDS: Qos = Qos {
+        buffer: 2 * flow::COMMAND_WINDOW as usize,
+        history: 0,
+        max_publishers: 2,
+        max_subscribers: 3,
+        max_nodes: 16,
+    };
     /// Buffer 2x the sample window (mapper); the planner needs at most the command window.
-    pub const SAMPLES: Qos = Qos { buffer: 2 * flow::SAMPLE_WINDOW as usize, history: 0, max_publishers: 2, max_subscribers: 8, max_nodes: 20 };
+    pub const SAMPLES: Qos = Qos {
+        buffer: 2 * flow::SAMPLE_WINDOW as usize,
+        history: 0,
+        max_publishers: 2,
+        max_subscribers: 8,
+        max_nodes: 20,
+    };
     pub const TRUTH: Qos = Qos { buffer: 64, history: 0, max_publishers: 2, max_subscribers: 4, max_nodes: 16 };
     /// History 1: a (re)started body sees the mapper's latest credit at once.
     pub const SAMPLE_ACK: Qos = Qos { buffer: 4, history: 1, max_publishers: 2, max_subscribers: 4, max_nodes: 16 };
     pub const MAP_CHANGES: Qos = Qos { buffer: 64, history: 0, max_publishers: 2, max_subscribers: 6, max_nodes: 20 };
-    pub const SNAPSHOT_REQUESTS: Qos = Qos { buffer: 16, history: 0, max_publishers: 8, max_subscribers: 2, max_nodes: 20 };
-    pub const SNAPSHOT: Qos = Qos { buffer: 2 * flow::SNAPSHOT_WINDOW as usize, history: 0, max_publishers: 2, max_subscribers: 6, max_nodes: 20 };
+    pub const SNAPSHOT_REQUESTS: Qos =
+        Qos { buffer: 16, history: 0, max_publishers: 8, max_subscribers: 2, max_nodes: 20 };
+    pub const SNAPSHOT: Qos = Qos {
+        buffer: 2 * flow::SNAPSHOT_WINDOW as usize,
+        history: 0,
+        max_publishers: 2,
+        max_subscribers: 6,
+        max_nodes: 20,
+    };
     pub const GOALS: Qos = Qos { buffer: 16, history: 0, max_publishers: 8, max_subscribers: 4, max_nodes: 20 };
     pub const PLAN_RESULTS: Qos = Qos { buffer: 16, history: 1, max_publishers: 2, max_subscribers: 8, max_nodes: 20 };
     /// History 1: a late reader gets the last status at once.
@@ -161,7 +179,8 @@ where
     T: std::fmt::Debug + ZeroCopySend + 'static,
     H: std::fmt::Debug + ZeroCopySend + 'static,
 {
-    let service_name = ServiceName::new(name).map_err(|e| IpcError::Service { name: name.into(), detail: format!("{e:?}") })?;
+    let service_name =
+        ServiceName::new(name).map_err(|e| IpcError::Service { name: name.into(), detail: format!("{e:?}") })?;
     node.service_builder(&service_name)
         .publish_subscribe::<[T]>()
         .user_header::<H>()
@@ -174,8 +193,12 @@ pub fn open_existing_single<T>(node: &Node<Srv>, name: &str) -> Result<PortFacto
 where
     T: std::fmt::Debug + ZeroCopySend + 'static,
 {
-    let service_name = ServiceName::new(name).map_err(|e| IpcError::Service { name: name.into(), detail: format!("{e:?}") })?;
-    node.service_builder(&service_name).publish_subscribe::<T>().open().map_err(|e| IpcError::Service { name: name.into(), detail: format!("{e:?}") })
+    let service_name =
+        ServiceName::new(name).map_err(|e| IpcError::Service { name: name.into(), detail: format!("{e:?}") })?;
+    node.service_builder(&service_name)
+        .publish_subscribe::<T>()
+        .open()
+        .map_err(|e| IpcError::Service { name: name.into(), detail: format!("{e:?}") })
 }
 
 /// The directory under which iceoryx2 keeps its node and service files.
@@ -243,7 +266,10 @@ pub fn files_of(agent: &Agent) -> Vec<PathBuf> {
 pub fn remove_agent_leftovers(agent: &Agent) -> Result<Vec<PathBuf>, IpcError> {
     let nodes = list_nodes(agent)?;
     if let Some(alive) = nodes.iter().find(|n| n.alive) {
-        return Err(IpcError::Io { name: agent.prefix(), detail: format!("node {} (pid {:?}) is alive", alive.name, alive.pid) });
+        return Err(IpcError::Io {
+            name: agent.prefix(),
+            detail: format!("node {} (pid {:?}) is alive", alive.name, alive.pid),
+        });
     }
     cleanup_dead(agent);
     for f in files_of(agent) {
@@ -272,7 +298,8 @@ impl Agent {
             None => IoxConfig::default(),
         };
         let prefix = format!("sm_{name}_");
-        iceoryx.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| IpcError::BadAgentName(format!("{name} ({e:?})")))?;
+        iceoryx.global.prefix =
+            FileName::new(prefix.as_bytes()).map_err(|e| IpcError::BadAgentName(format!("{name} ({e:?})")))?;
         Ok(Agent { name: name.to_string(), iceoryx })
     }
 
@@ -304,7 +331,8 @@ where
     T: std::fmt::Debug + ZeroCopySend + 'static,
     H: std::fmt::Debug + ZeroCopySend + 'static,
 {
-    let service_name = ServiceName::new(name).map_err(|e| IpcError::Service { name: name.into(), detail: format!("{e:?}") })?;
+    let service_name =
+        ServiceName::new(name).map_err(|e| IpcError::Service { name: name.into(), detail: format!("{e:?}") })?;
     node.service_builder(&service_name)
         .publish_subscribe::<[T]>()
         .user_header::<H>()
@@ -324,7 +352,8 @@ pub fn open_single<T>(node: &Node<Srv>, name: &str, q: Qos) -> Result<PortFactor
 where
     T: std::fmt::Debug + ZeroCopySend + 'static,
 {
-    let service_name = ServiceName::new(name).map_err(|e| IpcError::Service { name: name.into(), detail: format!("{e:?}") })?;
+    let service_name =
+        ServiceName::new(name).map_err(|e| IpcError::Service { name: name.into(), detail: format!("{e:?}") })?;
     node.service_builder(&service_name)
         .publish_subscribe::<T>()
         .enable_safe_overflow(true)
@@ -339,7 +368,12 @@ where
 }
 
 /// A slice publisher that may grow its loans (power-of-two reallocation).
-pub fn slice_publisher<T, H>(factory: &PortFactory<Srv, [T], H>, name: &str, initial_len: usize, max_loans: usize) -> Result<Publisher<Srv, [T], H>, IpcError>
+pub fn slice_publisher<T, H>(
+    factory: &PortFactory<Srv, [T], H>,
+    name: &str,
+    initial_len: usize,
+    max_loans: usize,
+) -> Result<Publisher<Srv, [T], H>, IpcError>
 where
     T: std::fmt::Debug + ZeroCopySend + 'static,
     H: std::fmt::Debug + ZeroCopySend + 'static,
@@ -357,11 +391,11 @@ pub fn single_publisher<T>(factory: &PortFactory<Srv, T, ()>, name: &str) -> Res
 where
     T: std::fmt::Debug + ZeroCopySend + 'static,
 {
-    factory
-        .publisher_builder()
-        .max_loaned_samples(2)
-        .create()
-        .map_err(|e| IpcError::Port { name: name.into(), port: "publisher", detail: format!("{e}") })
+    factory.publisher_builder().max_loaned_samples(2).create().map_err(|e| IpcError::Port {
+        name: name.into(),
+        port: "publisher",
+        detail: format!("{e}"),
+    })
 }
 
 pub fn subscriber<T, H>(factory: &PortFactory<Srv, T, H>, name: &str, q: Qos) -> Result<Subscriber<Srv, T, H>, IpcError>
@@ -369,17 +403,21 @@ where
     T: std::fmt::Debug + IceoryxSend + ?Sized + 'static,
     H: std::fmt::Debug + ZeroCopySend + 'static,
 {
-    factory
-        .subscriber_builder()
-        .buffer_size(q.buffer)
-        .create()
-        .map_err(|e| IpcError::Port { name: name.into(), port: "subscriber", detail: format!("{e}") })
+    factory.subscriber_builder().buffer_size(q.buffer).create().map_err(|e| IpcError::Port {
+        name: name.into(),
+        port: "subscriber",
+        detail: format!("{e}"),
+    })
 }
 
 /// Opens the wake-up event of `role`.
-pub fn open_wake(node: &Node<Srv>, role: Role) -> Result<iceoryx2::service::port_factory::event::PortFactory<Srv>, IpcError> {
+pub fn open_wake(
+    node: &Node<Srv>,
+    role: Role,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<Srv>, IpcError> {
     let name = names::wake(role);
-    let service_name = ServiceName::new(&name).map_err(|e| IpcError::Service { name: name.clone(), detail: format!("{e:?}") })?;
+    let service_name =
+        ServiceName::new(&name).map_err(|e| IpcError::Service { name: name.clone(), detail: format!("{e:?}") })?;
     node.service_builder(&service_name)
         .event()
         .max_notifiers(16)
@@ -391,18 +429,20 @@ pub fn open_wake(node: &Node<Srv>, role: Role) -> Result<iceoryx2::service::port
 
 /// A notifier that wakes `role`'s process.
 pub fn waker(node: &Node<Srv>, role: Role) -> Result<Notifier<Srv>, IpcError> {
-    open_wake(node, role)?
-        .notifier_builder()
-        .create()
-        .map_err(|e| IpcError::Port { name: names::wake(role), port: "notifier", detail: format!("{e}") })
+    open_wake(node, role)?.notifier_builder().create().map_err(|e| IpcError::Port {
+        name: names::wake(role),
+        port: "notifier",
+        detail: format!("{e}"),
+    })
 }
 
 /// The listener on which `role`'s process sleeps.
 pub fn inbox(node: &Node<Srv>, role: Role) -> Result<Listener<Srv>, IpcError> {
-    open_wake(node, role)?
-        .listener_builder()
-        .create()
-        .map_err(|e| IpcError::Port { name: names::wake(role), port: "listener", detail: format!("{e}") })
+    open_wake(node, role)?.listener_builder().create().map_err(|e| IpcError::Port {
+        name: names::wake(role),
+        port: "listener",
+        detail: format!("{e}"),
+    })
 }
 
 /// Wake-up notifiers of several roles (a failed notify is harmless: the receiver also polls).
@@ -504,7 +544,9 @@ pub fn cleanup_dead(agent: &Agent) -> (u64, u64) {
 
 /// Whether any process of this agent other than `except_pid` is alive with a node named `name`.
 pub fn alive_node(agent: &Agent, name: &str, except_pid: u32) -> bool {
-    list_nodes(agent).map(|nodes| nodes.iter().any(|n| n.alive && n.name == name && n.pid != Some(except_pid as i32))).unwrap_or(false)
+    list_nodes(agent)
+        .map(|nodes| nodes.iter().any(|n| n.alive && n.name == name && n.pid != Some(except_pid as i32)))
+        .unwrap_or(false)
 }
 
 /// Sends one message that has a user header and a slice; returns false on a failed loan or send

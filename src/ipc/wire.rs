@@ -76,7 +76,14 @@ pub struct Envelope {
 
 impl Envelope {
     pub fn new(kind: Kind, fingerprint: u64, incarnation: u64, sequence: u64) -> Envelope {
-        Envelope { protocol: PROTOCOL_VERSION, kind: kind as u32, fingerprint, incarnation, sequence, sent_unix_ns: now_unix_ns() }
+        Envelope {
+            protocol: PROTOCOL_VERSION,
+            kind: kind as u32,
+            fingerprint,
+            incarnation,
+            sequence,
+            sent_unix_ns: now_unix_ns(),
+        }
     }
 
     /// Refuses another protocol, another kind or another scenario, in that order.
@@ -165,7 +172,15 @@ pub struct CommandHeader {
 
 impl Default for CommandHeader {
     fn default() -> Self {
-        CommandHeader { envelope: Envelope::default(), origin: 0, _reserved: 0, request_id: 0, walk: 0, first_step: 0, count: 0 }
+        CommandHeader {
+            envelope: Envelope::default(),
+            origin: 0,
+            _reserved: 0,
+            request_id: 0,
+            walk: 0,
+            first_step: 0,
+            count: 0,
+        }
     }
 }
 
@@ -272,7 +287,15 @@ pub struct TruthHeader {
 
 impl Default for TruthHeader {
     fn default() -> Self {
-        TruthHeader { envelope: Envelope::default(), command_sequence: 0, origin: 0, tips: 0, request_id: 0, first_step: 0, executed: 0 }
+        TruthHeader {
+            envelope: Envelope::default(),
+            command_sequence: 0,
+            origin: 0,
+            tips: 0,
+            request_id: 0,
+            first_step: 0,
+            executed: 0,
+        }
     }
 }
 
@@ -300,7 +323,14 @@ pub struct SampleAck {
 
 impl Default for SampleAck {
     fn default() -> Self {
-        SampleAck { envelope: Envelope::default(), body_incarnation: 0, next_expected: 0, durable: 0, window: 0, pending: 0 }
+        SampleAck {
+            envelope: Envelope::default(),
+            body_incarnation: 0,
+            next_expected: 0,
+            durable: 0,
+            window: 0,
+            pending: 0,
+        }
     }
 }
 
@@ -364,7 +394,16 @@ pub struct MapHeader {
 
 impl Default for MapHeader {
     fn default() -> Self {
-        MapHeader { envelope: Envelope::default(), ingested_batches: 0, samples: 0, contacts: 0, members: 0, kernel_sets: 0, fields: 0, delta: f64::NAN }
+        MapHeader {
+            envelope: Envelope::default(),
+            ingested_batches: 0,
+            samples: 0,
+            contacts: 0,
+            members: 0,
+            kernel_sets: 0,
+            fields: 0,
+            delta: f64::NAN,
+        }
     }
 }
 
@@ -384,7 +423,14 @@ pub struct SnapshotRequest {
 
 impl Default for SnapshotRequest {
     fn default() -> Self {
-        SnapshotRequest { envelope: Envelope::default(), request_id: 0, first_part: 0, parts_wanted: 0, requester_pid: 0, _reserved: 0 }
+        SnapshotRequest {
+            envelope: Envelope::default(),
+            request_id: 0,
+            first_part: 0,
+            parts_wanted: 0,
+            requester_pid: 0,
+            _reserved: 0,
+        }
     }
 }
 
@@ -468,7 +514,15 @@ pub struct Goal {
 
 impl Default for Goal {
     fn default() -> Self {
-        Goal { envelope: Envelope::default(), request_id: 0, kind: 0, start_set: goal::FROM_CURRENT, goal_set: 0, fields: 0, sensation: [0.0; MAX_FIELDS] }
+        Goal {
+            envelope: Envelope::default(),
+            request_id: 0,
+            kind: 0,
+            start_set: goal::FROM_CURRENT,
+            goal_set: 0,
+            fields: 0,
+            sensation: [0.0; MAX_FIELDS],
+        }
     }
 }
 

@@ -43,15 +43,37 @@ use crate::metric::{chunk_distances2, PairIsa, SquareMatrix, CHORDAL, FAR, LANES
 
 /// The bounds of the sets `rows` (see [`CellIndex::refresh_bounds`]) into `cell_bound` and
 /// `group_bound`, those rows of the index's bounds, on the instructions `isa`.
-fn refresh_rows(isa: PairIsa, cells: &[Cell], groups: &[Group], rho: &SquareMatrix, rows: std::ops::Range<usize>, cell_bound: &mut [f32], group_bound: &mut [f32]) {
+fn refresh_rows(
+    isa: PairIsa,
+    cells: &[Cell],
+    groups: &[Group],
+    rho: &SquareMatrix,
+    rows: std::ops::Range<usize>,
+    cell_bound: &mut [f32],
+    group_bound: &mut [f32],
+) {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn on_avx2(cells: &[Cell], groups: &[Group], rho: &SquareMatrix, rows: std::ops::Range<usize>, cell_bound: &mut [f32], group_bound: &mut [f32]) {
+    unsafe fn on_avx2(
+        cells: &[Cell],
+        groups: &[Group],
+        rho: &SquareMatrix,
+        rows: std::ops::Range<usize>,
+        cell_bound: &mut [f32],
+        group_bound: &mut [f32],
+    ) {
         refresh_rows_body(cells, groups, rho, rows, cell_bound, group_bound)
     }
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn on_avx512(cells: &[Cell], groups: &[Group], rho: &SquareMatrix, rows: std::ops::Range<usize>, cell_bound: &mut [f32], group_bound: &mut [f32]) {
+    unsafe fn on_avx512(
+        cells: &[Cell],
+        groups: &[Group],
+        rho: &SquareMatrix,
+        rows: std::ops::Range<usize>,
+        cell_bound: &mut [f32],
+        group_bound: &mut [f32],
+    ) {
         refresh_rows_body(cells, groups, rho, rows, cell_bound, group_bound)
     }
     match isa {
@@ -69,7 +91,14 @@ fn refresh_rows(isa: PairIsa, cells: &[Cell], groups: &[Group], rho: &SquareMatr
 /// of the sets i at a time, so that the columns of rho read stay in cache (whole rows, 4 MB at
 /// N = 1000, came from memory again for every cell). `rows` starts at a tile.
 #[inline(always)]
-fn refresh_rows_body(all_cells: &[Cell], groups: &[Group], rho: &SquareMatrix, rows: std::ops::Range<usize>, cell_bound: &mut [f32], group_bound: &mut [f32]) {
+fn refresh_rows_body(
+    all_cells: &[Cell],
+    groups: &[Group],
+    rho: &SquareMatrix,
+    rows: std::ops::Range<usize>,
+    cell_bound: &mut [f32],
+    group_bound: &mut [f32],
+) {
     const BLOCK: usize = 64;
     let cells = all_cells.len();
     let mut block = vec![0f32; BLOCK * REFRESH_TILE];
@@ -115,7 +144,15 @@ fn refresh_rows_body(all_cells: &[Cell], groups: &[Group], rho: &SquareMatrix, r
 pub(crate) fn runs_of_cells(start: &[u32], threads: usize) -> Vec<usize> {
     let cells = start.len() - 1;
     let total = start[cells] as u64;
-    (0..=threads).map(|t| if t == threads { cells } else { start.partition_point(|&s| (s as u64) * (threads as u64) < total * t as u64).min(cells) }).collect()
+    (0..=threads)
+        .map(|t| {
+            if t == threads {
+                cells
+            } else {
+                start.partition_point(|&s| (s as u64) * (threads as u64) < total * t as u64).min(cells)
+            }
+        })
+        .collect()
 }
 
 /// Queries a thread of [`CellIndex::candidates`] takes at least (fewer: fewer threads; a call
@@ -128,7 +165,9 @@ pub(crate) const MIN_QUERIES_PER_THREAD: usize = 256;
 pub(crate) fn on_threads<T: Send>(threads: usize, name: &str, work: impl Fn(usize) -> T + Sync) -> Vec<T> {
     std::thread::scope(|scope| {
         let work = &work;
-        let spawned: Vec<Option<std::thread::ScopedJoinHandle<'_, T>>> = (1..threads).map(|t| std::thread::Builder::new().name(format!("{name}-{t}")).spawn_scoped(scope, move || work(t)).ok()).collect();
+        let spawned: Vec<Option<std::thread::ScopedJoinHandle<'_, T>>> = (1..threads)
+            .map(|t| std::thread::Builder::new().name(format!("{name}-{t}")).spawn_scoped(scope, move || work(t)).ok())
+            .collect();
         let mut results = vec![work(0)];
         for (k, handle) in spawned.into_iter().enumerate() {
             results.push(match handle {
@@ -149,7 +188,10 @@ pub const CELL_MEMBERS: usize = 128;
 
 /// Cells per group.
 const CELLS_PER_GROUP: usize = 32;
-const _: () = assert!(CELLS_PER_GROUP / PART_CELLS <= 8 && PART_CELLS == 8, "pass 1 on AVX2 tests a group's parts in one register of 8, and a part's cells in another");
+const _: () = assert!(
+    CELLS_PER_GROUP / PART_CELLS <= 8 && PART_CELLS == 8,
+    "pass 1 on AVX2 tests a group's parts in one register of 8, and a part's cells in another"
+);
 
 /// The index is built once the map holds this many members: below, the plain pass over each
 /// set's members (one set in L1 for all the batch's queries) costs less. Measured on the
@@ -312,7 +354,11 @@ impl Group {
 /// Squared distances from `p` to a group's cell boxes (0 inside), never more than the squared
 /// distance to any member inside (each term and partial sum is monotone in float arithmetic).
 #[inline(always)]
-fn cell_distances2(p: &[f32; CHORDAL], lo: &[[f32; CELLS_PER_GROUP]; CHORDAL], hi: &[[f32; CELLS_PER_GROUP]; CHORDAL]) -> [f32; CELLS_PER_GROUP] {
+fn cell_distances2(
+    p: &[f32; CHORDAL],
+    lo: &[[f32; CELLS_PER_GROUP]; CHORDAL],
+    hi: &[[f32; CELLS_PER_GROUP]; CHORDAL],
+) -> [f32; CELLS_PER_GROUP] {
     let mut acc = [0f32; CELLS_PER_GROUP];
     for k in 0..CHORDAL {
         for l in 0..CELLS_PER_GROUP {
@@ -404,7 +450,9 @@ fn split(entries: &mut [Entry], leaves: &mut Vec<(usize, usize)>, base: usize) {
         }
     }
     let mid = entries.len() / 2;
-    entries.select_nth_unstable_by(mid, |a, b| a.x[axis].total_cmp(&b.x[axis]).then((a.set, a.slot).cmp(&(b.set, b.slot))));
+    entries.select_nth_unstable_by(mid, |a, b| {
+        a.x[axis].total_cmp(&b.x[axis]).then((a.set, a.slot).cmp(&(b.set, b.slot)))
+    });
     let (left, right) = entries.split_at_mut(mid);
     split(left, leaves, base);
     split(right, leaves, base + mid);
@@ -465,7 +513,13 @@ impl CellIndex {
         self.set_cells = vec![Vec::new(); sets];
         self.cells = Vec::with_capacity(leaves.len());
         for (c, &(lo, hi)) in leaves.iter().enumerate() {
-            let mut cell = Cell { lo: [f32::INFINITY; CHORDAL], hi: [f32::NEG_INFINITY; CHORDAL], chunks: Vec::new(), sets: Vec::new(), group: c / CELLS_PER_GROUP };
+            let mut cell = Cell {
+                lo: [f32::INFINITY; CHORDAL],
+                hi: [f32::NEG_INFINITY; CHORDAL],
+                chunks: Vec::new(),
+                sets: Vec::new(),
+                group: c / CELLS_PER_GROUP,
+            };
             for e in &entries[lo..hi] {
                 Self::place(&mut cell, &mut self.position, &mut self.set_cells, c, e);
             }
@@ -501,7 +555,9 @@ impl CellIndex {
                 group
             })
             .collect();
-        self.group_blocks = (0..self.groups.len().div_ceil(GROUP_BLOCK)).map(|_| GroupBlock { lo: [[FAR; GROUP_BLOCK]; CHORDAL], hi: [[FAR; GROUP_BLOCK]; CHORDAL] }).collect();
+        self.group_blocks = (0..self.groups.len().div_ceil(GROUP_BLOCK))
+            .map(|_| GroupBlock { lo: [[FAR; GROUP_BLOCK]; CHORDAL], hi: [[FAR; GROUP_BLOCK]; CHORDAL] })
+            .collect();
         for g in 0..self.groups.len() {
             self.sync_group_block(g);
         }
@@ -651,7 +707,8 @@ impl CellIndex {
     /// its lane empty (a replacement lies anywhere in its set, so widening the old cell to it
     /// would loosen that cell for good) and the new one is added as a new member is.
     fn upsert(&mut self, e: Entry) {
-        let known = self.position.get(e.set as usize).and_then(|p| p.get(e.slot as usize)).filter(|p| p.0 != u32::MAX).copied();
+        let known =
+            self.position.get(e.set as usize).and_then(|p| p.get(e.slot as usize)).filter(|p| p.0 != u32::MAX).copied();
         if let Some((c, k, l)) = known {
             let chunk = &mut self.cells[c as usize].chunks[k as usize];
             for d in 0..CHORDAL {
@@ -701,7 +758,8 @@ impl CellIndex {
         }
         let (cells, groups) = (self.cells.len(), self.groups.len());
         let r = &rho.values[i * rho.n..(i + 1) * rho.n];
-        let (cell_bound, group_bound) = (&mut self.cell_bound[i * cells..(i + 1) * cells], &mut self.group_bound[i * groups..(i + 1) * groups]);
+        let (cell_bound, group_bound) =
+            (&mut self.cell_bound[i * cells..(i + 1) * cells], &mut self.group_bound[i * groups..(i + 1) * groups]);
         for &(c, g, j) in &self.pending[from..] {
             let w = Self::widened(r[j as usize]);
             let b = &mut cell_bound[c as usize];
@@ -716,13 +774,26 @@ impl CellIndex {
     /// the widened rho(set of r, j)² (rho as it stands), appended to `out` as (r, j, d², slot of
     /// b). Two passes keep the memory traffic low: each query lists the cells its bounds do not
     /// rule out (boxes only), then each listed cell is loaded once for all its queries.
-    pub fn candidates(&mut self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, out: &mut Vec<(u32, u32, f32, u32)>) {
+    pub fn candidates(
+        &mut self,
+        queries: &[[f32; CHORDAL]],
+        set_of: &[u32],
+        rho: &SquareMatrix,
+        out: &mut Vec<(u32, u32, f32, u32)>,
+    ) {
         self.candidates_on(crate::metric::pair_isa(), queries, set_of, rho, out)
     }
 
     /// [`CellIndex::candidates`] on the instructions `isa` (at most what the CPU has; tests
     /// compare the levels on one index).
-    pub(crate) fn candidates_on(&mut self, isa: PairIsa, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, out: &mut Vec<(u32, u32, f32, u32)>) {
+    pub(crate) fn candidates_on(
+        &mut self,
+        isa: PairIsa,
+        queries: &[[f32; CHORDAL]],
+        set_of: &[u32],
+        rho: &SquareMatrix,
+        out: &mut Vec<(u32, u32, f32, u32)>,
+    ) {
         let cells = self.cells.len();
         for &i in set_of {
             self.apply_pending(i as usize, rho);
@@ -783,7 +854,14 @@ impl CellIndex {
     }
 
     /// Pass 1 of [`CellIndex::candidates`] on the instructions `isa`.
-    fn pass1_on(&self, isa: PairIsa, queries: &[[f32; CHORDAL]], set_of: &[u32], visits: &mut Vec<(u32, u32, f32)>, count: &mut [u32]) {
+    fn pass1_on(
+        &self,
+        isa: PairIsa,
+        queries: &[[f32; CHORDAL]],
+        set_of: &[u32],
+        visits: &mut Vec<(u32, u32, f32)>,
+        count: &mut [u32],
+    ) {
         match isa {
             // SAFETY: the callers pass at most what pair_isa found the CPU has.
             #[cfg(target_arch = "x86_64")]
@@ -796,7 +874,17 @@ impl CellIndex {
 
     /// Pass 2 of [`CellIndex::candidates`] over the cells `cells`, on the instructions `isa`.
     #[allow(clippy::too_many_arguments)]
-    fn pass2_on(&self, isa: PairIsa, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], cells: std::ops::Range<usize>, out: &mut Vec<(u32, u32, f32, u32)>) {
+    fn pass2_on(
+        &self,
+        isa: PairIsa,
+        queries: &[[f32; CHORDAL]],
+        set_of: &[u32],
+        rho: &SquareMatrix,
+        start: &[u32],
+        by_cell: &[(u32, f32)],
+        cells: std::ops::Range<usize>,
+        out: &mut Vec<(u32, u32, f32, u32)>,
+    ) {
         match isa {
             // SAFETY: as above.
             #[cfg(target_arch = "x86_64")]
@@ -817,7 +905,13 @@ impl CellIndex {
     /// Pass 1 of [`CellIndex::candidates`]: for each query, the cells whose box lies within its
     /// bound, as (cell, query, bound), counted per cell.
     #[inline(always)]
-    fn pass1_body(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], visits: &mut Vec<(u32, u32, f32)>, count: &mut [u32]) {
+    fn pass1_body(
+        &self,
+        queries: &[[f32; CHORDAL]],
+        set_of: &[u32],
+        visits: &mut Vec<(u32, u32, f32)>,
+        count: &mut [u32],
+    ) {
         for (r, p) in queries.iter().enumerate() {
             let (cell_bound, group_bound) = self.bounds_of(set_of[r] as usize);
             for (g, group) in self.groups.iter().enumerate() {
@@ -839,7 +933,13 @@ impl CellIndex {
     /// bounds, so the same visits).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn pass1_avx2(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], visits: &mut Vec<(u32, u32, f32)>, count: &mut [u32]) {
+    unsafe fn pass1_avx2(
+        &self,
+        queries: &[[f32; CHORDAL]],
+        set_of: &[u32],
+        visits: &mut Vec<(u32, u32, f32)>,
+        count: &mut [u32],
+    ) {
         let groups = self.groups.len();
         let mut passed: Vec<u32> = Vec::with_capacity(groups);
         for (r, p) in queries.iter().enumerate() {
@@ -854,7 +954,13 @@ impl CellIndex {
                         break;
                     }
                     // SAFETY: AVX2 is enabled here; the masked load reads only groups that exist.
-                    pass |= unsafe { within_avx2(box_distances2_avx2(p, &block.lo, &block.hi, half * 8), group_bound.as_ptr().add(base + half * 8), len) } << (half * 8);
+                    pass |= unsafe {
+                        within_avx2(
+                            box_distances2_avx2(p, &block.lo, &block.hi, half * 8),
+                            group_bound.as_ptr().add(base + half * 8),
+                            len,
+                        )
+                    } << (half * 8);
                 }
                 while pass != 0 {
                     passed.push((base + pass.trailing_zeros() as usize) as u32);
@@ -870,7 +976,8 @@ impl CellIndex {
                 let mut parts = unsafe {
                     use std::arch::x86_64::*;
                     let lb = box_distances2_avx2(p, &group.part_lo, &group.part_hi, 0);
-                    _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(lb, _mm256_set1_ps(group_bound[g as usize]))) as u32 & ((1 << (CELLS_PER_GROUP / PART_CELLS)) - 1)
+                    _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(lb, _mm256_set1_ps(group_bound[g as usize]))) as u32
+                        & ((1 << (CELLS_PER_GROUP / PART_CELLS)) - 1)
                 };
                 while parts != 0 {
                     let part = parts.trailing_zeros() as usize;
@@ -882,7 +989,13 @@ impl CellIndex {
                     }
                     let len = (group.cells.end - first).min(PART_CELLS);
                     // SAFETY: as above; the masked load reads only cells that exist.
-                    let mut near = unsafe { within_avx2(box_distances2_avx2(p, &group.cell_lo, &group.cell_hi, part * PART_CELLS), cell_bound.as_ptr().add(first), len) };
+                    let mut near = unsafe {
+                        within_avx2(
+                            box_distances2_avx2(p, &group.cell_lo, &group.cell_hi, part * PART_CELLS),
+                            cell_bound.as_ptr().add(first),
+                            len,
+                        )
+                    };
                     while near != 0 {
                         let c = first + near.trailing_zeros() as usize;
                         near &= near - 1;
@@ -899,7 +1012,16 @@ impl CellIndex {
     /// only then against rho itself.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn pass2_body(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], cells: std::ops::Range<usize>, out: &mut Vec<(u32, u32, f32, u32)>) {
+    fn pass2_body(
+        &self,
+        queries: &[[f32; CHORDAL]],
+        set_of: &[u32],
+        rho: &SquareMatrix,
+        start: &[u32],
+        by_cell: &[(u32, f32)],
+        cells: std::ops::Range<usize>,
+        out: &mut Vec<(u32, u32, f32, u32)>,
+    ) {
         let levels = RhoLevels::get();
         for c in cells {
             let cell = &self.cells[c];
@@ -935,7 +1057,17 @@ impl CellIndex {
     /// set's rho in `rho_code` first, then exactly; the pairs nearer than rho go to `out`.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn check_lanes(&self, chunk: &Chunk, mut near: u32, dots: &[f32; LANES], r: u32, own: usize, p: &[f32; CHORDAL], rho: &SquareMatrix, out: &mut Vec<(u32, u32, f32, u32)>) {
+    fn check_lanes(
+        &self,
+        chunk: &Chunk,
+        mut near: u32,
+        dots: &[f32; LANES],
+        r: u32,
+        own: usize,
+        p: &[f32; CHORDAL],
+        rho: &SquareMatrix,
+        out: &mut Vec<(u32, u32, f32, u32)>,
+    ) {
         use crate::metric::{chordal_distance2, dot_floor};
         let levels = RhoLevels::get();
         let codes = &self.rho_code[own * self.n_max..(own + 1) * self.n_max];
@@ -958,13 +1090,23 @@ impl CellIndex {
     #[allow(clippy::too_many_arguments)]
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn pass2_avx2(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], cells: std::ops::Range<usize>, out: &mut Vec<(u32, u32, f32, u32)>) {
+    unsafe fn pass2_avx2(
+        &self,
+        queries: &[[f32; CHORDAL]],
+        set_of: &[u32],
+        rho: &SquareMatrix,
+        start: &[u32],
+        by_cell: &[(u32, f32)],
+        cells: std::ops::Range<usize>,
+        out: &mut Vec<(u32, u32, f32, u32)>,
+    ) {
         use crate::metric::{any_at_least4_avx2, at_least_avx2, chunk_dots4_avx2, dot_floor};
         for c in cells {
             let cell = &self.cells[c];
             let list = &by_cell[start[c] as usize..start[c + 1] as usize];
             for visits in list.chunks(4) {
-                let q: [&[f32; CHORDAL]; 4] = std::array::from_fn(|b| &queries[visits[b.min(visits.len() - 1)].0 as usize]);
+                let q: [&[f32; CHORDAL]; 4] =
+                    std::array::from_fn(|b| &queries[visits[b.min(visits.len() - 1)].0 as usize]);
                 let floors: [f32; 4] = std::array::from_fn(|b| dot_floor(visits[b.min(visits.len() - 1)].1));
                 for chunk in &cell.chunks {
                     // SAFETY: AVX2 and FMA are enabled on this function.
@@ -997,21 +1139,32 @@ impl CellIndex {
     #[allow(clippy::too_many_arguments)]
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn pass2_avx512(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], rho: &SquareMatrix, start: &[u32], by_cell: &[(u32, f32)], cells: std::ops::Range<usize>, out: &mut Vec<(u32, u32, f32, u32)>) {
+    unsafe fn pass2_avx512(
+        &self,
+        queries: &[[f32; CHORDAL]],
+        set_of: &[u32],
+        rho: &SquareMatrix,
+        start: &[u32],
+        by_cell: &[(u32, f32)],
+        cells: std::ops::Range<usize>,
+        out: &mut Vec<(u32, u32, f32, u32)>,
+    ) {
         use crate::metric::{chunk_dots4_avx512, dot_floor};
         use std::arch::x86_64::*;
         for c in cells {
             let cell = &self.cells[c];
             let list = &by_cell[start[c] as usize..start[c + 1] as usize];
             for visits in list.chunks(4) {
-                let q: [&[f32; CHORDAL]; 4] = std::array::from_fn(|b| &queries[visits[b.min(visits.len() - 1)].0 as usize]);
+                let q: [&[f32; CHORDAL]; 4] =
+                    std::array::from_fn(|b| &queries[visits[b.min(visits.len() - 1)].0 as usize]);
                 let floors: [f32; 4] = std::array::from_fn(|b| dot_floor(visits[b.min(visits.len() - 1)].1));
                 for chunk in &cell.chunks {
                     // SAFETY: AVX-512F is enabled on this function.
                     let dots = unsafe { chunk_dots4_avx512(q, &chunk.x) };
                     let valid = ((1u32 << chunk.fill) - 1) as u16;
                     for (b, &(r, _)) in visits.iter().enumerate() {
-                        let near = _mm512_mask_cmp_ps_mask::<_CMP_GE_OQ>(valid, dots[b], _mm512_set1_ps(floors[b])) as u32;
+                        let near =
+                            _mm512_mask_cmp_ps_mask::<_CMP_GE_OQ>(valid, dots[b], _mm512_set1_ps(floors[b])) as u32;
                         if near == 0 {
                             continue;
                         }
@@ -1046,7 +1199,8 @@ impl CellIndex {
                     best.1
                 };
                 let g = first_least(&mut self.groups.iter().enumerate().map(|(i, g)| (i, &g.lo, &g.hi)));
-                let c = first_least(&mut self.groups[g].cells.clone().map(|c| (c, &self.cells[c].lo, &self.cells[c].hi)));
+                let c =
+                    first_least(&mut self.groups[g].cells.clone().map(|c| (c, &self.cells[c].lo, &self.cells[c].hi)));
                 (g, c)
             }
         }
@@ -1074,7 +1228,8 @@ impl CellIndex {
     fn pick_lanes(&self, x: &[f32; CHORDAL]) -> (usize, usize) {
         // Per lane, the first of the least over the blocks (a select, no branch: the blocks
         // outnumber the lanes' changes of best); then the first of the least of the lanes.
-        let (mut best_grow, mut best_size, mut best_at) = ([f32::INFINITY; GROUP_BLOCK], [f32::INFINITY; GROUP_BLOCK], [0u32; GROUP_BLOCK]);
+        let (mut best_grow, mut best_size, mut best_at) =
+            ([f32::INFINITY; GROUP_BLOCK], [f32::INFINITY; GROUP_BLOCK], [0u32; GROUP_BLOCK]);
         for (b, block) in self.group_blocks.iter().enumerate() {
             let (grow, size) = lane_growth::<GROUP_BLOCK>(&block.lo, &block.hi, x);
             let len = (self.groups.len() - b * GROUP_BLOCK).min(GROUP_BLOCK);
@@ -1108,7 +1263,13 @@ impl CellIndex {
     /// boxes, a comparison (the same lower bounds as [`box_distance2`], so the same visits).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn pass1_avx512(&self, queries: &[[f32; CHORDAL]], set_of: &[u32], visits: &mut Vec<(u32, u32, f32)>, count: &mut [u32]) {
+    unsafe fn pass1_avx512(
+        &self,
+        queries: &[[f32; CHORDAL]],
+        set_of: &[u32],
+        visits: &mut Vec<(u32, u32, f32)>,
+        count: &mut [u32],
+    ) {
         use std::arch::x86_64::*;
         let groups = self.groups.len();
         for (r, p) in queries.iter().enumerate() {
@@ -1154,7 +1315,11 @@ impl CellIndex {
 /// How much each of `W` boxes (coordinate-major) grows, in the sum of its sides, to take `x`:
 /// [`growth`] lane by lane.
 #[inline(always)]
-fn lane_growth<const W: usize>(lo: &[[f32; W]; CHORDAL], hi: &[[f32; W]; CHORDAL], x: &[f32; CHORDAL]) -> ([f32; W], [f32; W]) {
+fn lane_growth<const W: usize>(
+    lo: &[[f32; W]; CHORDAL],
+    hi: &[[f32; W]; CHORDAL],
+    x: &[f32; CHORDAL],
+) -> ([f32; W], [f32; W]) {
     let (mut g, mut size) = ([0f32; W], [0f32; W]);
     for k in 0..CHORDAL {
         for l in 0..W {
@@ -1174,7 +1339,11 @@ fn prefetch_bounds(groups: &[Group], passed: &[u32], cell_bound: &[f32]) {
         let cells = &groups[g as usize].cells;
         for c in cells.clone().step_by(16) {
             // SAFETY: prefetching has no effect on memory; the address lies within the row.
-            unsafe { std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(cell_bound.as_ptr().add(c) as *const i8) };
+            unsafe {
+                std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+                    cell_bound.as_ptr().add(c) as *const i8
+                )
+            };
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
@@ -1186,7 +1355,12 @@ fn prefetch_bounds(groups: &[Group], passed: &[u32], cell_bound: &[f32]) {
 #[cfg(target_arch = "x86_64")]
 #[inline]
 #[target_feature(enable = "avx2")]
-unsafe fn box_distances2_avx2<const W: usize>(p: &[f32; CHORDAL], lo: &[[f32; W]; CHORDAL], hi: &[[f32; W]; CHORDAL], at: usize) -> std::arch::x86_64::__m256 {
+unsafe fn box_distances2_avx2<const W: usize>(
+    p: &[f32; CHORDAL],
+    lo: &[[f32; W]; CHORDAL],
+    hi: &[[f32; W]; CHORDAL],
+    at: usize,
+) -> std::arch::x86_64::__m256 {
     use std::arch::x86_64::*;
     let zero = _mm256_setzero_ps();
     let mut acc = zero;
@@ -1218,7 +1392,12 @@ unsafe fn within_avx2(lb: std::arch::x86_64::__m256, bound: *const f32, len: usi
 #[cfg(target_arch = "x86_64")]
 #[inline]
 #[target_feature(enable = "avx512f")]
-unsafe fn box_distances2_avx512<const W: usize>(p: &[f32; CHORDAL], lo: &[[f32; W]; CHORDAL], hi: &[[f32; W]; CHORDAL], at: usize) -> std::arch::x86_64::__m512 {
+unsafe fn box_distances2_avx512<const W: usize>(
+    p: &[f32; CHORDAL],
+    lo: &[[f32; W]; CHORDAL],
+    hi: &[[f32; W]; CHORDAL],
+    at: usize,
+) -> std::arch::x86_64::__m512 {
     use std::arch::x86_64::*;
     let zero = _mm512_setzero_ps();
     let mut acc = zero;
@@ -1274,7 +1453,9 @@ mod tests {
         // Every point twice (two sets): the median splits cut between the copies of some, whose
         // point then lies inside two cells, often of two groups (no growth in both).
         let points: Vec<[f32; CHORDAL]> = (0..100_000).map(|_| chordal(&mut rng, None)).collect();
-        let entries: Vec<Entry> = (0..200_000u32).map(|k| Entry { set: k % sets as u32, slot: k / sets as u32, x: points[k as usize / 2] }).collect();
+        let entries: Vec<Entry> = (0..200_000u32)
+            .map(|k| Entry { set: k % sets as u32, slot: k / sets as u32, x: points[k as usize / 2] })
+            .collect();
         let mut index = CellIndex::default();
         index.build(entries.clone(), sets, sets, &SquareMatrix::filled(sets, 1.0));
         assert!(index.group_count() > 2 * GROUP_BLOCK, "{} groups", index.group_count());
@@ -1304,7 +1485,9 @@ mod tests {
             }
             x
         };
-        let entries: Vec<Entry> = (0..240_000u32).map(|k| Entry { set: k % sets as u32, slot: k / sets as u32, x: lattice(&mut rng) }).collect();
+        let entries: Vec<Entry> = (0..240_000u32)
+            .map(|k| Entry { set: k % sets as u32, slot: k / sets as u32, x: lattice(&mut rng) })
+            .collect();
         let mut index = CellIndex::default();
         index.build(entries, sets, sets, &SquareMatrix::filled(sets, 1.0));
         assert!(index.group_count() > 2 * GROUP_BLOCK, "{} groups", index.group_count());
@@ -1320,11 +1503,14 @@ mod tests {
         let queries: Vec<[f32; CHORDAL]> = (0..3_000).map(|_| lattice(&mut rng)).collect();
         // Exact ties of (growth, size) between groups in different lanes, or in one lane of
         // different blocks: the cases the first-of-the-least rule decides.
-        let tied = queries.iter().filter(|q| {
-            let g: Vec<(f32, f32)> = index.groups.iter().map(|g| growth(&g.lo, &g.hi, q)).collect();
-            let least = g.iter().copied().fold((f32::INFINITY, f32::INFINITY), |a, b| if b < a { b } else { a });
-            g.iter().filter(|&&v| v == least).count() > 1
-        }).count();
+        let tied = queries
+            .iter()
+            .filter(|q| {
+                let g: Vec<(f32, f32)> = index.groups.iter().map(|g| growth(&g.lo, &g.hi, q)).collect();
+                let least = g.iter().copied().fold((f32::INFINITY, f32::INFINITY), |a, b| if b < a { b } else { a });
+                g.iter().filter(|&&v| v == least).count() > 1
+            })
+            .count();
         assert!(tied > 100, "{tied} of {} queries with a tie", queries.len());
         assert_pick_agrees(&index, &queries);
     }

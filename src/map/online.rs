@@ -101,15 +101,42 @@ enum TargetIndex {
 macro_rules! with_index {
     ($index:expr, $tree:ident, $k:ident, $body:expr) => {
         match $index {
-            TargetIndex::K4($tree) => { const $k: usize = 4; $body }
-            TargetIndex::K8($tree) => { const $k: usize = 8; $body }
-            TargetIndex::K12($tree) => { const $k: usize = 12; $body }
-            TargetIndex::K16($tree) => { const $k: usize = 16; $body }
-            TargetIndex::K20($tree) => { const $k: usize = 20; $body }
-            TargetIndex::K24($tree) => { const $k: usize = 24; $body }
-            TargetIndex::K32($tree) => { const $k: usize = 32; $body }
-            TargetIndex::K48($tree) => { const $k: usize = 48; $body }
-            TargetIndex::K64($tree) => { const $k: usize = 64; $body }
+            TargetIndex::K4($tree) => {
+                const $k: usize = 4;
+                $body
+            }
+            TargetIndex::K8($tree) => {
+                const $k: usize = 8;
+                $body
+            }
+            TargetIndex::K12($tree) => {
+                const $k: usize = 12;
+                $body
+            }
+            TargetIndex::K16($tree) => {
+                const $k: usize = 16;
+                $body
+            }
+            TargetIndex::K20($tree) => {
+                const $k: usize = 20;
+                $body
+            }
+            TargetIndex::K24($tree) => {
+                const $k: usize = 24;
+                $body
+            }
+            TargetIndex::K32($tree) => {
+                const $k: usize = 32;
+                $body
+            }
+            TargetIndex::K48($tree) => {
+                const $k: usize = 48;
+                $body
+            }
+            TargetIndex::K64($tree) => {
+                const $k: usize = 64;
+                $body
+            }
         }
     };
 }
@@ -213,7 +240,16 @@ impl ProjectedTargets {
             }
         }
         let mean: Vec<f32> = mean.iter().map(|&m| m as f32).collect();
-        let mut p = ProjectedTargets { fields, mean, weights, order: Vec::new(), blocks: Vec::new(), bucket_origin: 0.0, bucket_scale: 0.0, bucket_start: Vec::new() };
+        let mut p = ProjectedTargets {
+            fields,
+            mean,
+            weights,
+            order: Vec::new(),
+            blocks: Vec::new(),
+            bucket_origin: 0.0,
+            bucket_scale: 0.0,
+            bucket_start: Vec::new(),
+        };
         let projected: Vec<[f32; PROJECTED_AXES]> = targets.chunks_exact(fields).map(|t| p.project(t)).collect();
         let mut order: Vec<u32> = (0..n as u32).collect();
         order.sort_by(|&a, &b| projected[a as usize][0].total_cmp(&projected[b as usize][0]).then(a.cmp(&b)));
@@ -471,7 +507,14 @@ struct PlainHit {
 /// that rounding cannot hide a pair that lowers it; rho is read, not written), and of those the
 /// best query of each set (ties to the first), in the queries' order. A query's own set is
 /// skipped with a bound of 0.
-fn plain_hits(sets: &[OnlineSet], rho: &SquareMatrix, queries: &[[f32; CHORDAL]], owner: &[(u32, u32)], groups: &[(u32, usize, usize)], over: std::ops::Range<usize>) -> Vec<PlainHit> {
+fn plain_hits(
+    sets: &[OnlineSet],
+    rho: &SquareMatrix,
+    queries: &[[f32; CHORDAL]],
+    owner: &[(u32, u32)],
+    groups: &[(u32, usize, usize)],
+    over: std::ops::Range<usize>,
+) -> Vec<PlainHit> {
     let mut nearest = vec![(f32::INFINITY, u32::MAX); queries.len()];
     let mut hit_queries: Vec<usize> = Vec::new();
     let mut out = Vec::new();
@@ -629,7 +672,12 @@ impl OnlineMapper {
     /// Ingests one batch of contacts with its sequence number. A batch older than expected is a
     /// duplicate (counted, ignored); a newer one means batches were lost (counted, accepted).
     /// Returns whether the batch was accepted.
-    pub fn ingest_batch(&mut self, sequence: u64, motor: &[[f32; JOINTS]], sensation: &[f32]) -> Result<bool, MapError> {
+    pub fn ingest_batch(
+        &mut self,
+        sequence: u64,
+        motor: &[[f32; JOINTS]],
+        sensation: &[f32],
+    ) -> Result<bool, MapError> {
         let accepted = self.ingest_batch_deferred(sequence, motor, sensation)?;
         self.flush();
         Ok(accepted)
@@ -638,7 +686,12 @@ impl OnlineMapper {
     /// As [`OnlineMapper::ingest_batch`], but rho is brought up to date only by the next
     /// [`OnlineMapper::flush_pending`] (or `ingest_batch`): several batches then cost one pass.
     /// Until then `rho`, the change feed's rho events and [`OnlineMapper::save`] lag behind.
-    pub fn ingest_batch_deferred(&mut self, sequence: u64, motor: &[[f32; JOINTS]], sensation: &[f32]) -> Result<bool, MapError> {
+    pub fn ingest_batch_deferred(
+        &mut self,
+        sequence: u64,
+        motor: &[[f32; JOINTS]],
+        sensation: &[f32],
+    ) -> Result<bool, MapError> {
         if sequence < self.next_sequence {
             self.stats.duplicate_batches += 1;
             return Ok(false);
@@ -667,7 +720,11 @@ impl OnlineMapper {
         while start < contacts.len() {
             let end = (start + batch).min(contacts.len());
             let seq = self.next_sequence;
-            self.ingest_batch(seq, &contacts.motor[start..end], &contacts.sensation[start * contacts.fields..end * contacts.fields])?;
+            self.ingest_batch(
+                seq,
+                &contacts.motor[start..end],
+                &contacts.sensation[start * contacts.fields..end * contacts.fields],
+            )?;
             if !self.record_events {
                 self.events.clear();
             }
@@ -753,7 +810,11 @@ impl OnlineMapper {
             self.closest = vec![u32::MAX; n * n];
         }
         if self.record_events {
-            self.events.push(MapEvent::NewTarget { set: id as u32, sensation: s.to_vec(), delta: self.delta.unwrap_or(f64::NAN) });
+            self.events.push(MapEvent::NewTarget {
+                set: id as u32,
+                sensation: s.to_vec(),
+                delta: self.delta.unwrap_or(f64::NAN),
+            });
         }
         id
     }
@@ -795,7 +856,11 @@ impl OnlineMapper {
         s.pending.push(slot as u32);
         self.stats.members += 1;
         if self.record_events {
-            self.events.push(MapEvent::NewMember { set: set as u32, motor: q, replaced: replaced.then_some(slot as u32) });
+            self.events.push(MapEvent::NewMember {
+                set: set as u32,
+                motor: q,
+                replaced: replaced.then_some(slot as u32),
+            });
         }
     }
 
@@ -856,7 +921,18 @@ impl OnlineMapper {
             return;
         }
         if std::env::var_os("SM_NO_CELLS").is_none() && self.cells.wants_build(self.members()) {
-            let entries = self.sets.iter().enumerate().flat_map(|(i, s)| s.columns.rows().iter().enumerate().map(move |(slot, x)| Entry { set: i as u32, slot: slot as u32, x: *x })).collect();
+            let entries = self
+                .sets
+                .iter()
+                .enumerate()
+                .flat_map(|(i, s)| {
+                    s.columns.rows().iter().enumerate().map(move |(slot, x)| Entry {
+                        set: i as u32,
+                        slot: slot as u32,
+                        x: *x,
+                    })
+                })
+                .collect();
             self.cells.build(entries, n, sets, &self.rho);
         } else if self.cells.is_built() {
             self.cells.upsert_all(owner.iter().zip(&queries).map(|(&(set, slot), x)| Entry { set, slot, x: *x }));
@@ -927,7 +1003,9 @@ impl OnlineMapper {
         // (One thread: every set on the caller's thread.)
         let runs = crate::map::cells::runs_of_cells(&start, threads);
         let (all_sets, rho) = (&self.sets, &self.rho);
-        let hits = crate::map::cells::on_threads(threads, "sm-map-plain", |t| plain_hits(all_sets, rho, queries, owner, &groups, runs[t]..runs[t + 1]));
+        let hits = crate::map::cells::on_threads(threads, "sm-map-plain", |t| {
+            plain_hits(all_sets, rho, queries, owner, &groups, runs[t]..runs[t + 1])
+        });
         self.most_plain_threads = self.most_plain_threads.max(threads);
         for h in hits.into_iter().flatten() {
             let (i, j) = (h.i as usize, h.j as usize);
@@ -951,10 +1029,16 @@ impl OnlineMapper {
             .into_iter()
             .map(|(r, j, d, b)| {
                 let (i, a) = owner[r as usize];
-                if i < j { (i, j, d, a, b) } else { (j, i, d, b, a) }
+                if i < j {
+                    (i, j, d, a, b)
+                } else {
+                    (j, i, d, b, a)
+                }
             })
             .collect();
-        pairs.sort_unstable_by(|x, y| (x.0, x.1).cmp(&(y.0, y.1)).then(x.2.total_cmp(&y.2)).then((x.3, x.4).cmp(&(y.3, y.4))));
+        pairs.sort_unstable_by(|x, y| {
+            (x.0, x.1).cmp(&(y.0, y.1)).then(x.2.total_cmp(&y.2)).then((x.3, x.4).cmp(&(y.3, y.4)))
+        });
         pairs.dedup_by_key(|x| (x.0, x.1));
         for (i, j, d, a, b) in pairs {
             let (i, j) = (i as usize, j as usize);
@@ -1030,7 +1114,13 @@ impl OnlineMapper {
     /// The current map in the batch layout.
     pub fn to_kernel_map(&self) -> KernelMap {
         let sets: Vec<Vec<[f32; JOINTS]>> = self.sets.iter().map(|s| s.members.clone()).collect();
-        KernelMap::from_sets(self.fields, self.delta.unwrap_or(f64::NAN), self.targets.clone(), self.target_motor.clone(), &sets)
+        KernelMap::from_sets(
+            self.fields,
+            self.delta.unwrap_or(f64::NAN),
+            self.targets.clone(),
+            self.target_motor.clone(),
+            &sets,
+        )
     }
 
     // -----------------------------------------------------------------------------------------
@@ -1050,7 +1140,18 @@ impl OnlineMapper {
         put_u64(&mut w, self.next_sequence);
         put_u64(&mut w, self.draws);
         let s = &self.stats;
-        for v in [s.batches, s.contacts, s.missing_batches, s.duplicate_batches, s.members, s.outside_sets, s.dropped_by_cap, s.replaced_by_cap, s.rho_updates, s.calibration_contacts] {
+        for v in [
+            s.batches,
+            s.contacts,
+            s.missing_batches,
+            s.duplicate_batches,
+            s.members,
+            s.outside_sets,
+            s.dropped_by_cap,
+            s.replaced_by_cap,
+            s.rho_updates,
+            s.calibration_contacts,
+        ] {
             put_u64(&mut w, v);
         }
         // Calibration buffer (δ = "auto" not yet fixed).
@@ -1107,11 +1208,19 @@ impl OnlineMapper {
         }
         let version = r.u32().ok_or_else(corrupt)?;
         if version != SNAPSHOT_VERSION {
-            return Err(MapError::SnapshotVersion { path: path.to_path_buf(), found: version, expected: SNAPSHOT_VERSION });
+            return Err(MapError::SnapshotVersion {
+                path: path.to_path_buf(),
+                found: version,
+                expected: SNAPSHOT_VERSION,
+            });
         }
         let fingerprint = r.u64().ok_or_else(corrupt)?;
         if fingerprint != config.fingerprint() {
-            return Err(MapError::ScenarioMismatch { path: path.to_path_buf(), found: fingerprint, expected: config.fingerprint() });
+            return Err(MapError::ScenarioMismatch {
+                path: path.to_path_buf(),
+                found: fingerprint,
+                expected: config.fingerprint(),
+            });
         }
         let mut m = OnlineMapper::new(config)?;
         let fields = r.u64().ok_or_else(corrupt)? as usize;
@@ -1126,8 +1235,20 @@ impl OnlineMapper {
         for c in counters.iter_mut() {
             *c = r.u64().ok_or_else(corrupt)?;
         }
-        let [batches, contacts, missing_batches, duplicate_batches, members, outside_sets, dropped_by_cap, replaced_by_cap, rho_updates, calibration_contacts] = counters;
-        m.stats = OnlineStats { batches, contacts, missing_batches, duplicate_batches, members, outside_sets, dropped_by_cap, replaced_by_cap, rho_updates, calibration_contacts };
+        let [batches, contacts, missing_batches, duplicate_batches, members, outside_sets, dropped_by_cap, replaced_by_cap, rho_updates, calibration_contacts] =
+            counters;
+        m.stats = OnlineStats {
+            batches,
+            contacts,
+            missing_batches,
+            duplicate_batches,
+            members,
+            outside_sets,
+            dropped_by_cap,
+            replaced_by_cap,
+            rho_updates,
+            calibration_contacts,
+        };
         let calibration = r.u64().ok_or_else(corrupt)? as usize;
         for _ in 0..calibration {
             let q = r.motor().ok_or_else(corrupt)?;
@@ -1237,7 +1358,16 @@ mod tests {
     /// radius (δ/2 for membership, and wider radii that hold several targets).
     #[test]
     fn projected_lookup_equals_a_scan_of_every_target() {
-        for sets in [vec!["explore.walks=4", "explore.steps=50000", "map.targets=150", "map.calibration_contacts=600"], vec!["explore.walks=8", "explore.steps=100000", "end_effector.fingertips=2", "map.targets=30", "map.calibration_contacts=100"]] {
+        for sets in [
+            vec!["explore.walks=4", "explore.steps=50000", "map.targets=150", "map.calibration_contacts=600"],
+            vec![
+                "explore.walks=8",
+                "explore.steps=100000",
+                "end_effector.fingertips=2",
+                "map.targets=30",
+                "map.calibration_contacts=100",
+            ],
+        ] {
             let config = scenario(&sets);
             let c = contacts(&config);
             let mut m = OnlineMapper::new(&config).unwrap();
@@ -1253,7 +1383,11 @@ mod tests {
                         .filter(|&(_, d2)| (d2 as f64).sqrt() <= radius)
                         .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
                     assert_eq!(projected.within(s, &m.targets, radius), scan, "{sets:?} contact {k} radius {radius}");
-                    assert_eq!(projected.within_body(s, &m.targets, radius), scan, "portable: {sets:?} contact {k} radius {radius}");
+                    assert_eq!(
+                        projected.within_body(s, &m.targets, radius),
+                        scan,
+                        "portable: {sets:?} contact {k} radius {radius}"
+                    );
                     members += usize::from(radius == delta / 2.0 && scan.is_some());
                 }
             }
@@ -1269,7 +1403,11 @@ mod tests {
         for &key in keys {
             let first_reaching = firsts.partition_point(|&f| f < key);
             let start = p.window_start(key);
-            assert!(start <= first_reaching, "{} targets, key {key}: start {start} past {first_reaching}", firsts.len());
+            assert!(
+                start <= first_reaching,
+                "{} targets, key {key}: start {start} past {first_reaching}",
+                firsts.len()
+            );
             before += first_reaching - start;
         }
         before
@@ -1280,7 +1418,8 @@ mod tests {
     /// before it.
     #[test]
     fn window_starts_at_or_just_before_the_first_target_reaching_the_key() {
-        let config = scenario(&["explore.walks=4", "explore.steps=50000", "map.targets=150", "map.calibration_contacts=600"]);
+        let config =
+            scenario(&["explore.walks=4", "explore.steps=50000", "map.targets=150", "map.calibration_contacts=600"]);
         let c = contacts(&config);
         let mut m = OnlineMapper::new(&config).unwrap();
         m.ingest_contacts(&c, 500).unwrap();
@@ -1324,7 +1463,8 @@ mod tests {
         let p = ProjectedTargets::new(&targets, fields);
         for _ in 0..2000 {
             let s: Vec<f32> = (0..fields).map(|_| rng.unit() as f32).collect();
-            let naive: Vec<f32> = (0..PROJECTED_AXES).map(|a| (0..fields).map(|f| p.weights[f][a] * (s[f] - p.mean[f])).sum()).collect();
+            let naive: Vec<f32> =
+                (0..PROJECTED_AXES).map(|a| (0..fields).map(|f| p.weights[f][a] * (s[f] - p.mean[f])).sum()).collect();
             for (a, (&got, want)) in p.project(&s).iter().zip(naive).enumerate() {
                 assert!((got - want).abs() < 1e-5, "axis {a}: {got} against {want}");
             }
@@ -1343,7 +1483,13 @@ mod tests {
     #[test]
     fn deferred_batches_give_the_map_of_flushed_ones() {
         for cap in ["map.member_cap=0", "map.member_cap=4"] {
-            let config = scenario(&["explore.walks=4", "explore.steps=50000", "map.targets=100", "map.calibration_contacts=300", cap]);
+            let config = scenario(&[
+                "explore.walks=4",
+                "explore.steps=50000",
+                "map.targets=100",
+                "map.calibration_contacts=300",
+                cap,
+            ]);
             let c = contacts(&config);
             let (mut each, mut grouped) = (OnlineMapper::new(&config).unwrap(), OnlineMapper::new(&config).unwrap());
             for (k, start) in (0..c.len()).step_by(50).enumerate() {
@@ -1366,7 +1512,13 @@ mod tests {
     #[test]
     fn rho_tilde_on_demand_equals_the_shortest_paths_of_rho() {
         for cap in ["map.member_cap=0", "map.member_cap=3"] {
-            let config = scenario(&["explore.walks=4", "explore.steps=50000", "map.targets=80", "map.calibration_contacts=300", cap]);
+            let config = scenario(&[
+                "explore.walks=4",
+                "explore.steps=50000",
+                "map.targets=80",
+                "map.calibration_contacts=300",
+                cap,
+            ]);
             let c = contacts(&config);
             let mut m = OnlineMapper::new(&config).unwrap();
             for (k, start) in (0..c.len()).step_by(5).enumerate() {
@@ -1395,11 +1547,20 @@ mod tests {
         use crate::metric::{pair_isa, PairIsa};
         // One group of cells partly filled (parts of it without cells), then several groups.
         for (steps, groups) in [(50_000, 1..2), (1_400_000, 3..usize::MAX)] {
-            let config = scenario(&["explore.walks=4", &format!("explore.steps={steps}"), "map.targets=120", "map.calibration_contacts=400"]);
+            let config = scenario(&[
+                "explore.walks=4",
+                &format!("explore.steps={steps}"),
+                "map.targets=120",
+                "map.calibration_contacts=400",
+            ]);
             let mut m = OnlineMapper::new(&config).unwrap();
             m.set_cell_index_min_members(300);
             m.ingest_contacts(&contacts(&config), 97).unwrap();
-            assert!(groups.contains(&m.cells.group_count()) && (steps > 50_000 || m.cells.cell_count() < 32), "{} cells", m.cells.cell_count());
+            assert!(
+                groups.contains(&m.cells.group_count()) && (steps > 50_000 || m.cells.cell_count() < 32),
+                "{} cells",
+                m.cells.cell_count()
+            );
             // Queries: every 7th member as it is (distance 0 to it) and moved by 1e-4 and by -3e-5 on
             // one coordinate (pairs within the filters' rounding margin), asked for another set.
             let mut queries = Vec::new();
@@ -1430,13 +1591,13 @@ mod tests {
                     assert_eq!(run(isa), portable, "{isa:?}");
                 }
             }
-    
         }
     }
 
     #[test]
     fn cell_index_candidates_are_the_same_on_any_number_of_threads() {
-        let config = scenario(&["explore.walks=4", "explore.steps=700000", "map.targets=120", "map.calibration_contacts=400"]);
+        let config =
+            scenario(&["explore.walks=4", "explore.steps=700000", "map.targets=120", "map.calibration_contacts=400"]);
         let mut m = OnlineMapper::new(&config).unwrap();
         m.set_cell_index_min_members(300);
         m.ingest_contacts(&contacts(&config), 97).unwrap();
@@ -1455,7 +1616,10 @@ mod tests {
         let rho = m.rho.clone();
         use crate::metric::{pair_isa, PairIsa};
         for isa in [PairIsa::Portable, PairIsa::Avx2, PairIsa::Avx512] {
-            if !(isa == PairIsa::Portable || pair_isa() == isa || (isa == PairIsa::Avx2 && pair_isa() == PairIsa::Avx512)) {
+            if !(isa == PairIsa::Portable
+                || pair_isa() == isa
+                || (isa == PairIsa::Avx2 && pair_isa() == PairIsa::Avx512))
+            {
                 continue;
             }
             let mut run = |threads| {
@@ -1478,11 +1642,16 @@ mod tests {
     fn bound_refresh_on_threads_gives_the_same_bounds() {
         // More than two tiles of sets (map::cells::REFRESH_TILE = 128), the last one partial,
         // and several blocks of 64 cells and several groups in each row.
-        let config = scenario(&["explore.walks=4", "explore.steps=2000000", "map.targets=333", "map.calibration_contacts=1200"]);
+        let config =
+            scenario(&["explore.walks=4", "explore.steps=2000000", "map.targets=333", "map.calibration_contacts=1200"]);
         let mut m = OnlineMapper::new(&config).unwrap();
         m.set_cell_index_min_members(300);
         m.ingest_contacts(&contacts(&config), 5000).unwrap();
-        assert!(m.cells.is_built() && m.sets.len() > 2 * 128 && !m.sets.len().is_multiple_of(128), "{} sets", m.sets.len());
+        assert!(
+            m.cells.is_built() && m.sets.len() > 2 * 128 && !m.sets.len().is_multiple_of(128),
+            "{} sets",
+            m.sets.len()
+        );
         assert!(m.cells.cell_count() > 2 * 64 && m.cells.group_count() > 2, "{} cells", m.cells.cell_count());
         let rho = m.rho.clone();
         let mut run = |threads, used| {
@@ -1535,7 +1704,14 @@ mod tests {
     /// Feeds `c` to a new mapper (set up by `setup`) on `threads` threads, in batches of `batch`
     /// contacts with its change feed on, and returns it with its snapshot's bytes (written in
     /// `dir`) and its events.
-    fn fed_on_threads(config: &Config, c: &Contacts, dir: &Path, threads: usize, batch: usize, setup: impl FnOnce(&mut OnlineMapper)) -> (OnlineMapper, Vec<u8>, Vec<MapEvent>) {
+    fn fed_on_threads(
+        config: &Config,
+        c: &Contacts,
+        dir: &Path,
+        threads: usize,
+        batch: usize,
+        setup: impl FnOnce(&mut OnlineMapper),
+    ) -> (OnlineMapper, Vec<u8>, Vec<MapEvent>) {
         let mut m = OnlineMapper::new(config).unwrap();
         setup(&mut m);
         m.set_threads(threads);
@@ -1550,13 +1726,15 @@ mod tests {
     #[test]
     fn flush_on_threads_gives_the_same_snapshot() {
         // (Several groups of cells of up to 128 members by the end.)
-        let config = scenario(&["explore.walks=4", "explore.steps=1400000", "map.targets=120", "map.calibration_contacts=400"]);
+        let config =
+            scenario(&["explore.walks=4", "explore.steps=1400000", "map.targets=120", "map.calibration_contacts=400"]);
         let c = contacts(&config);
         let dir = std::env::temp_dir().join(format!("sm-threads-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let snapshot = |threads: usize| {
             // Batches large enough that their queries go to several threads.
-            let (m, bytes, events) = fed_on_threads(&config, &c, &dir, threads, 4000, |m| m.set_cell_index_min_members(300));
+            let (m, bytes, events) =
+                fed_on_threads(&config, &c, &dir, threads, 4000, |m| m.set_cell_index_min_members(300));
             assert!(m.cells.is_built() && m.cells.group_count() > 1, "{} cells", m.cells.cell_count());
             assert_eq!(m.cells.most_threads, threads, "the most threads the index's passes ran on");
             (bytes, events, m.stats().rho_updates)
@@ -1571,7 +1749,8 @@ mod tests {
     #[test]
     fn plain_pass_on_threads_gives_the_same_snapshot() {
         // No cell index: every flush takes the plain pass, split by sets among the threads.
-        let config = scenario(&["explore.walks=4", "explore.steps=300000", "map.targets=120", "map.calibration_contacts=400"]);
+        let config =
+            scenario(&["explore.walks=4", "explore.steps=300000", "map.targets=120", "map.calibration_contacts=400"]);
         let c = contacts(&config);
         let dir = std::env::temp_dir().join(format!("sm-plain-threads-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -1618,8 +1797,21 @@ mod tests {
         for sets in [
             vec!["explore.walks=4", "explore.steps=50000", "map.targets=120", "map.calibration_contacts=400"],
             vec!["explore.walks=4", "explore.steps=50000", "map.targets=150", "map.delta=0.15"],
-            vec!["explore.walks=4", "explore.steps=50000", "map.targets=100", "map.calibration_contacts=300", "map.member_cap=5"],
-            vec!["explore.walks=4", "explore.steps=50000", "map.targets=100", "map.calibration_contacts=300", "map.member_cap=5", "map.cap_policy=\"keep-first\""],
+            vec![
+                "explore.walks=4",
+                "explore.steps=50000",
+                "map.targets=100",
+                "map.calibration_contacts=300",
+                "map.member_cap=5",
+            ],
+            vec![
+                "explore.walks=4",
+                "explore.steps=50000",
+                "map.targets=100",
+                "map.calibration_contacts=300",
+                "map.member_cap=5",
+                "map.cap_policy=\"keep-first\"",
+            ],
         ] {
             let config = scenario(&sets);
             let c = contacts(&config);
@@ -1638,7 +1830,10 @@ mod tests {
             let online = m.rho();
             for i in 0..map.len() {
                 for j in 0..map.len() {
-                    assert!((online.get(i, j) - brute.get(i, j)).abs() < 1e-5 || online.get(i, j) == brute.get(i, j), "{sets:?} rho({i},{j})");
+                    assert!(
+                        (online.get(i, j) - brute.get(i, j)).abs() < 1e-5 || online.get(i, j) == brute.get(i, j),
+                        "{sets:?} rho({i},{j})"
+                    );
                 }
             }
             // Targets ≥ δ apart; with a cap, no set is larger than it.
@@ -1663,7 +1858,8 @@ mod tests {
 
     #[test]
     fn auto_delta_matches_the_batch_rule_on_the_calibration_contacts() {
-        let config = scenario(&["explore.walks=4", "explore.steps=50000", "map.targets=100", "map.calibration_contacts=500"]);
+        let config =
+            scenario(&["explore.walks=4", "explore.steps=50000", "map.targets=100", "map.calibration_contacts=500"]);
         let c = contacts(&config);
         let mut m = OnlineMapper::new(&config).unwrap();
         m.ingest_contacts(&c, 64).unwrap();
@@ -1691,51 +1887,60 @@ mod tests {
     #[test]
     fn snapshot_restart_gives_the_uninterrupted_map() {
         for sets in [
-            vec!["explore.walks=4", "explore.steps=40000", "map.targets=80", "map.calibration_contacts=300", "map.member_cap=6"],
+            vec![
+                "explore.walks=4",
+                "explore.steps=40000",
+                "map.targets=80",
+                "map.calibration_contacts=300",
+                "map.member_cap=6",
+            ],
             vec!["explore.walks=4", "explore.steps=40000", "map.targets=80", "map.calibration_contacts=100000"],
         ] {
-          // The plain flush, and the cell index from a few hundred members on.
-          for index_from in [usize::MAX, 200] {
-            let config = scenario(&sets);
-            let c = contacts(&config);
-            let half = c.len() / 2;
-            let mut whole = OnlineMapper::new(&config).unwrap();
-            whole.set_cell_index_min_members(index_from);
-            whole.ingest_contacts(&c, 50).unwrap();
+            // The plain flush, and the cell index from a few hundred members on.
+            for index_from in [usize::MAX, 200] {
+                let config = scenario(&sets);
+                let c = contacts(&config);
+                let half = c.len() / 2;
+                let mut whole = OnlineMapper::new(&config).unwrap();
+                whole.set_cell_index_min_members(index_from);
+                whole.ingest_contacts(&c, 50).unwrap();
 
-            let dir = tempfile::tempdir().unwrap();
-            let path = dir.path().join("map.snapshot");
-            let mut first = OnlineMapper::new(&config).unwrap();
-            first.set_cell_index_min_members(index_from);
-            first.ingest_contacts(&c.prefix(half), 50).unwrap();
-            first.save(&path).unwrap();
-            drop(first);
-            let mut resumed = OnlineMapper::load(&path, &config).unwrap();
-            resumed.set_cell_index_min_members(index_from);
-            let rest = Contacts {
-                fields: c.fields,
-                motor: c.motor[half..].to_vec(),
-                sensation: c.sensation[half * c.fields..].to_vec(),
-                sample_index: c.sample_index[half..].to_vec(),
-            };
-            resumed.ingest_contacts(&rest, 50).unwrap();
-            resumed.finish_calibration();
-            whole.finish_calibration();
-            assert_eq!(whole.cells.is_built(), index_from < whole.members(), "{sets:?}");
-            assert!(resumed.len() > 10);
-            // Batch boundaries differ, so compare the maps and rho, not the batch counters.
-            assert_eq!(resumed.to_kernel_map(), whole.to_kernel_map(), "{sets:?}");
-            assert_eq!(resumed.rho(), whole.rho());
-            let (a, b) = (dir.path().join("a"), dir.path().join("b"));
-            resumed.save(&a).unwrap();
-            whole.save(&b).unwrap();
-            assert_eq!(resumed.stats().members, whole.stats().members);
-            // The snapshots agree past the counters (the batch counts differ by the restart).
-            let (sa, sb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
-            let counters = 8 + 4 + 8 + 8 + 8 + 8 + 8 + 10 * 8;
-            assert_eq!(sa.len(), sb.len());
-            assert!(sa[counters..] == sb[counters..], "{sets:?}: snapshots differ past the counters (index from {index_from})");
-          }
+                let dir = tempfile::tempdir().unwrap();
+                let path = dir.path().join("map.snapshot");
+                let mut first = OnlineMapper::new(&config).unwrap();
+                first.set_cell_index_min_members(index_from);
+                first.ingest_contacts(&c.prefix(half), 50).unwrap();
+                first.save(&path).unwrap();
+                drop(first);
+                let mut resumed = OnlineMapper::load(&path, &config).unwrap();
+                resumed.set_cell_index_min_members(index_from);
+                let rest = Contacts {
+                    fields: c.fields,
+                    motor: c.motor[half..].to_vec(),
+                    sensation: c.sensation[half * c.fields..].to_vec(),
+                    sample_index: c.sample_index[half..].to_vec(),
+                };
+                resumed.ingest_contacts(&rest, 50).unwrap();
+                resumed.finish_calibration();
+                whole.finish_calibration();
+                assert_eq!(whole.cells.is_built(), index_from < whole.members(), "{sets:?}");
+                assert!(resumed.len() > 10);
+                // Batch boundaries differ, so compare the maps and rho, not the batch counters.
+                assert_eq!(resumed.to_kernel_map(), whole.to_kernel_map(), "{sets:?}");
+                assert_eq!(resumed.rho(), whole.rho());
+                let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+                resumed.save(&a).unwrap();
+                whole.save(&b).unwrap();
+                assert_eq!(resumed.stats().members, whole.stats().members);
+                // The snapshots agree past the counters (the batch counts differ by the restart).
+                let (sa, sb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+                let counters = 8 + 4 + 8 + 8 + 8 + 8 + 8 + 10 * 8;
+                assert_eq!(sa.len(), sb.len());
+                assert!(
+                    sa[counters..] == sb[counters..],
+                    "{sets:?}: snapshots differ past the counters (index from {index_from})"
+                );
+            }
         }
     }
 
@@ -1764,7 +1969,8 @@ mod tests {
 
     #[test]
     fn change_feed_rebuilds_the_map() {
-        let config = scenario(&["explore.walks=2", "explore.steps=40000", "map.targets=60", "map.calibration_contacts=200"]);
+        let config =
+            scenario(&["explore.walks=2", "explore.steps=40000", "map.targets=60", "map.calibration_contacts=200"]);
         let c = contacts(&config);
         let mut m = OnlineMapper::new(&config).unwrap();
         let mut targets: Vec<Vec<f32>> = Vec::new();
@@ -1806,7 +2012,15 @@ mod tests {
 
         /// Contacts with random motor configurations and sensations on a curve in R^3 (so that
         /// sets have several members), fed in batches of random sizes.
-        fn run(seed: u64, n: usize, delta: f64, cap: Option<usize>, policy: &str, batch: usize, cells: bool) -> (OnlineMapper, Contacts) {
+        fn run(
+            seed: u64,
+            n: usize,
+            delta: f64,
+            cap: Option<usize>,
+            policy: &str,
+            batch: usize,
+            cells: bool,
+        ) -> (OnlineMapper, Contacts) {
             use rand::{Rng, SeedableRng};
             let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed);
             let mut c = Contacts::new(3);

@@ -101,14 +101,22 @@ fn fmt_num(v: f64) -> String {
     }
     let decimals = (3 - a.log10().floor() as i32).clamp(0, 6) as usize;
     let s = format!("{v:.decimals$}");
-    if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.').to_string() } else { s }
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
 }
 
 /// Tick label on a log axis: only 1, 2 and 5 times a power of ten are labelled.
 fn log_tick(v: f64) -> String {
     let m = v / 10f64.powf(v.log10().floor());
     let keep = [1.0, 2.0, 5.0, 10.0].iter().any(|k| (m - k).abs() < 1e-6 * k);
-    if keep { fmt_num(v) } else { String::new() }
+    if keep {
+        fmt_num(v)
+    } else {
+        String::new()
+    }
 }
 
 fn finite3(p: &P3) -> bool {
@@ -123,7 +131,12 @@ fn dot(a: &P3, b: &P3) -> f64 {
 
 /// A legend marker.
 #[derive(Clone, Copy)]
-enum Key { Dot(RGBColor), Ring(RGBColor), Square(RGBColor), Line(RGBColor) }
+enum Key {
+    Dot(RGBColor),
+    Ring(RGBColor),
+    Square(RGBColor),
+    Line(RGBColor),
+}
 
 /// Draws a centred one-line legend in a strip on top of `area`; returns the area below it.
 fn legend<'a>(area: &Area<'a>, keys: &[(Key, &str)]) -> Res<Area<'a>> {
@@ -224,7 +237,11 @@ fn links(a: &[P3], b: &[P3]) -> Item {
 /// How a curve of the body outline is stroked: silhouette or visible edge, visible great circle
 /// (oblique views), part behind the body (oblique views, dashed).
 #[derive(Clone, Copy, PartialEq)]
-enum Stroke { Outline, Guide, Hidden }
+enum Stroke {
+    Outline,
+    Guide,
+    Hidden,
+}
 
 /// The centre of the body, if its outline is drawable.
 fn body_center(body: &BodyOutline) -> Option<P3> {
@@ -398,10 +415,18 @@ fn oblique_caption(what: &str) -> String {
 // ---------------------------------------------------------------- line charts
 
 /// One line series of a line panel.
-struct Line<'a> { name: &'a str, ys: &'a [f64], color: RGBColor }
+struct Line<'a> {
+    name: &'a str,
+    ys: &'a [f64],
+    color: RGBColor,
+}
 
 /// One axis of a line panel.
-struct Axis<'a> { range: Range<f64>, log: bool, desc: &'a str }
+struct Axis<'a> {
+    range: Range<f64>,
+    log: bool,
+    desc: &'a str,
+}
 
 /// A line chart of `lines` against `xs`; non-finite values (and non-positive ones on a log axis)
 /// break the lines. `legend` adds a legend box.
@@ -415,7 +440,15 @@ fn line_panel(area: &Area, x: &Axis, y: &Axis, xs: &[f64], lines: &[Line], legen
     }
 }
 
-fn lines_on<X, Y>(area: &Area, x_spec: X, y_spec: Y, (x, y): (&Axis, &Axis), xs: &[f64], lines: &[Line], legend: bool) -> Res
+fn lines_on<X, Y>(
+    area: &Area,
+    x_spec: X,
+    y_spec: Y,
+    (x, y): (&Axis, &Axis),
+    xs: &[f64],
+    lines: &[Line],
+    legend: bool,
+) -> Res
 where
     X: AsRangedCoord<Value = f64>,
     Y: AsRangedCoord<Value = f64>,
@@ -450,7 +483,9 @@ where
             if i == 0 {
                 let c = line.color;
                 labelled = true;
-                series.label(line.name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(3)));
+                series
+                    .label(line.name)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(3)));
             }
         }
     }
@@ -485,8 +520,11 @@ fn y_axis<'a>(values: &[f64], desc: &'a str, allow_log: bool) -> Option<Axis<'a>
 
 // ---------------------------------------------------------------- public figures
 
-const REPRESENTATION_KEYS: [(Key, &str); 3] =
-    [(Key::Dot(TRUTH), "true fingertip position"), (Key::Dot(EMBED), "learned representation (aligned)"), (Key::Line(GREY), "true -> embedded")];
+const REPRESENTATION_KEYS: [(Key, &str); 3] = [
+    (Key::Dot(TRUTH), "true fingertip position"),
+    (Key::Dot(EMBED), "learned representation (aligned)"),
+    (Key::Line(GREY), "true -> embedded"),
+];
 
 /// Truth and embedding as dots, with a thin link between matched points.
 fn representation_items(truth: &[P3], embedded: &[P3]) -> [Item; 3] {
@@ -498,7 +536,13 @@ fn representation_items(truth: &[P3], embedded: &[P3]) -> [Item; 3] {
 /// y-z) side by side, with the body's outline (circle or square) in each view, true positions as one
 /// colour, embedding as another, and a thin line from each true point to its embedded point.
 /// `title` goes on top (e.g. scenario name + T/C numbers).
-pub fn representation_one_tip(path: &Path, title: &str, truth: &[[f64; 3]], embedded: &[[f64; 3]], body: &BodyOutline) -> Result<(), FigureError> {
+pub fn representation_one_tip(
+    path: &Path,
+    title: &str,
+    truth: &[[f64; 3]],
+    embedded: &[[f64; 3]],
+    body: &BodyOutline,
+) -> Result<(), FigureError> {
     render(path, (1800, 720), title, |area| {
         let rest = legend(area, &REPRESENTATION_KEYS)?;
         three_views(&rest.split_evenly((1, 3)), body, &representation_items(truth, embedded))
@@ -509,7 +553,13 @@ pub fn representation_one_tip(path: &Path, title: &str, truth: &[[f64; 3]], embe
 /// second tips (`truth[i]` = (tip1, tip2) already in matched order; `embedded[i]` = the 6-D aligned
 /// embedding as two 3-D points), each panel a fixed oblique orthographic projection (equal scales)
 /// with the body outline as a wire frame.
-pub fn representation_two_tips(path: &Path, title: &str, truth: &[[[f64; 3]; 2]], embedded: &[[[f64; 3]; 2]], body: &BodyOutline) -> Result<(), FigureError> {
+pub fn representation_two_tips(
+    path: &Path,
+    title: &str,
+    truth: &[[[f64; 3]; 2]],
+    embedded: &[[[f64; 3]; 2]],
+    body: &BodyOutline,
+) -> Result<(), FigureError> {
     render(path, (1600, 860), title, |area| {
         let rest = legend(area, &REPRESENTATION_KEYS)?;
         for (k, panel) in rest.split_evenly((1, 2)).iter().enumerate() {
@@ -528,14 +578,27 @@ pub fn representation_two_tips(path: &Path, title: &str, truth: &[[[f64; 3]; 2]]
 /// The first executed command is marked "start", the last one "end" (where the plan reached or gave
 /// up on the goal). Three orthographic views plus one panel of "distance to goal sensation vs step"
 /// from `sensation_distance`.
-pub fn planned_trajectory(path: &Path, title: &str, tips: &[Vec<[f64; 3]>], contact: &[bool], targets: &[[f64; 3]], sensation_distance: &[f64], body: &BodyOutline) -> Result<(), FigureError> {
+pub fn planned_trajectory(
+    path: &Path,
+    title: &str,
+    tips: &[Vec<[f64; 3]>],
+    contact: &[bool],
+    targets: &[[f64; 3]],
+    sensation_distance: &[f64],
+    body: &BodyOutline,
+) -> Result<(), FigureError> {
     render(path, (1500, 1460), title, |area| {
         let n_tips = tips.iter().map(Vec::len).max().unwrap_or(0).min(2);
         let mut keys = vec![(Key::Dot(GREY), "targets"), (Key::Line(TRUTH), "fingertip 1 path")];
         if n_tips > 1 {
             keys.push((Key::Line(TIP2), "fingertip 2 path"));
         }
-        keys.extend([(Key::Dot(BLACK), "contact"), (Key::Ring(BLACK), "no contact"), (Key::Square(START), "start"), (Key::Square(END), "end")]);
+        keys.extend([
+            (Key::Dot(BLACK), "contact"),
+            (Key::Ring(BLACK), "no contact"),
+            (Key::Square(START), "start"),
+            (Key::Square(END), "end"),
+        ]);
         let rest = legend(area, &keys)?;
         let mut items = vec![dots(targets, 2, GREY.mix(0.45).filled())];
         for (k, color) in [TRUTH, TIP2].into_iter().enumerate().take(n_tips.max(1)) {
@@ -596,7 +659,8 @@ pub fn growth(path: &Path, title: &str, samples: &[f64], series: &[(&str, Vec<f6
                 line_panel(panel, &x, &y, samples, &[Line { name, ys, color: PALETTE[i % PALETTE.len()] }], false)?;
             } else {
                 let color = |k: usize| PALETTE[(k + 2) % PALETTE.len()];
-                let lines: Vec<Line> = quality.iter().enumerate().map(|(k, (name, ys))| Line { name, ys, color: color(k) }).collect();
+                let lines: Vec<Line> =
+                    quality.iter().enumerate().map(|(k, (name, ys))| Line { name, ys, color: color(k) }).collect();
                 line_panel(panel, &x, &Axis { range: 0.0..1.02, log: false, desc: "quality" }, samples, &lines, true)?;
             }
         }

@@ -43,7 +43,13 @@ pub fn common_args(agent: &str, sets: &[&str]) -> Vec<String> {
         a.push("--set".into());
         a.push(s.to_string());
     }
-    a.extend(["--agent".to_string(), agent.to_string(), "--iceoryx-config".to_string(), repo("config/iceoryx2.toml").display().to_string(), "--exit-with-parent".to_string()]);
+    a.extend([
+        "--agent".to_string(),
+        agent.to_string(),
+        "--iceoryx-config".to_string(),
+        repo("config/iceoryx2.toml").display().to_string(),
+        "--exit-with-parent".to_string(),
+    ]);
     a
 }
 
@@ -158,7 +164,12 @@ pub fn counter(st: &HashMap<String, HashMap<String, u64>>, role: &str, name: &st
 }
 
 /// Polls the statuses until `ok` holds (panics with the logs after `timeout`).
-pub fn wait_until(procs: &Procs, what: &str, timeout: Duration, ok: impl Fn(&HashMap<String, HashMap<String, u64>>) -> bool) -> HashMap<String, HashMap<String, u64>> {
+pub fn wait_until(
+    procs: &Procs,
+    what: &str,
+    timeout: Duration,
+    ok: impl Fn(&HashMap<String, HashMap<String, u64>>) -> bool,
+) -> HashMap<String, HashMap<String, u64>> {
     let until = Instant::now() + timeout;
     loop {
         let st = statuses(&procs.agent);
@@ -199,7 +210,15 @@ pub fn assert_nothing_left(agent: &str) {
 /// `sm-batch --mapper online` on the same scenario, for comparison.
 pub fn batch_reference(dir: &Path, sets: &[&str]) -> PathBuf {
     let out = dir.join("batch");
-    let mut args = vec!["--config".to_string(), repo("config/sphere-one-finger.toml").display().to_string(), "--out".into(), out.display().to_string(), "--mapper".into(), "online".into(), "--quiet".into()];
+    let mut args = vec![
+        "--config".to_string(),
+        repo("config/sphere-one-finger.toml").display().to_string(),
+        "--out".into(),
+        out.display().to_string(),
+        "--mapper".into(),
+        "online".into(),
+        "--quiet".into(),
+    ];
     for s in sets {
         args.push("--set".into());
         args.push(s.to_string());
@@ -213,11 +232,18 @@ pub fn batch_reference(dir: &Path, sets: &[&str]) -> PathBuf {
 pub fn map_columns(run: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(run.join("kernel_sets.csv")).expect("kernel_sets.csv");
     let header: Vec<&str> = text.lines().next().unwrap_or("").split(',').collect();
-    let keep: Vec<usize> = header.iter().enumerate().filter(|(_, h)| **h == "id" || **h == "size" || (h.starts_with('s') && h[1..].parse::<u32>().is_ok())).map(|(i, _)| i).collect();
-    text.lines().map(|l| {
-        let cells: Vec<&str> = l.split(',').collect();
-        keep.iter().map(|&i| cells.get(i).copied().unwrap_or("")).collect::<Vec<_>>().join(",")
-    }).collect()
+    let keep: Vec<usize> = header
+        .iter()
+        .enumerate()
+        .filter(|(_, h)| **h == "id" || **h == "size" || (h.starts_with('s') && h[1..].parse::<u32>().is_ok()))
+        .map(|(i, _)| i)
+        .collect();
+    text.lines()
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            keep.iter().map(|&i| cells.get(i).copied().unwrap_or("")).collect::<Vec<_>>().join(",")
+        })
+        .collect()
 }
 
 pub fn metrics(run: &Path) -> serde_json::Value {
