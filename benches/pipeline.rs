@@ -6,12 +6,12 @@
 use std::sync::atomic::AtomicU64;
 use std::time::Instant;
 
-use sensorimotor::body::Body;
 use sensorimotor::config::Config;
 use sensorimotor::map::online::OnlineMapper;
 use sensorimotor::metric::{self, SquareMatrix};
 use sensorimotor::pipeline::{self, Mapper, Progress, RunOptions};
-use sensorimotor::{embed, explore, map, report};
+use sensorimotor::world::Body;
+use sensorimotor::{embed, map, report, world};
 
 fn config(sets: &[&str]) -> Config {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
@@ -57,7 +57,7 @@ fn synthetic_rho(n: usize) -> SquareMatrix {
 
 fn main() {
     let full = std::env::args().any(|a| a == "full");
-    let threads = explore::default_threads();
+    let threads = sensorimotor::threads::default_threads();
     println!("machine: {} threads; `full` = {full}\n", threads);
     println!("| measure | value | note |");
     println!("|---|---|---|");
@@ -66,7 +66,7 @@ fn main() {
     let c = config(&["explore.walks=20", "explore.steps=1000000"]);
     let body = Body::new(&c);
     for t in [1, threads] {
-        let (contacts, s) = time(|| explore::explore(&body, 1, &c.explore, t, &AtomicU64::new(0)));
+        let (contacts, s) = time(|| world::explore(&body, 1, &c.explore, t, &AtomicU64::new(0)));
         row(
             &format!("exploration, {t} thread(s)"),
             format!("{:.1} M samples/s", c.explore.samples() as f64 / s / 1e6),
@@ -75,7 +75,7 @@ fn main() {
     }
     let c2 = config(&["explore.walks=20", "explore.steps=1000000", "end_effector.fingertips=2"]);
     let body2 = Body::new(&c2);
-    let (_, s) = time(|| explore::explore(&body2, 1, &c2.explore, threads, &AtomicU64::new(0)));
+    let (_, s) = time(|| world::explore(&body2, 1, &c2.explore, threads, &AtomicU64::new(0)));
     row(
         "exploration, two fingertips",
         format!("{:.1} M samples/s", c2.explore.samples() as f64 / s / 1e6),
@@ -111,7 +111,7 @@ fn main() {
     // rho~ and CCA at N = 1000 (real map) and N = 10 000 (synthetic, with `full`).
     let c = config(&["explore.steps=100000"]);
     let body = Body::new(&c);
-    let contacts = explore::explore(&body, 1, &c.explore, threads, &AtomicU64::new(0));
+    let contacts = world::explore(&body, 1, &c.explore, threads, &AtomicU64::new(0));
     let (kmap, s_fps) = time(|| map::build_kernel_sets(&contacts, 1000, c.map.delta));
     row(
         "kernel sets (farthest points + S^(i)), N = 1000",
@@ -174,7 +174,7 @@ fn main() {
     // pass over every kept member), then a batch costs a lookup per contact (and, with the
     // reservoir, a pass per replacement). The rate over the last half shows the steady state.
     let c = config(&["map.calibration_contacts=20000"]);
-    let big = explore::explore(&Body::new(&c), 1, &c.explore, threads, &AtomicU64::new(0));
+    let big = world::explore(&Body::new(&c), 1, &c.explore, threads, &AtomicU64::new(0));
     for (cap, policy) in [(64usize, "keep-first"), (64, "reservoir")] {
         let c = config(&[
             "map.calibration_contacts=20000",

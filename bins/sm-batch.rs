@@ -73,7 +73,7 @@ fn run(args: &Args, config: &Config) -> anyhow::Result<()> {
             MapperArg::Batch => Mapper::Batch,
             MapperArg::Online => Mapper::Online,
         },
-        threads: args.threads.unwrap_or_else(sensorimotor::explore::default_threads),
+        threads: args.threads.unwrap_or_else(sensorimotor::threads::default_threads),
     };
     let progress = Arc::new(Progress::default());
     let done = Arc::new(std::sync::atomic::AtomicBool::new(false));

@@ -1,11 +1,11 @@
-//! `sm-bench`: the multi-process agent's throughput and latency table (see `agent::bench`). Thin
-//! over `agent::bench::run`.
+//! `sm-bench`: the multi-process agent's throughput and latency table (see `process::bench`). Thin
+//! over `process::bench::run`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use sensorimotor::agent::{bench, cli};
+use sensorimotor::process::{bench, cli};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -56,7 +56,7 @@ fn main() -> ExitCode {
         throughput_sets: sets,
         in_process_mapper: args.in_process_mapper,
         goals: args.goals.max(1),
-        threads: args.threads.unwrap_or_else(sensorimotor::explore::default_threads),
+        threads: args.threads.unwrap_or_else(sensorimotor::threads::default_threads),
         bin_dir: None,
         iceoryx_config: None,
         mapper_nice: args.mapper_nice,

@@ -1,10 +1,10 @@
 //! `sm-body`: the world as a process (executes motor commands, publishes samples and truth).
-//! Thin over `agent::body::run`.
+//! Thin over `process::body::run`.
 
 use std::process::ExitCode;
 
 use clap::Parser;
-use sensorimotor::agent::{body, cli};
+use sensorimotor::process::{body, cli};
 
 #[derive(Parser, Debug)]
 #[command(

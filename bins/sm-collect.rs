@@ -1,12 +1,12 @@
 //! `sm-collect`: the evaluation side of a multi-process run — progress line, growth record, the
-//! task (two farthest targets, by truth), the run folder. Thin over `agent::collect::run`.
+//! task (two farthest targets, by truth), the run folder. Thin over `process::collect::run`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
-use sensorimotor::agent::{cli, collect};
+use sensorimotor::process::{cli, collect};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -60,7 +60,7 @@ fn main() -> ExitCode {
         out: args.out.clone(),
         progress: !args.quiet,
         plan: !args.no_plan,
-        threads: args.threads.unwrap_or_else(sensorimotor::explore::default_threads),
+        threads: args.threads.unwrap_or_else(sensorimotor::threads::default_threads),
         plan_timeout: Duration::from_secs_f64(args.plan_timeout),
         peer_timeout: Duration::from_secs_f64(args.peer_timeout),
     };

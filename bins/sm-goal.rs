@@ -1,12 +1,12 @@
 //! `sm-goal`: gives a goal (a kernel-set id or a target sensation), or a series of random goals,
 //! to a running agent's planner and prints the result or the latency table. Thin over
-//! `agent::goal`.
+//! `process::goal`.
 
 use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
-use sensorimotor::agent::{cli, goal};
+use sensorimotor::process::{cli, goal};
 
 #[derive(Parser, Debug)]
 #[command(name = "sm-goal", version, about = "Send goals to a running agent's planner and print the results.")]

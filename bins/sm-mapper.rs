@@ -1,12 +1,12 @@
 //! `sm-mapper`: the online mapper as a process (kernel sets, rho, change feed, snapshots).
-//! Thin over `agent::mapper::run`.
+//! Thin over `process::mapper::run`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
-use sensorimotor::agent::{cli, mapper};
+use sensorimotor::process::{cli, mapper};
 
 #[derive(Parser, Debug)]
 #[command(

@@ -1,11 +1,11 @@
 //! `sm-planner`: motor babbling (explore mode) and planning on the learned map, as a process.
-//! Thin over `agent::planner::run`.
+//! Thin over `process::planner::run`.
 
 use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
-use sensorimotor::agent::{cli, planner};
+use sensorimotor::process::{cli, planner};
 
 #[derive(Parser, Debug)]
 #[command(

@@ -1,14 +1,14 @@
 //! `sm-tap`: attaches to a running agent — lists its services and nodes, prints the processes'
 //! status, watches one service — and holds the launcher's helpers (ready handshake, cleanup of
-//! what crashed runs left). Thin over `agent::tap`.
+//! what crashed runs left). Thin over `process::tap`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::{Parser, Subcommand};
-use sensorimotor::agent::{cli, tap, AgentError};
 use sensorimotor::ipc::service::{self, Agent, Role};
+use sensorimotor::process::{cli, tap, AgentError};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -70,7 +70,7 @@ fn main() -> ExitCode {
         Ok(a) => a,
         Err(code) => return code,
     };
-    sensorimotor::agent::quiet_iceoryx();
+    sensorimotor::process::quiet_iceoryx();
     let agent = match Agent::new(&args.agent, args.iceoryx_config.as_deref()) {
         Ok(a) => a,
         Err(e) => {

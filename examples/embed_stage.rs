@@ -20,10 +20,11 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use clap::Parser;
-use sensorimotor::body::{Body, JOINTS};
 use sensorimotor::config::Config;
 use sensorimotor::map::KernelMap;
-use sensorimotor::{explore, map, metric, pipeline};
+use sensorimotor::motor::JOINTS;
+use sensorimotor::world::Body;
+use sensorimotor::{map, metric, pipeline, world};
 
 #[derive(Parser, Debug)]
 struct Args {
@@ -119,7 +120,7 @@ fn main() -> anyhow::Result<()> {
     let kmap = match &args.load {
         Some(path) => load(path)?,
         None => {
-            let contacts = explore::explore(&body, config.seed, &config.explore, threads, &AtomicU64::new(0));
+            let contacts = world::explore(&body, config.seed, &config.explore, threads, &AtomicU64::new(0));
             map::build_kernel_sets(&contacts, config.map.targets, config.map.delta)
         }
     };

@@ -22,10 +22,10 @@
 use std::sync::atomic::AtomicU64;
 use std::time::Instant;
 
-use sensorimotor::body::Body;
 use sensorimotor::config::Config;
-use sensorimotor::explore;
 use sensorimotor::map::online::OnlineMapper;
+use sensorimotor::world;
+use sensorimotor::world::Body;
 
 const BATCH: usize = 4096;
 
@@ -49,11 +49,11 @@ fn main() -> anyhow::Result<()> {
     }
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sphere-one-finger.toml");
     let config = Config::load(&path, &sets)?;
-    let contacts = explore::explore(
+    let contacts = world::explore(
         &Body::new(&config),
         config.seed,
         &config.explore,
-        explore::default_threads(),
+        sensorimotor::threads::default_threads(),
         &AtomicU64::new(0),
     );
     let mut mapper = OnlineMapper::new(&config)?;

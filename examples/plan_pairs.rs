@@ -16,11 +16,11 @@ use std::path::PathBuf;
 use std::sync::atomic::AtomicU64;
 
 use clap::Parser;
-use sensorimotor::body::Body;
 use sensorimotor::config::Config;
 use sensorimotor::pipeline::{self, BodyWorld};
 use sensorimotor::plan::{self, Plan};
-use sensorimotor::{explore, map, metric};
+use sensorimotor::world::Body;
+use sensorimotor::{map, metric, world};
 
 #[derive(Parser, Debug)]
 struct Args {
@@ -93,7 +93,7 @@ fn main() -> anyhow::Result<()> {
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |t| t.get()));
     let body = Body::new(&config);
     let t = std::time::Instant::now();
-    let mut contacts = explore::explore(&body, config.seed, &config.explore, threads, &AtomicU64::new(0));
+    let mut contacts = world::explore(&body, config.seed, &config.explore, threads, &AtomicU64::new(0));
     pipeline::perceive_contacts(&config, &mut contacts);
     let full = map::build_kernel_sets(&contacts, config.map.targets, config.map.delta);
     let rho = metric::compute(&full, config.map.rho_members, threads).rho;

@@ -8,16 +8,21 @@
 // lanes, the same order of operations), which iterator chains would hide.
 #![allow(clippy::needless_range_loop)]
 
-pub mod agent;
-pub mod body;
+pub mod babble;
+pub mod codec;
 pub mod config;
+pub mod contacts;
 pub mod embed;
-pub mod explore;
 pub mod ipc;
+pub mod isa;
 pub mod lanes;
 pub mod map;
 pub mod metric;
+pub mod motor;
 pub mod pipeline;
 pub mod plan;
+pub mod process;
 pub mod report;
 pub mod rng;
+pub mod threads;
+pub mod world;

@@ -12,9 +12,9 @@
 mod cells;
 pub mod online;
 
-use crate::body::JOINTS;
 use crate::config::Delta;
-use crate::explore::Contacts;
+use crate::contacts::Contacts;
+use crate::motor::{Posture, JOINTS};
 
 /// The agent's perception of a sensation: each value s becomes s^γ (γ = `map.sensation_exponent`,
 /// in (0, 1]; 1 leaves the sensation as it is). Zero stays zero, so "no touch" is still the zero
@@ -118,7 +118,7 @@ impl KernelMap {
         let sets: Vec<Vec<[f32; JOINTS]>> = (0..self.len())
             .map(|i| {
                 let set = self.set(i);
-                let coords: Vec<_> = set.iter().map(crate::metric::chordal).collect();
+                let coords: Vec<_> = set.iter().map(crate::motor::chordal).collect();
                 crate::metric::spread_indices(&coords, cap).into_iter().map(|m| set[m]).collect()
             })
             .collect();
@@ -131,6 +131,15 @@ impl KernelMap {
             .map(|i| (i, sensation_distance2(self.target(i), sensation)))
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(i, d2)| (i, d2.sqrt()))
+    }
+}
+
+impl crate::metric::MemberSets for KernelMap {
+    fn len(&self) -> usize {
+        KernelMap::len(self)
+    }
+    fn set(&self, i: usize) -> &[Posture] {
+        KernelMap::set(self, i)
     }
 }
 

@@ -1,47 +1,10 @@
 //! The sensorimotor metric: rho(Ki, Kj), the smallest motor distance between members of two
 //! kernel sets (Eq. 14), and rho~, its shortest-path closure (Eq. 15).
 //!
-//! Motor distance: the chordal distance of the joint angles on the torus, i.e. the Euclidean
-//! distance between the points (cos q_p, sin q_p)_p of R^12: `d² = Σ_p 2 − 2 cos(q_p − q'_p)`.
-//! It respects the wrap of Eq. 9 (−π+ε and π−ε are close), equals the plain angle distance to
-//! second order for small differences, and, being Euclidean in R^12, allows k-d trees.
+//! The motor distance itself is the chordal one of [`crate::motor`].
 
-use crate::body::JOINTS;
-use crate::map::KernelMap;
-
-/// Coordinates of a motor configuration in the chordal space R^12.
-pub const CHORDAL: usize = 2 * JOINTS;
-
-#[inline]
-pub fn chordal(q: &[f32; JOINTS]) -> [f32; CHORDAL] {
-    let mut out = [0f32; CHORDAL];
-    for p in 0..JOINTS {
-        let (s, c) = q[p].sin_cos();
-        out[2 * p] = c;
-        out[2 * p + 1] = s;
-    }
-    out
-}
-
-/// The wrap-aware motor distance between two configurations (chordal, see the module doc).
-#[inline]
-pub fn motor_distance(a: &[f32; JOINTS], b: &[f32; JOINTS]) -> f32 {
-    let mut d2 = 0f32;
-    for p in 0..JOINTS {
-        d2 += 2.0 - 2.0 * (a[p] - b[p]).cos();
-    }
-    d2.max(0.0).sqrt()
-}
-
-#[inline]
-pub fn chordal_distance2(a: &[f32; CHORDAL], b: &[f32; CHORDAL]) -> f32 {
-    let mut d2 = 0f32;
-    for k in 0..CHORDAL {
-        let d = a[k] - b[k];
-        d2 += d * d;
-    }
-    d2
-}
+use crate::motor::Posture;
+use crate::motor::{chordal, chordal_distance2, CHORDAL, JOINTS};
 
 /// A dense symmetric N×N matrix of f32 (rho or rho~), +∞ where undefined (an empty set).
 #[derive(Debug, Clone, PartialEq)]
@@ -80,8 +43,20 @@ impl SquareMatrix {
     }
 }
 
+/// Kernel sets as the metric sees them: numbered lists of motor configurations (the map's
+/// `KernelMap` is one; the metric needs nothing else of it).
+pub trait MemberSets {
+    /// Number of sets.
+    fn len(&self) -> usize;
+    /// The members of set `i`.
+    fn set(&self, i: usize) -> &[Posture];
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
 /// rho by brute force over all member pairs: the reference for tests.
-pub fn rho_brute_force(map: &KernelMap) -> SquareMatrix {
+pub fn rho_brute_force(map: &impl MemberSets) -> SquareMatrix {
     let n = map.len();
     let mut rho = SquareMatrix::filled(n, f32::INFINITY);
     let coords: Vec<Vec<[f32; CHORDAL]>> = (0..n).map(|i| map.set(i).iter().map(chordal).collect()).collect();
@@ -790,7 +765,7 @@ pub struct Metric {
 /// minimum, and the sets are long thin tubes in motor space (one fingertip leaves q6 free) whose
 /// bounding boxes prune almost nothing: branch and bound between per-set k-d trees measured
 /// slower than this vectorised kernel (3.2 s against 0.3 s at 10^7 samples).
-pub fn compute(map: &KernelMap, rho_members: Option<usize>, threads: usize) -> Metric {
+pub fn compute(map: &impl MemberSets, rho_members: Option<usize>, threads: usize) -> Metric {
     let n = map.len();
     let sets: Vec<SetColumns> = (0..n)
         .map(|i| {
@@ -1175,6 +1150,8 @@ impl Ord for OrdF32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::map::KernelMap;
+    use crate::motor::motor_distance;
     use rand::{Rng, SeedableRng};
 
     /// A map of `sets` kernel sets with random sizes (some empty) and random members.
@@ -1188,7 +1165,7 @@ mod tests {
                 (0..size)
                     .map(|_| {
                         std::array::from_fn(|p| {
-                            crate::explore::wrap_angle((centre[p] + rng.random_range(-0.4..0.4)) as f64) as f32
+                            crate::motor::wrap_angle((centre[p] + rng.random_range(-0.4..0.4)) as f64) as f32
                         })
                     })
                     .collect()

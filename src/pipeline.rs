@@ -12,14 +12,16 @@ use std::sync::atomic::AtomicU64;
 use std::sync::Mutex;
 use std::time::Instant;
 
-use crate::body::{Body, Motor, Tips};
 use crate::config::{Config, Delta, Shape};
+use crate::contacts::Contacts;
 use crate::embed;
-use crate::explore::{self, Contacts};
 use crate::map::{self, online::OnlineMapper, KernelMap};
 use crate::metric::{self, Metric};
+use crate::motor::Motor;
 use crate::plan::{self, Execution, Plan, World};
 use crate::report::{self, figures, Csv, EmbeddingMetrics, EmbeddingQuality, Metrics, PlanMetrics, SizeSummary};
+use crate::world;
+use crate::world::{Body, Tips};
 
 /// Which mapper builds the kernel sets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -442,19 +444,6 @@ pub struct GrowthPoint {
     pub continuity: f64,
 }
 
-/// The sample counts at which growth is recorded: 10^5, 10^6, ... and the total (each point
-/// costs a farthest-point selection and an embedding, so a decade apart).
-pub fn growth_milestones(total: u64) -> Vec<u64> {
-    let mut out = Vec::new();
-    let mut m = 100_000u64;
-    while m < total {
-        out.push(m);
-        m = m.saturating_mul(10);
-    }
-    out.push(total);
-    out
-}
-
 /// Measures a map for growth.csv (MDS only: it is the cheap one).
 pub fn growth_point(
     config: &Config,
@@ -509,7 +498,7 @@ pub struct BuiltMap {
 /// Algorithm 1 on the whole exploration, with growth points on its prefixes.
 pub fn build_batch(config: &Config, body: &Body, contacts: &Contacts, threads: usize) -> BuiltMap {
     let mut growth = Vec::new();
-    for m in growth_milestones(config.explore.samples()) {
+    for m in config.explore.growth_milestones() {
         // Contacts are in arrival order: a prefix is the exploration up to m samples.
         let c = contacts.sample_index.partition_point(|&i| i < m);
         if c < 2 || m == config.explore.samples() {
@@ -547,12 +536,12 @@ pub fn explore_online(
     let mut online = OnlineMapper::new(config)?;
     online.set_record_events(false);
     online.set_threads(threads);
-    let milestones = growth_milestones(config.explore.samples());
+    let milestones = config.explore.growth_milestones();
     let mut next_milestone = 0;
     let mut growth = Vec::new();
     let mut contacts = 0usize;
     let mut failure = None;
-    explore::explore_each(body, config.seed, &config.explore, threads, &progress.samples_done, |walk, mut c, last| {
+    world::explore_each(body, config.seed, &config.explore, threads, &progress.samples_done, |walk, mut c, last| {
         if failure.is_some() {
             return;
         }
@@ -604,7 +593,7 @@ pub fn run(config: &Config, options: &RunOptions, progress: &Progress) -> Result
         Mapper::Batch => {
             progress.stage("explore");
             let mut contacts = timer.time("explore", || {
-                explore::explore(&body, config.seed, &config.explore, options.threads, &progress.samples_done)
+                world::explore(&body, config.seed, &config.explore, options.threads, &progress.samples_done)
             });
             perceive_contacts(config, &mut contacts);
             if contacts.len() < 2 {
@@ -857,7 +846,7 @@ mod tests {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config").join(scenario);
         let config = Config::load(&path, &sets).unwrap();
         let body = Body::new(&config);
-        let contacts = explore::explore(&body, config.seed, &config.explore, 2, &AtomicU64::new(0));
+        let contacts = world::explore(&body, config.seed, &config.explore, 2, &AtomicU64::new(0));
         let map = map::build_kernel_sets(&contacts, config.map.targets, config.map.delta);
         let metric = metric::compute(&map, config.map.rho_members, 2);
         (config, body, map, metric)

@@ -60,11 +60,10 @@ use kiddo::SquaredEuclidean;
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
-use crate::body::{Motor, JOINTS};
 use crate::config::{PlanSpec, PlanVariant};
-use crate::explore::wrap_angle;
 use crate::map::{sensation_distance2, KernelMap};
-use crate::metric::{motor_distance, OrdF32, SquareMatrix, CHORDAL};
+use crate::metric::{OrdF32, SquareMatrix};
+use crate::motor::{motor_distance, wrap_angle, Motor, CHORDAL, JOINTS};
 
 /// What executes motor commands: the body, in-process or over IPC.
 pub trait World {

@@ -15,6 +15,18 @@ use crate::lanes::{F64s, LANES};
 
 /// Layers of the ziggurat.
 const LAYERS: usize = 256;
+
+/// SplitMix64's increment (the golden ratio in 64 bits).
+pub const SPLITMIX_GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;
+
+/// SplitMix64's output function (Steele, Lea, Flood 2014): a bijective mix of 64 bits. Every
+/// counter-based draw and seed derivation in the crate goes through it.
+#[inline]
+pub fn splitmix64_mix(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
 /// Where the base layer's tail starts (Marsaglia & Tsang's r for 256 layers, f(x) = e^{-x²/2}).
 const TAIL_START: f64 = 3.654_152_885_361_009;
 /// The area of each layer, base layer with its tail included.
@@ -81,11 +93,8 @@ impl WalkRng {
     pub fn seed_from_u64(seed: u64) -> WalkRng {
         let mut z = seed;
         let s = std::array::from_fn(|_| {
-            z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut x = z;
-            x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            x ^ (x >> 31)
+            z = z.wrapping_add(SPLITMIX_GAMMA);
+            splitmix64_mix(z)
         });
         WalkRng { s }
     }

@@ -1,6 +1,8 @@
 //! Integration tests of `sm-batch` as a process: the run folder it writes, and its answer to bad
 //! configuration and bad usage.
 
+mod layers;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 

@@ -22,8 +22,8 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::body::JOINTS;
 use crate::config::MAX_FIELDS;
+use crate::motor::JOINTS;
 
 /// Bump on any change of a wire type's layout or meaning.
 pub const PROTOCOL_VERSION: u32 = 1;
@@ -114,10 +114,7 @@ pub fn now_unix_ns() -> u64 {
 
 /// A fresh incarnation number: clock and pid mixed (SplitMix64).
 pub fn new_incarnation() -> u64 {
-    let mut z = now_unix_ns() ^ ((std::process::id() as u64) << 32);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    (z ^ (z >> 31)) | 1
+    crate::rng::splitmix64_mix(now_unix_ns() ^ ((std::process::id() as u64) << 32)) | 1
 }
 
 /// Who issued a command batch (the body does not care; the mapper and analysis may).
@@ -435,7 +432,7 @@ impl Default for SnapshotRequest {
 }
 
 /// Snapshot request ids `GROWTH_SNAPSHOT | k` name the mapper's record of its map after the k-th
-/// growth milestone (`pipeline::growth_milestones`); other ids ask for the map as it is now.
+/// growth milestone (`ExploreSpec::growth_milestones`); other ids ask for the map as it is now.
 pub const GROWTH_SNAPSHOT: u64 = 0x4752_4f57_0000_0000;
 
 /// Header of one part of a snapshot: the whole map as of feed batch `as_of_feed_sequence`.

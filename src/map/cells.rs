@@ -39,7 +39,8 @@
 //! member) pair strictly nearer than their sets' rho, whatever the cells, and the mapper keeps
 //! per set pair the nearest with ties to the lowest slots.
 
-use crate::metric::{chunk_distances2, PairIsa, SquareMatrix, CHORDAL, FAR, LANES};
+use crate::metric::{chunk_distances2, PairIsa, SquareMatrix, FAR, LANES};
+use crate::motor::CHORDAL;
 
 /// The bounds of the sets `rows` (see [`CellIndex::refresh_bounds`]) into `cell_bound` and
 /// `group_bound`, those rows of the index's bounds, on the instructions `isa`.
@@ -1068,7 +1069,8 @@ impl CellIndex {
         rho: &SquareMatrix,
         out: &mut Vec<(u32, u32, f32, u32)>,
     ) {
-        use crate::metric::{chordal_distance2, dot_floor};
+        use crate::metric::dot_floor;
+        use crate::motor::chordal_distance2;
         let levels = RhoLevels::get();
         let codes = &self.rho_code[own * self.n_max..(own + 1) * self.n_max];
         while near != 0 {

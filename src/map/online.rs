@@ -28,12 +28,12 @@ use kiddo::float::kdtree::KdTree;
 use kiddo::SquaredEuclidean;
 use serde::Serialize;
 
-use crate::body::JOINTS;
 use crate::config::{CapPolicy, Config, Delta, MAX_FIELDS};
-use crate::explore::Contacts;
+use crate::contacts::Contacts;
 use crate::map::cells::{CellIndex, Entry};
 use crate::map::{farthest_point_selection, smallest_pairwise_distance, KernelMap};
-use crate::metric::{chordal, closest_pair, nearest_members, SetColumns, SquareMatrix, CHORDAL};
+use crate::metric::{closest_pair, nearest_members, SetColumns, SquareMatrix};
+use crate::motor::{chordal, CHORDAL, JOINTS};
 
 /// Snapshot file format version; bump on any layout change.
 pub const SNAPSHOT_VERSION: u32 = 1;
@@ -573,10 +573,7 @@ fn fold_edge(t: &mut SquareMatrix, i: usize, j: usize, w: f32) {
 }
 
 fn splitmix(seed: u64, counter: u64) -> u64 {
-    let mut z = seed ^ counter.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    crate::rng::splitmix64_mix(seed ^ counter.wrapping_mul(crate::rng::SPLITMIX_GAMMA))
 }
 
 impl OnlineMapper {
@@ -1341,8 +1338,8 @@ impl Reader<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::body::Body;
     use crate::map::sensation_distance2;
+    use crate::world::Body;
     use std::sync::atomic::AtomicU64;
 
     fn scenario(sets: &[&str]) -> Config {
@@ -1351,7 +1348,7 @@ mod tests {
     }
 
     fn contacts(config: &Config) -> Contacts {
-        crate::explore::explore(&Body::new(config), config.seed, &config.explore, 2, &AtomicU64::new(0))
+        crate::world::explore(&Body::new(config), config.seed, &config.explore, 2, &AtomicU64::new(0))
     }
 
     /// The projected lookup finds exactly the target a scan of all targets finds within the

@@ -12,9 +12,9 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
 
-use crate::agent::{quiet_iceoryx, AgentError, Seen, SequenceTracker};
 use crate::ipc::service::{self, names, Agent, Role, Srv};
 use crate::ipc::wire::*;
+use crate::process::{quiet_iceoryx, AgentError, Seen, SequenceTracker};
 
 /// A listing of the agent: services then nodes.
 pub fn list(agent: &Agent) -> Result<String, AgentError> {

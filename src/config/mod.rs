@@ -4,6 +4,8 @@
 //! Two layers, as in ripgrep's low-level/high-level arguments: [`RawConfig`] mirrors the file
 //! (`deny_unknown_fields`, every key defaulted), [`Config`] is the resolved, validated form.
 
+pub mod layouts;
+
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -271,6 +273,20 @@ pub struct ExploreSpec {
 }
 
 impl ExploreSpec {
+    /// The sample counts at which a map's growth is recorded: 10^5, 10^6, ... and the total
+    /// (each point costs a farthest-point selection and an embedding, so a decade apart).
+    pub fn growth_milestones(&self) -> Vec<u64> {
+        let total = self.samples();
+        let mut out = Vec::new();
+        let mut m = 100_000u64;
+        while m < total {
+            out.push(m);
+            m = m.saturating_mul(10);
+        }
+        out.push(total);
+        out
+    }
+
     pub fn samples(&self) -> u64 {
         self.walks * self.steps
     }
@@ -522,8 +538,8 @@ fn validate(raw: RawConfig, file: &Path) -> Result<Config, ConfigError> {
     let size_mm = c.positive("body.size", raw.body.size)?;
     let field_centers_mm = match &raw.body.fields {
         RawFields::Named(name) => match name.as_str() {
-            "icosahedron" => crate::body::icosahedron_fields(size_mm / 2.0),
-            "two-per-face" => crate::body::two_per_face_fields(size_mm),
+            "icosahedron" => layouts::icosahedron_fields(size_mm / 2.0),
+            "two-per-face" => layouts::two_per_face_fields(size_mm),
             other => {
                 return Err(ConfigError::key(
                     file,

@@ -19,17 +19,18 @@ use std::collections::VecDeque;
 use std::f64::consts::{PI, TAU};
 use std::time::{Duration, Instant};
 
-use crate::agent::{
-    peak_memory_kib, AgentError, CommonOptions, Runtime, Seen, SequenceTracker, Stop, DEBUG, INFO, WARN,
-};
 use crate::agent_log;
-use crate::body::{Body, Motor, Trig, JOINTS};
 use crate::config::{Config, MAX_FIELDS};
 use crate::ipc::service::{self, flow, names, qos, Role, Wakers};
 use crate::ipc::wire::{
     self, state, CommandHeader, Kind, MotorCommand, Origin, SampleAck, SampleHeader, SampleRecord, TruthHeader,
     TruthRecord,
 };
+use crate::motor::{Motor, JOINTS};
+use crate::process::{
+    peak_memory_kib, AgentError, CommonOptions, Runtime, Seen, SequenceTracker, Stop, DEBUG, INFO, WARN,
+};
+use crate::world::{Body, Trig};
 
 /// Exact sin/cos recomputation period of the incremental update.
 pub const RESYNC_COMMANDS: usize = 64;
@@ -48,7 +49,7 @@ impl Default for BodyOptions {
     }
 }
 
-use crate::explore::{small_sin_cos, LARGE_STEP_RAD, NEAR_SKIN_MARGIN_MM};
+use crate::world::explore::{small_sin_cos, LARGE_STEP_RAD, NEAR_SKIN_MARGIN_MM};
 
 /// What one command batch produced.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -618,7 +619,8 @@ fn publish_samples(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::explore::{explore, Walk};
+    use crate::babble::Walk;
+    use crate::world::explore;
     use std::sync::atomic::AtomicU64;
 
     #[test]
@@ -638,7 +640,7 @@ mod tests {
         config.explore.steps = 100_000;
         let reference = explore(&Body::new(&config), 5, &config.explore, 2, &AtomicU64::new(0));
         let mut ex = Executor::new(&config);
-        let mut got = crate::explore::Contacts::new(config.fields());
+        let mut got = crate::contacts::Contacts::new(config.fields());
         for w in 0..3 {
             let commands: Vec<MotorCommand> = Walk::new(5, w, &config.explore).map(|q| MotorCommand { q }).collect();
             for (b, chunk) in commands.chunks(7_000).enumerate() {

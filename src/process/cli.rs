@@ -6,10 +6,10 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use crate::agent::{AgentError, CommonOptions};
 use crate::config::Config;
 use crate::ipc::service::IpcError;
 use crate::map::online::MapError;
+use crate::process::{AgentError, CommonOptions};
 
 /// Arguments of every agent process.
 #[derive(Debug, Clone, clap::Args)]

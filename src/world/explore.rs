@@ -1,5 +1,5 @@
-//! Motor babbling (Eq. 9): L random walks of V steps in the motor torus, executed through the body,
-//! keeping the contact samples (motor configuration + sensation) in arrival order.
+//! Babbling executed by the world: the walks of Eq. 9 ([`crate::babble::Walk`]) run through the
+//! body, keeping the contact samples (motor configuration + sensation) in arrival order.
 //!
 //! The hot path fuses the walk with the body's kinematics and runs [`LANES`] walks in lock step,
 //! one per vector lane. Each joint's sine and cosine are updated incrementally (a rotation by the
@@ -12,10 +12,13 @@
 use std::f64::consts::PI;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use crate::body::{Body, Motor, TrigLanes, JOINTS};
+use crate::babble::Walk;
 use crate::config::ExploreSpec;
+use crate::contacts::Contacts;
 use crate::lanes::{F64s, LANES};
-use crate::rng::{LaneRngs, WalkRng, Ziggurat};
+use crate::motor::{wrap_angle, Motor, JOINTS};
+use crate::rng::{LaneRngs, Ziggurat};
+use crate::world::body::{Body, TrigLanes};
 
 /// Exact sin/cos recomputation period of the incremental update. Between two, the pose error
 /// grows by at most ~1e-11 (relative) a step: 256 steps stay far inside [`NEAR_SKIN_MARGIN_MM`].
@@ -23,128 +26,12 @@ pub const RESYNC_STEPS: u64 = 256;
 
 /// A step larger than this (rad, on any joint of any lane) is followed by an exact
 /// recomputation: [`small_sin_cos`] is accurate to ~1e-11 up to here, and a large `explore.sigma`
-/// (up to π) would otherwise leave its range. The body process (`agent::body`) uses it too.
+/// (up to π) would otherwise leave its range. The body process (`process::body`) uses it too.
 pub(crate) const LARGE_STEP_RAD: f64 = 0.5;
 
 /// A pose within this distance of the skin (mm) is re-evaluated exactly (here and in the body
-/// process, `agent::body`).
+/// process, `process::body`).
 pub(crate) const NEAR_SKIN_MARGIN_MM: f64 = 1e-3;
-
-/// Contact samples of an exploration, in arrival order (walk by walk, step by step).
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Contacts {
-    /// S, values per sensation.
-    pub fields: usize,
-    /// Motor configuration of each contact, rad, in [-π, π).
-    pub motor: Vec<[f32; JOINTS]>,
-    /// Sensations, `fields` values per contact.
-    pub sensation: Vec<f32>,
-    /// Global sample index (walk · V + step) of each contact.
-    pub sample_index: Vec<u64>,
-}
-
-impl Contacts {
-    pub fn new(fields: usize) -> Contacts {
-        Contacts { fields, ..Default::default() }
-    }
-
-    pub fn len(&self) -> usize {
-        self.motor.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.motor.is_empty()
-    }
-
-    pub fn sensation_of(&self, i: usize) -> &[f32] {
-        &self.sensation[i * self.fields..(i + 1) * self.fields]
-    }
-
-    pub fn push(&mut self, motor: [f32; JOINTS], sensation: &[f32], sample_index: u64) {
-        self.motor.push(motor);
-        self.sensation.extend_from_slice(&sensation[..self.fields]);
-        self.sample_index.push(sample_index);
-    }
-
-    fn append(&mut self, other: &mut Contacts) {
-        self.motor.append(&mut other.motor);
-        self.sensation.append(&mut other.sensation);
-        self.sample_index.append(&mut other.sample_index);
-    }
-
-    /// The first `n` contacts (a prefix in arrival order).
-    pub fn prefix(&self, n: usize) -> Contacts {
-        let n = n.min(self.len());
-        Contacts {
-            fields: self.fields,
-            motor: self.motor[..n].to_vec(),
-            sensation: self.sensation[..n * self.fields].to_vec(),
-            sample_index: self.sample_index[..n].to_vec(),
-        }
-    }
-}
-
-/// `mod(x + π, 2π) - π` for x no more than 2π outside [-π, π).
-#[inline(always)]
-pub fn wrap_angle(x: f64) -> f64 {
-    let mut y = x;
-    if y >= PI {
-        y -= 2.0 * PI;
-    } else if y < -PI {
-        y += 2.0 * PI;
-    }
-    if (-PI..PI).contains(&y) {
-        y
-    } else {
-        (x + PI).rem_euclid(2.0 * PI) - PI
-    }
-}
-
-/// The seed of walk `walk` of a run seeded `seed` (SplitMix64 of both).
-pub fn walk_seed(seed: u64, walk: u64) -> u64 {
-    let mut z =
-        seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(walk.wrapping_add(1).wrapping_mul(0xBF58_476D_1CE4_E5B9));
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// One random walk of Eq. 9 as a stream of motor configurations (for a babbling process that
-/// sends commands instead of executing them). Yields V configurations, the first uniform.
-pub struct Walk {
-    rng: WalkRng,
-    zig: &'static Ziggurat,
-    q: Motor,
-    sigma_rad: f64,
-    remaining: u64,
-    started: bool,
-}
-
-impl Walk {
-    pub fn new(seed: u64, walk: u64, spec: &ExploreSpec) -> Walk {
-        let mut rng = WalkRng::seed_from_u64(walk_seed(seed, walk));
-        let q = std::array::from_fn(|_| wrap_angle((2.0 * rng.unit() - 1.0) * PI));
-        Walk { rng, zig: Ziggurat::get(), q, sigma_rad: spec.sigma_rad, remaining: spec.steps, started: false }
-    }
-}
-
-impl Iterator for Walk {
-    type Item = Motor;
-    fn next(&mut self) -> Option<Motor> {
-        if self.remaining == 0 {
-            return None;
-        }
-        self.remaining -= 1;
-        if self.started {
-            for p in 0..JOINTS {
-                let mu = self.sigma_rad * self.rng.normal(self.zig);
-                self.q[p] = wrap_angle(self.q[p] + mu);
-            }
-        }
-        self.started = true;
-        Some(self.q)
-    }
-}
 
 /// sin μ and cos μ by their series (|μ| ≲ 1: errors below 1e-7; typical steps 1e-15).
 #[inline(always)]
@@ -340,11 +227,8 @@ fn run_walks(
     emit: &mut dyn FnMut(usize, &mut Contacts),
 ) {
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2")
-        && std::is_x86_feature_detected!("fma")
-        && std::env::var_os("SM_NO_AVX2").is_none()
-    {
-        // SAFETY: the processor has AVX2 and FMA (checked just above).
+    if crate::isa::isa() >= crate::isa::Isa::Avx2 {
+        // SAFETY: the processor has AVX2 and FMA (`isa` checked both).
         return unsafe { run_walks_avx2(body, seed, walks, spec, outs, progress, emit) };
     }
     // SAFETY: no AVX2 instruction is used.
@@ -449,28 +333,10 @@ pub fn explore_each(
     });
 }
 
-/// The exploration's thread count: `SM_THREADS` if set, else every core.
-pub fn default_threads() -> usize {
-    std::env::var("SM_THREADS")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .filter(|n: &usize| *n > 0)
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::config::Config;
-
-    #[test]
-    fn wrapping_follows_eq9() {
-        for x in [-3.5, -PI, -1.0, 0.0, 3.0, PI, 3.3, 9.0, -9.0] {
-            let expected = (x + PI).rem_euclid(2.0 * PI) - PI;
-            assert!((wrap_angle(x) - expected).abs() < 1e-12, "{x}");
-            assert!((-PI..PI).contains(&wrap_angle(x)));
-        }
-    }
 
     #[test]
     fn series_match_sin_cos() {

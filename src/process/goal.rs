@@ -7,10 +7,10 @@ use std::time::{Duration, Instant};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
-use crate::agent::{quiet_iceoryx, AgentError, CommonOptions, Latencies};
 use crate::config::{Config, MAX_FIELDS};
 use crate::ipc::service::{self, names, qos, Agent, Role, Wakers};
 use crate::ipc::wire::{self, goal, plan_status, Goal, Kind, PlanResultHeader, PlanStep, Status};
+use crate::process::{quiet_iceoryx, AgentError, CommonOptions, Latencies};
 
 /// What to ask.
 #[derive(Debug, Clone)]

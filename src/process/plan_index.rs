@@ -55,8 +55,8 @@ mod tests {
                 .map(|s| s.to_string())
                 .collect();
         let config = Config::from_toml_str("", Path::new("test.toml"), &sets).unwrap();
-        let c = crate::explore::explore(
-            &crate::body::Body::new(&config),
+        let c = crate::world::explore(
+            &crate::world::Body::new(&config),
             1,
             &config.explore,
             2,

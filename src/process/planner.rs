@@ -14,12 +14,7 @@
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-use crate::agent::babble::BabbleThread;
-use crate::agent::plan_index::PlanIndex;
-use crate::agent::replica::MapFollower;
-use crate::agent::{peak_memory_kib, AgentError, CommonOptions, Runtime, Stop, DEBUG, INFO, WARN};
 use crate::agent_log;
-use crate::body::Motor;
 use crate::config::{Config, PlanVariant};
 use crate::ipc::service::{self, flow, names, qos, Role, Wakers};
 use crate::ipc::wire::{
@@ -27,8 +22,12 @@ use crate::ipc::wire::{
     SampleHeader, SampleRecord,
 };
 use crate::map::KernelMap;
-use crate::metric::motor_distance;
+use crate::motor::{motor_distance, Motor};
 use crate::plan::{self, Plan, World};
+use crate::process::babble::BabbleThread;
+use crate::process::plan_index::PlanIndex;
+use crate::process::replica::MapFollower;
+use crate::process::{peak_memory_kib, AgentError, CommonOptions, Runtime, Stop, DEBUG, INFO, WARN};
 
 /// How long a goal may be planned on an index older than the map (the map keeps growing from
 /// every contact, including the planned moves' own; rebuilding the member graph costs ~1 s at
@@ -161,13 +160,8 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
     let fields = config.fields();
     let mut babbler = match options.explore {
         true => Some(
-            BabbleThread::spawn(
-                config,
-                options.batch_steps,
-                &crate::pipeline::growth_milestones(config.explore.samples()),
-                8,
-            )
-            .map_err(|e| AgentError::Failed(format!("cannot start the babbling thread: {e}")))?,
+            BabbleThread::spawn(config, options.batch_steps, &config.explore.growth_milestones(), 8)
+                .map_err(|e| AgentError::Failed(format!("cannot start the babbling thread: {e}")))?,
         ),
         false => None,
     };
@@ -187,7 +181,7 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
     let mut diverged_since: Option<Instant> = None;
     let mut last_version = 0u64;
     let mut last_change = Instant::now();
-    let mut pending_babble: Option<(crate::agent::babble::BatchInfo, Vec<MotorCommand>)> = None;
+    let mut pending_babble: Option<(crate::process::babble::BatchInfo, Vec<MotorCommand>)> = None;
     agent_log!(
         INFO,
         "planner",

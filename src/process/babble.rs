@@ -4,12 +4,12 @@
 //!
 //! A batch never spans two walks, and carries (walk, first step) so that the mapper knows when the
 //! last step of the last walk has been ingested (the end of the exploration). Batches also end at
-//! the growth milestones (`pipeline::growth_milestones`), so that the mapper can record its map
+//! the growth milestones (`ExploreSpec::growth_milestones`), so that the mapper can record its map
 //! exactly after the first m samples, as `sm-batch` does.
 
-use crate::body::Motor;
+use crate::babble::Walk;
 use crate::config::{Config, ExploreSpec};
-use crate::explore::Walk;
+use crate::motor::Motor;
 
 /// Where a batch lies in the exploration.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

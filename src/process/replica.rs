@@ -11,7 +11,6 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::Node;
 
-use crate::body::JOINTS;
 use crate::config::Config;
 use crate::ipc::service::{self, flow, names, qos, IpcError, Role, Srv, Wakers};
 use crate::ipc::wire::{
@@ -19,6 +18,7 @@ use crate::ipc::wire::{
 };
 use crate::map::KernelMap;
 use crate::metric::SquareMatrix;
+use crate::motor::JOINTS;
 
 /// The map as a reader keeps it.
 #[derive(Debug, Clone)]
@@ -404,7 +404,7 @@ impl MapFollower {
             if let Err(e) = h.envelope.check(Kind::MapChanges, self.fingerprint) {
                 self.counters.refused += 1;
                 if self.counters.refused == 1 {
-                    crate::agent_log!(crate::agent::WARN, self.role, "refused map changes: {e}");
+                    crate::agent_log!(crate::process::WARN, self.role, "refused map changes: {e}");
                 }
                 continue;
             }
@@ -428,7 +428,7 @@ impl MapFollower {
                     1
                 };
                 if self.state == SyncState::Synced {
-                    crate::agent_log!(crate::agent::DEBUG, self.role, "map feed gap or new mapper: resynchronising");
+                    crate::agent_log!(crate::process::DEBUG, self.role, "map feed gap or new mapper: resynchronising");
                     self.state = SyncState::NeedSnapshot;
                     self.counters.resyncs += 1;
                 }
@@ -560,7 +560,7 @@ impl MapFollower {
         self.counters.malformed += bad;
         if bad > 0 || self.fresh.len() != h.kernel_sets as usize {
             crate::agent_log!(
-                crate::agent::WARN,
+                crate::process::WARN,
                 self.role,
                 "refused a snapshot ({bad} malformed records, {} of {} sets): asking again",
                 self.fresh.len(),
@@ -656,8 +656,8 @@ mod tests {
     #[test]
     fn snapshot_encoding_round_trips() {
         let config = scenario();
-        let c = crate::explore::explore(
-            &crate::body::Body::new(&config),
+        let c = crate::world::explore(
+            &crate::world::Body::new(&config),
             1,
             &config.explore,
             2,
@@ -707,8 +707,8 @@ mod tests {
     #[test]
     fn feed_rebuilds_the_map() {
         let config = scenario();
-        let c = crate::explore::explore(
-            &crate::body::Body::new(&config),
+        let c = crate::world::explore(
+            &crate::world::Body::new(&config),
             1,
             &config.explore,
             2,
@@ -722,7 +722,7 @@ mod tests {
             m.ingest_batch(seq as u64, &c.motor[start..end], &c.sensation[start * c.fields..end * c.fields]).unwrap();
             let events: Vec<MapEvent> = m.drain_events();
             records.clear();
-            crate::agent::mapper::encode_events(&events, &mut records);
+            crate::process::mapper::encode_events(&events, &mut records);
             for rec in &records {
                 r.apply(rec).unwrap();
             }

@@ -12,12 +12,12 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use crate::agent::{goal, tap, AgentError, CommonOptions};
-use crate::body::Body;
 use crate::config::Config;
-use crate::explore;
 use crate::ipc::service::{self, Agent, Role};
 use crate::map::online::OnlineMapper;
+use crate::process::{goal, tap, AgentError, CommonOptions};
+use crate::world;
+use crate::world::Body;
 
 /// What to measure.
 #[derive(Debug, Clone)]
@@ -179,7 +179,7 @@ fn c(s: &crate::ipc::wire::Status, name: &str) -> u64 {
 
 /// Runs the benchmark, printing the table as it goes.
 pub fn run(o: &BenchOptions) -> Result<BenchReport, AgentError> {
-    crate::agent::quiet_iceoryx();
+    crate::process::quiet_iceoryx();
     let config = Config::load(&o.config, &o.throughput_sets).map_err(|e| AgentError::Failed(e.to_string()))?;
     let total = config.explore.samples();
     let mut report = BenchReport { samples: total, ..Default::default() };
@@ -238,8 +238,8 @@ pub fn run(o: &BenchOptions) -> Result<BenchReport, AgentError> {
         };
         let answers =
             goal::run(&cfg, &common, &goal::GoalSpec::Random { count: o.goals, seed: 7 }, Duration::from_secs(60))?;
-        let mut first = crate::agent::Latencies::default();
-        let mut plan = crate::agent::Latencies::default();
+        let mut first = crate::process::Latencies::default();
+        let mut plan = crate::process::Latencies::default();
         for x in &answers {
             first.add(x.header.first_command_ns);
             plan.add(x.header.plan_ns);
@@ -270,7 +270,7 @@ fn throughput_round(o: &BenchOptions, config: &Config, round: usize) -> Result<B
     // In process: the fused exploration on every thread (what sm-batch does).
     let body = Body::new(config);
     let t = Instant::now();
-    let contacts = explore::explore(&body, config.seed, &config.explore, o.threads, &AtomicU64::new(0));
+    let contacts = world::explore(&body, config.seed, &config.explore, o.threads, &AtomicU64::new(0));
     let explore_s = t.elapsed().as_secs_f64();
     report.in_process_explore_samples_per_second = total as f64 / explore_s;
     crate::say!(
@@ -302,7 +302,7 @@ fn throughput_round(o: &BenchOptions, config: &Config, round: usize) -> Result<B
         m.set_record_events(false);
         let mut failure = None;
         let t = Instant::now();
-        explore::explore_each(&body, config.seed, &config.explore, o.threads, &AtomicU64::new(0), |_, c, _| {
+        world::explore_each(&body, config.seed, &config.explore, o.threads, &AtomicU64::new(0), |_, c, _| {
             if failure.is_none() {
                 failure = m.ingest_contacts(&c, 4096).err();
             }

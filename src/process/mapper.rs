@@ -22,9 +22,7 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::Sender;
 
-use crate::agent::{peak_memory_kib, AgentError, CommonOptions, Latencies, Runtime, Stop, DEBUG, INFO, WARN};
 use crate::agent_log;
-use crate::body::JOINTS;
 use crate::config::Config;
 use crate::ipc::service::{self, flow, names, qos, Role, Wakers};
 use crate::ipc::wire::{
@@ -32,6 +30,8 @@ use crate::ipc::wire::{
     SnapshotRequest,
 };
 use crate::map::online::{MapEvent, OnlineMapper};
+use crate::motor::JOINTS;
+use crate::process::{peak_memory_kib, AgentError, CommonOptions, Latencies, Runtime, Stop, DEBUG, INFO, WARN};
 
 use super::replica::{encode_target, Replica};
 
@@ -414,7 +414,7 @@ pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, A
     mapper.set_threads(options.flush_threads);
     let fields = config.fields();
     let total = config.explore.samples();
-    let milestones = crate::pipeline::growth_milestones(total);
+    let milestones = config.explore.growth_milestones();
     let mut growth_recorded = 0usize;
     let last_walk = config.explore.walks - 1;
     let steps = config.explore.steps;

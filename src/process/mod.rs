@@ -128,8 +128,8 @@ macro_rules! say {
 #[macro_export]
 macro_rules! agent_log {
     ($level:expr, $role:expr, $($arg:tt)*) => {
-        if $crate::agent::log_level() >= $level {
-            eprintln!("[{} {:>9.3}s] {}", $role, $crate::agent::uptime_secs(), format_args!($($arg)*));
+        if $crate::process::log_level() >= $level {
+            eprintln!("[{} {:>9.3}s] {}", $role, $crate::process::uptime_secs(), format_args!($($arg)*));
         }
     };
 }
@@ -435,9 +435,8 @@ impl Latencies {
             self.values.push(ns);
         } else {
             // Deterministic reservoir (SplitMix64 of the count).
-            let mut z = self.seen.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-            z = (z ^ (z >> 31)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            let r = (z % self.seen) as usize;
+            let r =
+                (crate::rng::splitmix64_mix(self.seen.wrapping_mul(crate::rng::SPLITMIX_GAMMA)) % self.seen) as usize;
             if r < Self::KEEP {
                 self.values[r] = ns;
             }

@@ -3,7 +3,7 @@
 //! scenario's body model, exactly as `sm-batch` does (`pipeline::evaluate`).
 //!
 //! It shows one progress line for the whole agent (from the processes' status services), records
-//! the map's growth (a snapshot at each milestone of `pipeline::growth_milestones`), waits until the
+//! the map's growth (a snapshot at each milestone of `ExploreSpec::growth_milestones`), waits until the
 //! mapper has ingested the whole exploration, takes the final map, evaluates it, chooses the task
 //! (the two farthest targets, by truth), sends it to the planner as a goal, receives the result and
 //! the truth of the executed commands, and writes the run folder of DESIGN §5 (the same files as
@@ -16,10 +16,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
 
-use crate::agent::replica::MapFollower;
-use crate::agent::{AgentError, CommonOptions, Runtime, Seen, SequenceTracker, Stop, INFO, WARN};
 use crate::agent_log;
-use crate::body::{Body, Tips, JOINTS};
 use crate::config::{Config, Delta, PlanVariant};
 use crate::ipc::service::{self, names, qos, Role, Wakers};
 use crate::ipc::wire::{
@@ -27,9 +24,13 @@ use crate::ipc::wire::{
 };
 use crate::map::KernelMap;
 use crate::metric::{self, Metric};
+use crate::motor::JOINTS;
 use crate::pipeline::{self, GrowthPoint, PlanRun};
 use crate::plan::{Command, Execution, Plan};
+use crate::process::replica::MapFollower;
+use crate::process::{AgentError, CommonOptions, Runtime, Seen, SequenceTracker, Stop, INFO, WARN};
 use crate::report::{self, Metrics, PlanMetrics};
+use crate::world::{Body, Tips};
 
 /// Options of `sm-collect`.
 #[derive(Debug, Clone)]
@@ -132,7 +133,7 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
 
     let body = Body::new(config);
     let total = config.explore.samples();
-    let milestones = pipeline::growth_milestones(total);
+    let milestones = config.explore.growth_milestones();
     let mut next_milestone = 0usize;
     let mut growth: Vec<GrowthPoint> = Vec::new();
     let mut growth_pending = false;
@@ -445,7 +446,7 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
             "body": counters_json(body_status.as_ref()),
             "mapper": counters_json(mapper_status.as_ref()),
             "planner": counters_json(planner_status.as_ref()),
-            "collect": { "growth_points": growth.len(), "truth_batches": truth_tracker.received, "truth_gaps": truth_tracker.gaps, "map_snapshots": follower.counters.snapshots, "peak_memory_kib": crate::agent::peak_memory_kib() },
+            "collect": { "growth_points": growth.len(), "truth_batches": truth_tracker.received, "truth_gaps": truth_tracker.gaps, "map_snapshots": follower.counters.snapshots, "peak_memory_kib": crate::process::peak_memory_kib() },
         }),
     );
     extra.insert(
@@ -481,7 +482,7 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
         .iter()
         .map(|s| counter(*s, "peak_memory_kib"))
         .sum::<u64>()
-        + crate::agent::peak_memory_kib();
+        + crate::process::peak_memory_kib();
     let mut metrics = Metrics {
         mapper: "online".into(),
         samples: total,

@@ -1,0 +1,14 @@
+//! The world: what the agent does not know and never reads. The arm's forward kinematics, the
+//! tactile body and its skin ([`body`]), and the fused explorer that executes babbling through
+//! them ([`explore`]).
+//!
+//! Positions of fingertips exist only here. They leave the world as *truth*, for evaluation and
+//! pictures (`pipeline`, `eval`, the collector), never for the agent side (`motor`, `babble`,
+//! `contacts`, `map`, `metric`, `plan`): a test (`tests/layers`) fails when an agent-side module
+//! names this one.
+
+pub mod body;
+pub mod explore;
+
+pub use body::{Body, Tips, Trig, TrigLanes};
+pub use explore::{explore, explore_each};
