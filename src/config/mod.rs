@@ -122,8 +122,9 @@ pub struct RawMap {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RawEmbed {
-    /// 0 means: 3 for one fingertip, 6 for two.
-    pub dim: i64,
+    /// Dimension of the embedding; absent means 3 for one fingertip, 6 for two.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dim: Option<i64>,
     /// CCA passes over the data.
     pub cca_epochs: i64,
 }
@@ -198,7 +199,7 @@ impl Default for RawMap {
 }
 impl Default for RawEmbed {
     fn default() -> Self {
-        RawEmbed { dim: 0, cca_epochs: 40 }
+        RawEmbed { dim: None, cca_epochs: 40 }
     }
 }
 impl Default for RawPlan {
@@ -621,8 +622,8 @@ fn validate(raw: RawConfig, file: &Path) -> Result<Config, ConfigError> {
     };
     let default_dim = if fingertips.count() == 1 { 3 } else { 6 };
     let dim = match raw.embed.dim {
-        0 => default_dim,
-        d => c.count("embed.dim", d, 1, 12)? as usize,
+        None => default_dim,
+        Some(d) => c.count("embed.dim", d, 1, 12)? as usize,
     };
     let embed = EmbedSpec { dim, cca_epochs: c.count("embed.cca_epochs", raw.embed.cca_epochs, 0, 100_000)? as usize };
     let variant = match raw.plan.variant.as_str() {
@@ -644,7 +645,7 @@ fn validate(raw: RawConfig, file: &Path) -> Result<Config, ConfigError> {
         practice_moves: c.count("plan.practice_moves", raw.plan.practice_moves, 0, 1_000_000)? as usize,
     };
     let mut raw = raw;
-    raw.embed.dim = dim as i64;
+    raw.embed.dim = Some(dim as i64);
     Ok(Config {
         name: raw.name.clone(),
         seed: raw.seed,
@@ -729,6 +730,15 @@ mod tests {
         check_err("", &["novalue"], &["--set novalue"]);
         check_err("[plan]\npractice_moves = -1\n", &[], &["test.toml", "plan.practice_moves"]);
         check_err("[plan]\nremember_hops = \"yes\"\n", &[], &["test.toml", "plan.remember_hops"]);
+        check_err("[embed]\ndim = 0\n", &[], &["test.toml", "embed.dim", "got 0"]);
+        check_err("", &["embed.dim=13"], &["embed.dim", "got 13"]);
+    }
+
+    #[test]
+    fn an_absent_embedding_dimension_follows_the_fingertips() {
+        assert_eq!(load("", &[]).unwrap().embed.dim, 3);
+        assert_eq!(load("[end_effector]\nfingertips = 2\n", &[]).unwrap().embed.dim, 6);
+        assert_eq!(load("[embed]\ndim = 2\n", &[]).unwrap().embed.dim, 2);
     }
 
     #[test]
