@@ -13,6 +13,7 @@ pub mod codec;
 pub mod config;
 pub mod contacts;
 pub mod embed;
+pub mod eval;
 pub mod ipc;
 pub mod isa;
 pub mod lanes;
