@@ -131,7 +131,7 @@ pub fn spread_indices(points: &[[f32; CHORDAL]], k: usize) -> Vec<usize> {
 mod tests {
     use super::*;
     use crate::map::KernelMap;
-    use crate::motor::motor_distance;
+    use crate::motor::{motor_distance, JOINTS};
     use rand::{Rng, SeedableRng};
 
     /// A map of `sets` kernel sets with random sizes (some empty) and random members.

@@ -7,9 +7,9 @@
 //! [`crate::motor::chordal_distance2`] gives the same), only the number of pairs per instruction
 //! differs.
 
+use super::{chunk_distances2, SetColumns, CHUNK};
 #[cfg(target_arch = "x86_64")]
 use super::{pairs_avx2, pairs_avx512};
-use super::{chunk_distances2, SetColumns, CHUNK};
 use crate::isa::{isa, Isa};
 use crate::motor::CHORDAL;
 

@@ -104,11 +104,7 @@ pub(crate) fn at_least_avx2(dots: [std::arch::x86_64::__m256; 2], floor: f32) ->
 /// the larger of its two halves, one comparison a query.
 #[inline]
 #[target_feature(enable = "avx2")]
-pub(crate) fn any_at_least4_avx2(
-    dots: &[[std::arch::x86_64::__m256; 2]; 4],
-    floors: [f32; 4],
-    valid: u32,
-) -> u32 {
+pub(crate) fn any_at_least4_avx2(dots: &[[std::arch::x86_64::__m256; 2]; 4], floors: [f32; 4], valid: u32) -> u32 {
     use std::arch::x86_64::*;
     let mut m = 0u32;
     if valid == 0xffff {
@@ -159,8 +155,7 @@ pub(super) fn nearest_members_avx2(queries: &[[f32; CHORDAL]], b: &SetColumns, o
         let mut r = 0;
         for block in &mut blocks {
             let dots = chunk_dots4_avx2([&block[0], &block[1], &block[2], &block[3]], chunk);
-            let mut near =
-                any_at_least4_avx2(&dots, [floor[r], floor[r + 1], floor[r + 2], floor[r + 3]], valid);
+            let mut near = any_at_least4_avx2(&dots, [floor[r], floor[r + 1], floor[r + 2], floor[r + 3]], valid);
             while near != 0 {
                 let b = near.trailing_zeros() as usize;
                 near &= near - 1;

@@ -7,7 +7,6 @@ use super::pairs::set_min_distance2_body;
 use super::{dot_floor, SetColumns, CHUNK};
 use crate::motor::CHORDAL;
 
-
 /// [`super::pairs::closest_pair_body`] behind the dot-product filter ([`dot_floor`] of the best pair so far),
 /// four members of `a` per load of a chunk of `b`. The pairs are visited in another order, so
 /// the best is kept as the lexicographic least (d², index in a, index in b): the pair
@@ -60,10 +59,7 @@ pub(super) fn closest_pair_avx512(a: &SetColumns, a_slots: Option<&[u32]>, b: &S
 /// [`super::chunk_distances2`] (never fused), so the same numbers.
 #[inline]
 #[target_feature(enable = "avx512f")]
-fn chunk_distances2_avx512(
-    p: &[f32; CHORDAL],
-    chunk: &[[f32; CHUNK]; CHORDAL],
-) -> std::arch::x86_64::__m512 {
+fn chunk_distances2_avx512(p: &[f32; CHORDAL], chunk: &[[f32; CHUNK]; CHORDAL]) -> std::arch::x86_64::__m512 {
     use std::arch::x86_64::*;
     let mut acc = _mm512_setzero_ps();
     for k in 0..CHORDAL {

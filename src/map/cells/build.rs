@@ -2,8 +2,8 @@
 //! in order) and taking members between builds: each joins the group, then the cell, whose box it
 //! widens least ([`CellIndex::pick_on`], the same choice on every instruction level).
 
-use super::boxes::{growth, lane_growth, widen, Cell, Chunk, Group, GroupBlock};
 use super::bounds::RhoLevels;
+use super::boxes::{growth, lane_growth, widen, Cell, Chunk, Group, GroupBlock};
 use super::{CellIndex, Entry, CELLS_PER_GROUP, CELL_MEMBERS, GROUP_BLOCK, PART_CELLS};
 use crate::isa::{isa, Isa};
 use crate::metric::{SquareMatrix, CHUNK, FAR};

@@ -3,8 +3,8 @@
 //! each listed cell read once for all its visits), on named threads, and the portable bodies of
 //! both passes (the vector ones are in `pass_avx2` and `pass_avx512`).
 
-use super::boxes::{box_distance2, cell_distances2, Chunk};
 use super::bounds::RhoLevels;
+use super::boxes::{box_distance2, cell_distances2, Chunk};
 use super::{CellIndex, MIN_QUERIES_PER_THREAD};
 use crate::isa::{isa, Isa};
 use crate::metric::{chunk_distances2, SquareMatrix, CHUNK};

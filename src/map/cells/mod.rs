@@ -39,8 +39,8 @@
 //! member) pair strictly nearer than their sets' rho, whatever the cells, and the mapper keeps
 //! per set pair the nearest with ties to the lowest slots.
 
-mod boxes;
 mod bounds;
+mod boxes;
 mod build;
 mod candidates;
 #[cfg(target_arch = "x86_64")]
@@ -50,8 +50,8 @@ mod pass_avx512;
 
 pub(crate) use candidates::runs_of_cells;
 
-use boxes::{Cell, Group, GroupBlock};
 use crate::motor::CHORDAL;
+use boxes::{Cell, Group, GroupBlock};
 
 /// Members per cell when the index is built (the median splits leave cells of 64–128). Measured
 /// on the reference sphere (AVX2): cells of at most 64 read half as many members a new member
