@@ -220,23 +220,19 @@ impl LaneRngs {
     }
 
     /// [`LaneRngs::normals`] in AVX2 instructions (one 256-bit register per state word, the
-    /// layer tables gathered), the same numbers bit for bit.
-    ///
-    /// # Safety
-    /// The processor must have AVX2.
+    /// layer tables gathered), the same numbers bit for bit. Callers without AVX2 enabled call it
+    /// in an `unsafe` block, after checking that the processor has AVX2 ([`crate::isa`]).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     #[inline]
-    pub unsafe fn normals_avx2(&mut self, z: &Ziggurat) -> F64s {
+    pub fn normals_avx2(&mut self, z: &Ziggurat) -> F64s {
         use std::arch::x86_64::*;
         const _: () = assert!(LANES == 4);
         let p = self.s.as_mut_ptr() as *mut __m256i;
-        let (s0, s1, s2, s3) = (
-            _mm256_loadu_si256(p),
-            _mm256_loadu_si256(p.add(1)),
-            _mm256_loadu_si256(p.add(2)),
-            _mm256_loadu_si256(p.add(3)),
-        );
+        // SAFETY: `self.s` is four rows of four u64, 32 bytes each: `p.add(k)` for k < 4 is row k,
+        // in bounds; the loads are unaligned ones.
+        let (s0, s1, s2, s3) =
+            unsafe { (_mm256_loadu_si256(p), _mm256_loadu_si256(p.add(1)), _mm256_loadu_si256(p.add(2)), _mm256_loadu_si256(p.add(3))) };
         let sum = _mm256_add_epi64(s0, s3);
         let r = _mm256_add_epi64(_mm256_or_si256(_mm256_slli_epi64::<23>(sum), _mm256_srli_epi64::<41>(sum)), s0);
         let t = _mm256_slli_epi64::<17>(s1);
@@ -246,23 +242,30 @@ impl LaneRngs {
         let s0 = _mm256_xor_si256(s0, s3);
         let s2 = _mm256_xor_si256(s2, t);
         let s3 = _mm256_or_si256(_mm256_slli_epi64::<45>(s3), _mm256_srli_epi64::<19>(s3));
-        _mm256_storeu_si256(p, s0);
-        _mm256_storeu_si256(p.add(1), s1);
-        _mm256_storeu_si256(p.add(2), s2);
-        _mm256_storeu_si256(p.add(3), s3);
+        // SAFETY: the same four rows as the loads above, unaligned stores.
+        unsafe {
+            _mm256_storeu_si256(p, s0);
+            _mm256_storeu_si256(p.add(1), s1);
+            _mm256_storeu_si256(p.add(2), s2);
+            _mm256_storeu_si256(p.add(3), s3);
+        }
         let layer = _mm256_and_si256(r, _mm256_set1_epi64x(0xFF));
         let one_two =
             _mm256_castsi256_pd(_mm256_or_si256(_mm256_srli_epi64::<12>(r), _mm256_set1_epi64x(0x3FF0_0000_0000_0000)));
         let u = _mm256_sub_pd(_mm256_mul_pd(_mm256_set1_pd(2.0), one_two), _mm256_set1_pd(3.0));
-        let width = _mm256_i64gather_pd::<8>(z.x.as_ptr(), layer);
-        let ratio = _mm256_i64gather_pd::<8>(z.ratio.as_ptr(), layer);
+        // SAFETY: every index is `r & 0xFF` < 256 = LAYERS, and `z.x` has LAYERS + 1 entries,
+        // `z.ratio` LAYERS: the gathers read inside both tables.
+        let (width, ratio) =
+            unsafe { (_mm256_i64gather_pd::<8>(z.x.as_ptr(), layer), _mm256_i64gather_pd::<8>(z.ratio.as_ptr(), layer)) };
         let abs_u = _mm256_andnot_pd(_mm256_set1_pd(-0.0), u);
         let rejected = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(abs_u, ratio)) as u32;
         let mut x = F64s::default();
-        _mm256_storeu_pd(x.0.as_mut_ptr(), _mm256_mul_pd(u, width));
+        // SAFETY: `x.0` holds four f64, 32 bytes: an unaligned store in bounds.
+        unsafe { _mm256_storeu_pd(x.0.as_mut_ptr(), _mm256_mul_pd(u, width)) };
         if rejected != 0 {
             let mut first = [0u64; LANES];
-            _mm256_storeu_si256(first.as_mut_ptr() as *mut __m256i, r);
+            // SAFETY: `first` holds four u64, 32 bytes: an unaligned store in bounds.
+            unsafe { _mm256_storeu_si256(first.as_mut_ptr() as *mut __m256i, r) };
             self.finish_rejected(z, first, rejected, &mut x);
         }
         x
@@ -370,7 +373,7 @@ mod tests {
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn avx2_lanes_draw_what_each_generator_draws_alone() {
-        if !std::is_x86_feature_detected!("avx2") {
+        if !crate::isa::available().contains(&crate::isa::Isa::Avx2) {
             eprintln!("no AVX2 here: nothing to compare");
             return;
         }
@@ -379,7 +382,7 @@ mod tests {
         let mut lanes = LaneRngs::new(&singles);
         let mut alone = singles.clone();
         for _ in 0..200_000 {
-            // SAFETY: AVX2 is present (checked above).
+            // SAFETY: AVX2 is present (`isa::available` lists it, checked above).
             let x = unsafe { lanes.normals_avx2(z) };
             for l in 0..LANES {
                 assert_eq!(x.0[l].to_bits(), alone[l].normal(z).to_bits());

@@ -1,95 +1,17 @@
-//! The world: the reference arm's forward kinematics, the tactile body and its skin (DESIGN §2,
-//! Eq. 7 and 8).
+//! The tactile body and its skin (DESIGN §2, Eq. 7 and 8): where the fingertips are ([`Tips`],
+//! through the arm's kinematics, [`super::arm`]), whether they touch, and what the receptive
+//! fields sense.
 //!
 //! This is the only module that knows where a fingertip is. The agent side (explore, map, plan)
 //! receives sensations from it and never a position; positions leave it only as *truth*, for
 //! evaluation and pictures.
 
-use std::ops::{Add, Mul, Neg, Sub};
-
 use crate::config::{ArmGeometry, BodySpec, Config, Fingertips, Shape};
-use crate::lanes::{F64s, LANES};
-use crate::motor::{Motor, JOINTS};
+use crate::lanes::F64s;
+use crate::motor::Motor;
 
-/// Cosines and sines of a motor configuration, the only thing the kinematics needs.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Trig {
-    pub cos: [f64; JOINTS],
-    pub sin: [f64; JOINTS],
-}
-
-impl Trig {
-    pub fn of(q: &Motor) -> Trig {
-        let mut t = Trig::default();
-        for p in 0..JOINTS {
-            let (s, c) = q[p].sin_cos();
-            t.sin[p] = s;
-            t.cos[p] = c;
-        }
-        t
-    }
-}
-
-/// Cosines and sines of [`LANES`] motor configurations side by side (lane l of `cos[p]`: joint p
-/// of configuration l): the layout on which the exploration runs walks in lock step.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct TrigLanes {
-    pub cos: [F64s; JOINTS],
-    pub sin: [F64s; JOINTS],
-}
-
-impl TrigLanes {
-    pub fn of(q: &[F64s; JOINTS]) -> TrigLanes {
-        let mut t = TrigLanes::default();
-        for p in 0..JOINTS {
-            for l in 0..LANES {
-                let (s, c) = q[p].0[l].sin_cos();
-                t.sin[p].0[l] = s;
-                t.cos[p].0[l] = c;
-            }
-        }
-        t
-    }
-
-    /// Lane `l` as one configuration's [`Trig`].
-    pub fn lane(&self, l: usize) -> Trig {
-        Trig { cos: std::array::from_fn(|p| self.cos[p].0[l]), sin: std::array::from_fn(|p| self.sin[p].0[l]) }
-    }
-}
-
-/// What the kinematics below computes on: `f64` (one configuration) or [`F64s`] (one per lane).
-pub trait Scalar:
-    Copy
-    + Add<Output = Self>
-    + Sub<Output = Self>
-    + Mul<Output = Self>
-    + Neg<Output = Self>
-    + Mul<f64, Output = Self>
-    + Add<f64, Output = Self>
-{
-}
-impl Scalar for f64 {}
-impl Scalar for F64s {}
-
-/// The tool-axis point (0, 0, z) in the base frame, from the joints' cosines and sines.
-#[inline(always)]
-fn axis_point<T: Scalar>(arm: &ArmGeometry, c: &[T; JOINTS], s: &[T; JOINTS], z_mm: f64) -> [T; 3] {
-    let r = s[4] * z_mm;
-    let (x, y, z) = (c[3] * r, s[3] * r, c[4] * z_mm + arm.forearm_mm);
-    let (x, z) = (c[2] * x + s[2] * z, -s[2] * x + c[2] * z + arm.upper_arm_mm);
-    let (x, z) = (c[1] * x + s[1] * z, -s[1] * x + c[1] * z + arm.shoulder_height_mm);
-    [c[0] * x - s[0] * y, s[0] * x + c[0] * y, z]
-}
-
-/// R·(1, 0, 0), the last link's x axis in the base frame.
-#[inline(always)]
-fn tool_x_axis<T: Scalar>(c: &[T; JOINTS], s: &[T; JOINTS]) -> [T; 3] {
-    let (x, y, z) = (c[4] * c[5], s[5], -s[4] * c[5]);
-    let (x, y) = (c[3] * x - s[3] * y, s[3] * x + c[3] * y);
-    let (x, z) = (c[2] * x + s[2] * z, -s[2] * x + c[2] * z);
-    let (x, z) = (c[1] * x + s[1] * z, -s[1] * x + c[1] * z);
-    [c[0] * x - s[0] * y, s[0] * x + c[0] * y, z]
-}
+pub use super::arm::{Scalar, Trig, TrigLanes};
+use super::arm::{axis_point, point_in_base, tool_x_axis};
 
 /// The true fingertip positions of one configuration, mm, base frame (truth: analysis only).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -175,22 +97,7 @@ impl Body {
     /// X = Rz(q1)·T(0,0,h)·Ry(q2)·T(0,0,a)·Ry(q3)·T(0,0,b)·Rz(q4)·Ry(q5)·Rz(q6)·p_tool.
     #[inline(always)]
     pub fn point_in_base(&self, t: &Trig, p: &[f64; 3]) -> [f64; 3] {
-        let (c, s) = (&t.cos, &t.sin);
-        // Rz(q6)
-        let (x, y, z) = (c[5] * p[0] - s[5] * p[1], s[5] * p[0] + c[5] * p[1], p[2]);
-        // Ry(q5)
-        let (x, z) = (c[4] * x + s[4] * z, -s[4] * x + c[4] * z);
-        // Rz(q4)
-        let (x, y) = (c[3] * x - s[3] * y, s[3] * x + c[3] * y);
-        let z = z + self.arm.forearm_mm;
-        // Ry(q3)
-        let (x, z) = (c[2] * x + s[2] * z, -s[2] * x + c[2] * z);
-        let z = z + self.arm.upper_arm_mm;
-        // Ry(q2)
-        let (x, z) = (c[1] * x + s[1] * z, -s[1] * x + c[1] * z);
-        let z = z + self.arm.shoulder_height_mm;
-        // Rz(q1)
-        [c[0] * x - s[0] * y, s[0] * x + c[0] * y, z]
+        point_in_base(&self.arm, t, p)
     }
 
     /// [`Body::point_in_base`] for a point on the tool axis, (0, 0, z): the one-fingertip hot path.
@@ -206,14 +113,14 @@ impl Body {
         tool_x_axis(&t.cos, &t.sin)
     }
 
-    /// [`Body::axis_point_in_base`] of [`LANES`] configurations (the same code: each lane equals
+    /// [`Body::axis_point_in_base`] of [`LANES`](crate::lanes::LANES) configurations (the same code: each lane equals
     /// the one-configuration result bit for bit).
     #[inline(always)]
     pub fn axis_point_in_base_lanes(&self, t: &TrigLanes, z_mm: f64) -> [F64s; 3] {
         axis_point(&self.arm, &t.cos, &t.sin, z_mm)
     }
 
-    /// [`Body::tool_x_axis_in_base`] of [`LANES`] configurations.
+    /// [`Body::tool_x_axis_in_base`] of [`LANES`](crate::lanes::LANES) configurations.
     #[inline(always)]
     pub fn tool_x_axis_in_base_lanes(&self, t: &TrigLanes) -> [F64s; 3] {
         tool_x_axis(&t.cos, &t.sin)
@@ -284,7 +191,7 @@ impl Body {
         }
     }
 
-    /// [`Body::near_skin`] of [`LANES`] points, as a bit mask (bit l set: point l could touch).
+    /// [`Body::near_skin`] of [`LANES`](crate::lanes::LANES) points, as a bit mask (bit l set: point l could touch).
     #[inline(always)]
     pub fn near_skin_lanes(&self, x: &[F64s; 3], margin_mm: f64) -> u32 {
         let d = [x[0] - self.center[0], x[1] - self.center[1], x[2] - self.center[2]];
@@ -336,7 +243,6 @@ impl Body {
 mod tests {
     use super::*;
     use crate::config::layouts::{icosahedron_fields, two_per_face_fields};
-    use std::f64::consts::FRAC_PI_2;
 
     fn body(tips: Fingertips) -> Body {
         let c = Config::default();
@@ -347,23 +253,6 @@ mod tests {
         for k in 0..3 {
             assert!((a[k] - b[k]).abs() < 1e-9, "{a:?} != {b:?}");
         }
-    }
-
-    #[test]
-    fn forward_kinematics_by_hand() {
-        let b = body(Fingertips::One);
-        // Straight up: 60 + 100 + 90 + 30.
-        close(b.tips(&[0.0; 6]).tip_in_base[0], [0.0, 0.0, 280.0]);
-        // Shoulder pitched 90°: the arm lies along +x at the shoulder's height.
-        close(b.tips(&[0.0, FRAC_PI_2, 0.0, 0.0, 0.0, 0.0]).tip_in_base[0], [220.0, 0.0, 60.0]);
-        // ... then turned 90° about z: along +y.
-        close(b.tips(&[FRAC_PI_2, FRAC_PI_2, 0.0, 0.0, 0.0, 0.0]).tip_in_base[0], [0.0, 220.0, 60.0]);
-        // Elbow 90°: upper arm up, forearm+tool along +x at 160.
-        close(b.tips(&[0.0, 0.0, FRAC_PI_2, 0.0, 0.0, 0.0]).tip_in_base[0], [120.0, 0.0, 160.0]);
-        // Wrist pitch 90°: only the tool turns.
-        close(b.tips(&[0.0, 0.0, 0.0, 0.0, FRAC_PI_2, 0.0]).tip_in_base[0], [30.0, 0.0, 250.0]);
-        // q6 spins the tool about its own axis: one tip does not move.
-        close(b.tips(&[0.0, 0.0, 0.0, 0.0, 0.0, 1.0]).tip_in_base[0], [0.0, 0.0, 280.0]);
     }
 
     #[test]
@@ -380,20 +269,6 @@ mod tests {
         let t2 = b.tips(&[0.3, -1.1, 0.7, 2.0, -0.4, 0.1]);
         let mid = |t: &Tips| -> [f64; 3] { std::array::from_fn(|k| (t.tip_in_base[0][k] + t.tip_in_base[1][k]) / 2.0) };
         close(mid(&t), mid(&t2));
-    }
-
-    #[test]
-    fn fast_paths_agree_with_the_chain() {
-        let b = body(Fingertips::Two { spacing_mm: 50.0 });
-        let (z, half) = b.symmetric_pair_tips_mm().unwrap();
-        for q in [[0.3, -1.1, 0.7, 2.0, -0.4, 1.3], [3.0, 0.2, -2.5, -1.0, 1.5, -0.7]] {
-            let t = Trig::of(&q);
-            let tips = b.tips_trig(&t);
-            let m = b.axis_point_in_base(&t, z);
-            let e = b.tool_x_axis_in_base(&t);
-            close(tips.tip_in_base[0], std::array::from_fn(|k| m[k] + half * e[k]));
-            close(tips.tip_in_base[1], std::array::from_fn(|k| m[k] - half * e[k]));
-        }
     }
 
     #[test]
@@ -439,13 +314,19 @@ mod tests {
         let mut s = vec![0f32; 20];
         let both = Tips { count: 2, tip_in_base: [top, bottom] };
         assert!(b.sense_tips(&both, &mut s));
-        let mut s1 = vec![0f32; 20];
-        let mut s2 = vec![0f32; 20];
-        let one = body(Fingertips::One);
-        one.sense_tips(&Tips { count: 1, tip_in_base: [top, [0.0; 3]] }, &mut s1);
-        one.sense_tips(&Tips { count: 1, tip_in_base: [bottom, [0.0; 3]] }, &mut s2);
-        for i in 0..20 {
-            assert_eq!(s[i], s1[i].max(s2[i]));
+        // Eq. 8 by hand: each field senses the nearer tip, exp(-gain · d / size) (gain 5, size 100).
+        let eq7 = |x: [f64; 3], f: &[f64; 3]| {
+            (-5.0 * ((f[0] - x[0]).powi(2) + (f[1] - x[1]).powi(2) + (f[2] - x[2]).powi(2)).sqrt() / 100.0).exp()
+        };
+        for (si, f) in s.iter().zip(b.fields_in_base()) {
+            let expected = eq7(top, f).max(eq7(bottom, f));
+            assert!((*si as f64 - expected).abs() < 1e-6, "{si} != {expected}");
+        }
+        // The icosahedron's fields lie around the centre: the top tip is the nearer one for the
+        // upper fields, the bottom tip for the lower ones, and no field senses less than either.
+        for (si, f) in s.iter().zip(b.fields_in_base()) {
+            let nearer = if f[2] > c[2] { top } else { bottom };
+            assert!((*si as f64 - eq7(nearer, f)).abs() < 1e-6);
         }
         let half = Tips { count: 2, tip_in_base: [top, [0.0; 3]] };
         assert!(!b.sense_tips(&half, &mut s));

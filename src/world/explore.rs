@@ -114,7 +114,13 @@ unsafe fn run_walks_lanes<const AVX2: bool>(
             let mut mu = [F64s::default(); JOINTS];
             for m in mu.iter_mut() {
                 #[cfg(target_arch = "x86_64")]
-                let draw = if AVX2 { rngs.normals_avx2(zig) } else { rngs.normals(zig) };
+                let draw = if AVX2 {
+                    // SAFETY: `AVX2` is true only where the processor has AVX2 (this function's
+                    // contract).
+                    unsafe { rngs.normals_avx2(zig) }
+                } else {
+                    rngs.normals(zig)
+                };
                 #[cfg(not(target_arch = "x86_64"))]
                 let draw = rngs.normals(zig);
                 *m = draw * sigma_rad;
@@ -202,7 +208,7 @@ unsafe fn run_walks_lanes<const AVX2: bool>(
 /// [`run_walks_lanes`] compiled for AVX2 (four f64 lanes per instruction).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn run_walks_avx2(
+fn run_walks_avx2(
     body: &Body,
     seed: u64,
     walks: &[u64],
@@ -211,7 +217,8 @@ unsafe fn run_walks_avx2(
     progress: &AtomicU64,
     emit: &mut dyn FnMut(usize, &mut Contacts),
 ) {
-    run_walks_lanes::<true>(body, seed, walks, spec, outs, progress, emit)
+    // SAFETY: this function is compiled for AVX2 and FMA and runs only where they are present.
+    unsafe { run_walks_lanes::<true>(body, seed, walks, spec, outs, progress, emit) }
 }
 
 /// Runs `walks` (at most [`LANES`], consecutive) in lock step with the best instructions this
@@ -228,10 +235,10 @@ fn run_walks(
 ) {
     #[cfg(target_arch = "x86_64")]
     if crate::isa::isa() >= crate::isa::Isa::Avx2 {
-        // SAFETY: the processor has AVX2 and FMA (`isa` checked both).
+        // SAFETY: the processor has AVX2 and FMA (`isa` checked both): the dispatch.
         return unsafe { run_walks_avx2(body, seed, walks, spec, outs, progress, emit) };
     }
-    // SAFETY: no AVX2 instruction is used.
+    // SAFETY: `AVX2` is false: no AVX2 instruction is used.
     unsafe { run_walks_lanes::<false>(body, seed, walks, spec, outs, progress, emit) }
 }
 
@@ -256,74 +263,48 @@ pub fn explore_each(
 ) {
     let threads = threads.clamp(1, spec.walks.div_ceil(LANES as u64).max(1) as usize);
     let next = AtomicU64::new(0);
-    // (walk, chunk, last chunk of the walk)
-    let (sender, receiver) = crossbeam_channel::bounded::<(u64, Contacts, bool)>(4 * threads);
-    std::thread::scope(|scope| {
-        let next = &next;
-        let mut handles = Vec::with_capacity(threads);
-        for t in 0..threads {
-            let sender = sender.clone();
-            handles.push(
-                std::thread::Builder::new()
-                    .name(format!("explore-{t}"))
-                    .spawn_scoped(scope, move || loop {
-                        // A group of up to LANES consecutive walks, run in lock step.
-                        let first = next.fetch_add(LANES as u64, Ordering::Relaxed);
-                        if first >= spec.walks {
-                            break;
-                        }
-                        let walks: Vec<u64> = (first..spec.walks.min(first + LANES as u64)).collect();
-                        let mut outs: Vec<Contacts> = walks.iter().map(|_| Contacts::new(body.fields())).collect();
-                        let mut open = true;
-                        let mut emit = |l: usize, c: &mut Contacts| {
-                            if open && !c.is_empty() {
-                                open = sender
-                                    .send((walks[l], std::mem::replace(c, Contacts::new(body.fields())), false))
-                                    .is_ok();
-                            }
-                        };
-                        run_walks(body, seed, &walks, spec, &mut outs, progress, &mut emit);
-                        if !open || walks.iter().any(|&w| sender.send((w, Contacts::new(body.fields()), true)).is_err())
-                        {
-                            break;
-                        }
-                    })
-                    .expect("spawning an exploration thread"),
-            );
+    // One worker: groups of up to LANES consecutive walks, run in lock step, until none is left;
+    // every chunk goes to `sender` as (walk, chunk, last chunk of the walk).
+    let work = |sender: crossbeam_channel::Sender<(u64, Contacts, bool)>| loop {
+        let first = next.fetch_add(LANES as u64, Ordering::Relaxed);
+        if first >= spec.walks {
+            break;
         }
-        drop(sender);
-        // The walk due streams through; chunks of later walks wait in order.
-        let mut waiting: std::collections::BTreeMap<u64, (Vec<Contacts>, bool)> = std::collections::BTreeMap::new();
-        let mut due = 0u64;
-        for (walk, chunk, last) in receiver.iter() {
-            if walk == due {
-                sink(walk, chunk, last);
-                if last {
-                    due += 1;
-                    // Deliver walks that already finished, and the start of the next one.
-                    while let Some((chunks, finished)) = waiting.remove(&due) {
-                        let n = chunks.len();
-                        for (i, c) in chunks.into_iter().enumerate() {
-                            sink(due, c, finished && i + 1 == n);
-                        }
-                        if finished {
-                            if n == 0 {
-                                sink(due, Contacts::new(body.fields()), true);
-                            }
-                            due += 1;
-                        } else {
-                            break;
-                        }
-                    }
-                }
-            } else {
-                let entry = waiting.entry(walk).or_insert_with(|| (Vec::new(), false));
-                if last {
-                    entry.1 = true;
-                } else {
-                    entry.0.push(chunk);
-                }
+        let walks: Vec<u64> = (first..spec.walks.min(first + LANES as u64)).collect();
+        let mut outs: Vec<Contacts> = walks.iter().map(|_| Contacts::new(body.fields())).collect();
+        let mut open = true;
+        let mut emit = |l: usize, c: &mut Contacts| {
+            if open && !c.is_empty() {
+                open = sender.send((walks[l], std::mem::replace(c, Contacts::new(body.fields())), false)).is_ok();
             }
+        };
+        run_walks(body, seed, &walks, spec, &mut outs, progress, &mut emit);
+        if !open || walks.iter().any(|&w| sender.send((w, Contacts::new(body.fields()), true)).is_err()) {
+            break;
+        }
+    };
+    // Not `threads::on_threads`: there the caller is worker 0 and results come back at the end,
+    // but here the caller is the consumer, handing chunks to `sink` in walk order while the
+    // workers run (memory holds only what is in flight). The policy is the same: named threads
+    // `explore-{t}`, a worker panic resumed on the caller, and a thread that cannot be spawned
+    // leaves its walks to the others (the walks are claimed from a shared counter, so the result
+    // does not change); if none can be spawned, the caller explores first and consumes after.
+    std::thread::scope(|scope| {
+        let work = &work;
+        let (sender, receiver) = crossbeam_channel::bounded::<(u64, Contacts, bool)>(4 * threads);
+        let handles: Vec<_> = (0..threads)
+            .filter_map(|t| {
+                let sender = sender.clone();
+                std::thread::Builder::new().name(format!("explore-{t}")).spawn_scoped(scope, move || work(sender)).ok()
+            })
+            .collect();
+        drop(sender);
+        if handles.is_empty() {
+            let (sender, receiver) = crossbeam_channel::unbounded();
+            work(sender);
+            deliver_in_walk_order(body, receiver, &mut sink);
+        } else {
+            deliver_in_walk_order(body, receiver, &mut sink);
         }
         for h in handles {
             if let Err(panic) = h.join() {
@@ -331,6 +312,47 @@ pub fn explore_each(
             }
         }
     });
+}
+
+/// Hands the chunks arriving on `receiver` to `sink` in walk order: the walk due streams through;
+/// chunks of later walks wait in order.
+fn deliver_in_walk_order(
+    body: &Body,
+    receiver: crossbeam_channel::Receiver<(u64, Contacts, bool)>,
+    sink: &mut impl FnMut(u64, Contacts, bool),
+) {
+    let mut waiting: std::collections::BTreeMap<u64, (Vec<Contacts>, bool)> = std::collections::BTreeMap::new();
+    let mut due = 0u64;
+    for (walk, chunk, last) in receiver.iter() {
+        if walk == due {
+            sink(walk, chunk, last);
+            if last {
+                due += 1;
+                // Deliver walks that already finished, and the start of the next one.
+                while let Some((chunks, finished)) = waiting.remove(&due) {
+                    let n = chunks.len();
+                    for (i, c) in chunks.into_iter().enumerate() {
+                        sink(due, c, finished && i + 1 == n);
+                    }
+                    if finished {
+                        if n == 0 {
+                            sink(due, Contacts::new(body.fields()), true);
+                        }
+                        due += 1;
+                    } else {
+                        break;
+                    }
+                }
+            }
+        } else {
+            let entry = waiting.entry(walk).or_insert_with(|| (Vec::new(), false));
+            if last {
+                entry.1 = true;
+            } else {
+                entry.0.push(chunk);
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -414,44 +436,36 @@ mod tests {
         assert_ne!(a, c);
     }
 
-    /// The portable build of the lock-step walks and the AVX2 one find the same contacts.
-    #[cfg(target_arch = "x86_64")]
+    /// Every build of the lock-step walks this processor runs (portable, AVX2) finds the same
+    /// contacts.
     #[test]
-    fn avx2_walks_equal_portable_walks() {
-        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
-            eprintln!("no AVX2 here: nothing to compare");
-            return;
-        }
+    fn every_isa_finds_the_same_contacts() {
+        use crate::isa::{available, Isa};
         for tips in [crate::config::Fingertips::One, crate::config::Fingertips::Two { spacing_mm: 50.0 }] {
             let mut config = Config { fingertips: tips, ..Config::default() };
             config.explore.steps = 300_000;
             let body = Body::new(&config);
             let walks = [4u64, 5, 6];
-            let run = |avx2: bool| {
+            let run = |isa: Isa| {
                 let mut outs: Vec<Contacts> = walks.iter().map(|_| Contacts::new(body.fields())).collect();
                 let mut got: Vec<Contacts> = walks.iter().map(|_| Contacts::new(body.fields())).collect();
                 let mut emit = |l: usize, c: &mut Contacts| got[l].append(c);
-                // SAFETY: AVX2 and FMA are present (checked above).
-                unsafe {
-                    if avx2 {
-                        run_walks_avx2(&body, 9, &walks, &config.explore, &mut outs, &AtomicU64::new(0), &mut emit);
-                    } else {
-                        run_walks_lanes::<false>(
-                            &body,
-                            9,
-                            &walks,
-                            &config.explore,
-                            &mut outs,
-                            &AtomicU64::new(0),
-                            &mut emit,
-                        );
-                    }
+                let progress = AtomicU64::new(0);
+                #[cfg(target_arch = "x86_64")]
+                if isa >= Isa::Avx2 {
+                    // SAFETY: `available` lists AVX2 (with FMA) only where the processor has it.
+                    unsafe { run_walks_avx2(&body, 9, &walks, &config.explore, &mut outs, &progress, &mut emit) };
+                    return got;
                 }
+                // SAFETY: `AVX2` is false: no AVX2 instruction is used.
+                unsafe { run_walks_lanes::<false>(&body, 9, &walks, &config.explore, &mut outs, &progress, &mut emit) };
                 got
             };
-            let (portable, avx2) = (run(false), run(true));
+            let portable = run(Isa::Portable);
             assert!(portable.iter().map(Contacts::len).sum::<usize>() > 100);
-            assert_eq!(portable, avx2);
+            for isa in available() {
+                assert_eq!(run(isa), portable, "{}", isa.name());
+            }
         }
     }
 }

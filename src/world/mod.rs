@@ -1,5 +1,5 @@
-//! The world: what the agent does not know and never reads. The arm's forward kinematics, the
-//! tactile body and its skin ([`body`]), and the fused explorer that executes babbling through
+//! The world: what the agent does not know and never reads. The arm's forward kinematics
+//! ([`arm`]), the tactile body and its skin ([`body`]), and the fused explorer that executes babbling through
 //! them ([`explore`]).
 //!
 //! Positions of fingertips exist only here. They leave the world as *truth*, for evaluation and
@@ -7,8 +7,10 @@
 //! `contacts`, `map`, `metric`, `plan`): a test (`tests/layers`) fails when an agent-side module
 //! names this one.
 
+pub mod arm;
 pub mod body;
 pub mod explore;
 
-pub use body::{Body, Tips, Trig, TrigLanes};
+pub use arm::{Scalar, Trig, TrigLanes};
+pub use body::{Body, Tips};
 pub use explore::{explore, explore_each};

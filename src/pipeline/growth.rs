@@ -1,0 +1,166 @@
+//! The mappers as the run uses them, with the growth record: Algorithm 1 on the whole exploration
+//! (growth points on its prefixes) or the online mapper fed walk by walk while the exploration
+//! runs (growth points at the milestones), each growth point measured against the truth.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use crate::config::{Config, Delta};
+use crate::contacts::Contacts;
+use crate::embed;
+use crate::map::{self, online::OnlineMapper, KernelMap};
+use crate::metric;
+use crate::world;
+use crate::world::Body;
+
+use super::{perceive_contacts, target_truth, PipelineError, Progress};
+
+/// One row of growth.csv: the map after `samples` motor samples.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GrowthPoint {
+    pub samples: u64,
+    pub contacts: usize,
+    pub kernel_sets: usize,
+    pub members: usize,
+    /// Pairs of sets with a finite rho.
+    pub rho_edges: usize,
+    /// Of the MDS embedding of rho~ against the truth (k = 10).
+    pub trustworthiness: f64,
+    pub continuity: f64,
+}
+
+/// Measures a map for growth.csv (MDS only: it is the cheap one).
+pub fn growth_point(
+    config: &Config,
+    body: &Body,
+    map: &KernelMap,
+    rho: &metric::SquareMatrix,
+    samples: u64,
+    contacts: usize,
+    threads: usize,
+) -> GrowthPoint {
+    let n = map.len();
+    let rho_edges = (0..n).map(|i| (i + 1..n).filter(|&j| rho.get(i, j).is_finite()).count()).sum();
+    let (trust, cont) = if n > 25 {
+        let rho_tilde = metric::shortest_paths(rho, threads).to_f64();
+        let mds = embed::classical_mds(&rho_tilde, n, config.embed.dim);
+        let truth = target_truth(body, map);
+        let truth_d = if body.fingertip_count() == 1 {
+            embed::distance_matrix(&truth, n, 3)
+        } else {
+            embed::unordered_pair_distance_matrix(&truth, n)
+        };
+        let d = embed::distance_matrix(&mds, n, config.embed.dim);
+        (embed::trustworthiness(&truth_d, &d, n, 10), embed::continuity(&truth_d, &d, n, 10))
+    } else {
+        (f64::NAN, f64::NAN)
+    };
+    GrowthPoint {
+        samples,
+        contacts,
+        kernel_sets: n,
+        members: map.members.len(),
+        rho_edges,
+        trustworthiness: trust,
+        continuity: cont,
+    }
+}
+
+/// Members per set entering rho at the intermediate growth points of a batch run.
+pub const GROWTH_RHO_MEMBERS: usize = 16;
+
+/// The map built by the chosen mapper, how δ was fixed, and the growth record.
+pub struct BuiltMap {
+    pub map: KernelMap,
+    pub delta_rule: String,
+    pub growth: Vec<GrowthPoint>,
+    /// rho as the mapper kept it (online), or None (computed afterwards).
+    pub rho: Option<metric::SquareMatrix>,
+    /// Contact samples the map was built from.
+    pub contacts: usize,
+}
+
+/// Algorithm 1 on the whole exploration, with growth points on its prefixes.
+pub fn build_batch(config: &Config, body: &Body, contacts: &Contacts, threads: usize) -> BuiltMap {
+    let mut growth = Vec::new();
+    for m in config.explore.growth_milestones() {
+        // Contacts are in arrival order: a prefix is the exploration up to m samples.
+        let c = contacts.sample_index.partition_point(|&i| i < m);
+        if c < 2 || m == config.explore.samples() {
+            continue;
+        }
+        let prefix = contacts.prefix(c);
+        let map = map::build_kernel_sets(&prefix, config.map.targets, config.map.delta);
+        // A growth point is a picture of the trend: rho over at most 16 members per set.
+        let rho = metric::compute(&map, Some(GROWTH_RHO_MEMBERS), threads).rho;
+        growth.push(growth_point(config, body, &map, &rho, m, c, threads));
+    }
+    let map = map::build_kernel_sets(contacts, config.map.targets, config.map.delta);
+    let delta_rule = match config.map.delta {
+        Delta::Fixed(_) => "config".to_string(),
+        Delta::Auto => format!(
+            "auto: the smallest distance between the {} farthest-point targets of all {} contacts",
+            map.len(),
+            contacts.len()
+        ),
+    };
+    BuiltMap { map, delta_rule, growth, rho: None, contacts: contacts.len() }
+}
+
+/// Explores and maps at once: each walk's contacts go to the online mapper as soon as the walk
+/// is done, in walk order, so memory holds the map and the walks in flight, not the exploration.
+/// With `snapshot`, the final state of the mapper is saved there (a restartable map).
+pub fn explore_online(
+    config: &Config,
+    body: &Body,
+    threads: usize,
+    progress: &Progress,
+    snapshot: Option<&Path>,
+    extra: &mut BTreeMap<String, serde_json::Value>,
+) -> Result<BuiltMap, PipelineError> {
+    let mut online = OnlineMapper::new(config)?;
+    online.set_record_events(false);
+    online.set_threads(threads);
+    let milestones = config.explore.growth_milestones();
+    let mut next_milestone = 0;
+    let mut growth = Vec::new();
+    let mut contacts = 0usize;
+    let mut failure = None;
+    world::explore_each(body, config.seed, &config.explore, threads, &progress.samples_done, |walk, mut c, last| {
+        if failure.is_some() {
+            return;
+        }
+        perceive_contacts(config, &mut c);
+        contacts += c.len();
+        if let Err(e) = online.ingest_contacts(&c, 4096) {
+            failure = Some(e);
+            return;
+        }
+        if !last {
+            return;
+        }
+        let done = (walk + 1) * config.explore.steps;
+        while next_milestone < milestones.len() && milestones[next_milestone] <= done {
+            let m = milestones[next_milestone];
+            if m < config.explore.samples() && online.len() >= 2 {
+                growth.push(growth_point(config, body, &online.to_kernel_map(), &online.rho(), m, contacts, threads));
+            }
+            next_milestone += 1;
+        }
+    });
+    if let Some(e) = failure {
+        return Err(e.into());
+    }
+    online.finish_calibration();
+    if let Some(path) = snapshot {
+        online.save(path)?;
+    }
+    extra.insert("online".into(), serde_json::to_value(online.stats()).unwrap_or_default());
+    Ok(BuiltMap {
+        map: online.to_kernel_map(),
+        delta_rule: online.delta_rule(),
+        growth,
+        rho: Some(online.rho()),
+        contacts,
+    })
+}
