@@ -3,7 +3,7 @@
 //! for its one move (contact fraction, commands, largest fingertip step, goal reached).
 //!
 //! ```text
-//! cargo run --release --example plan_pairs -- --config config/cube-one-finger.toml \
+//! cargo bench --bench plan_pairs -- --config config/cube-one-finger.toml \
 //!     --set explore.steps=100000 [--pairs 41] [--seed 7] [--rows]
 //! ```
 //!
@@ -88,7 +88,8 @@ fn summary(name: &str, moves: &[Move]) {
 }
 
 fn main() -> anyhow::Result<()> {
-    let args = Args::parse();
+    // `cargo bench` adds `--bench` to the arguments: not ours.
+    let args = Args::parse_from(std::env::args().filter(|a| a != "--bench"));
     let config = Config::load(&args.config, &args.sets)?;
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |t| t.get()));
     let body = Body::new(&config);

@@ -4,8 +4,8 @@
 //! compared without re-exploring 10^9 samples.
 //!
 //! ```text
-//! cargo run --release --example embed_stage -- --config config/cube-two-fingers.toml --save /tmp/c2.map
-//! cargo run --release --example embed_stage -- --config config/cube-two-fingers.toml --load /tmp/c2.map
+//! cargo bench --bench embed_stage -- --config config/cube-two-fingers.toml --save /tmp/c2.map
+//! cargo bench --bench embed_stage -- --config config/cube-two-fingers.toml --load /tmp/c2.map
 //! ```
 //!
 //! The file (little endian): fields, n, members (u64), δ (f64), targets (n · fields f32), target
@@ -113,7 +113,8 @@ fn load(path: &Path) -> anyhow::Result<KernelMap> {
 }
 
 fn main() -> anyhow::Result<()> {
-    let args = Args::parse();
+    // `cargo bench` adds `--bench` to the arguments: not ours.
+    let args = Args::parse_from(std::env::args().filter(|a| a != "--bench"));
     let config = Config::load(&args.config, &args.sets)?;
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map(|p| p.get()).unwrap_or(1));
     let body = Body::new(&config);

@@ -6,7 +6,7 @@
 //! there); the whole run's rate also in motor samples of the exploration (~0.7% are contacts).
 //!
 //! ```text
-//! cargo run --release --example online_growth -- 3400000 [--steady=ROUNDS] [--threads=N] [--index-from=MEMBERS] [KEY=VALUE ...]
+//! cargo bench --bench online_growth -- 3400000 [--steady=ROUNDS] [--threads=N] [--index-from=MEMBERS] [KEY=VALUE ...]
 //! ```
 //!
 //! The argument is `explore.steps` (100 walks): 3 400 000 gives 3.4·10^8 samples and ~10^6
@@ -30,7 +30,8 @@ use sensorimotor::world::Body;
 const BATCH: usize = 4096;
 
 fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
+    // `cargo bench` adds `--bench` to the arguments: not ours.
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
     let steps: u64 = args.first().map_or(Ok(100_000), |a| a.parse())?;
     let mut sets = vec![format!("explore.steps={steps}")];
     let mut steady_rounds = 0usize;
