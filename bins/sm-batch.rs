@@ -5,11 +5,11 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::Duration;
 
-use clap::Parser;
 use sensorimotor::config::Config;
 use sensorimotor::pipeline::{self, Mapper, Progress, RunOptions};
+use sensorimotor::process::cli;
 
-#[derive(Parser, Debug)]
+#[derive(clap::Parser, Debug)]
 #[command(
     name = "sm-batch",
     version,
@@ -43,30 +43,14 @@ enum MapperArg {
 }
 
 fn main() -> ExitCode {
-    let args = match Args::try_parse() {
-        Ok(a) => a,
-        Err(e) => {
-            let _ = e.print();
-            return if e.use_stderr() { ExitCode::from(2) } else { ExitCode::SUCCESS };
-        }
-    };
-    let config = match Config::load(&args.config, &args.sets) {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("sm-batch: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    match run(&args, &config) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("sm-batch: {e:#}");
-            ExitCode::from(1)
-        }
+    match cli::parse::<Args>() {
+        Ok(args) => cli::finish("sm-batch", run(&args)),
+        Err(code) => code,
     }
 }
 
-fn run(args: &Args, config: &Config) -> anyhow::Result<()> {
+fn run(args: &Args) -> anyhow::Result<()> {
+    let config = &Config::load(&args.config, &args.sets)?;
     let options = RunOptions {
         out: args.out.clone(),
         mapper: match args.mapper {

@@ -46,10 +46,13 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let args: Args = match cli::parse() {
-        Ok(a) => a,
-        Err(code) => return code,
-    };
+    match cli::parse::<Args>() {
+        Ok(args) => cli::finish("sm-bench", run(&args)),
+        Err(code) => code,
+    }
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
     let sets = if args.sets.is_empty() { vec!["map.member_cap=64".to_string()] } else { args.sets.clone() };
     let options = bench::BenchOptions {
         config: args.config.clone(),
@@ -64,16 +67,9 @@ fn main() -> ExitCode {
         throughput_only: args.throughput_only,
         mapper_args: args.mapper_args.clone(),
     };
-    match bench::run(&options) {
-        Ok(r) => {
-            if let Some(p) = &args.json {
-                if let Err(e) = sensorimotor::report::write_json(p, &r) {
-                    eprintln!("sm-bench: {e}");
-                    return ExitCode::from(1);
-                }
-            }
-            ExitCode::SUCCESS
-        }
-        Err(e) => cli::fail("sm-bench", &e),
+    let report = bench::run(&options)?;
+    if let Some(p) = &args.json {
+        sensorimotor::report::write_json(p, &report)?;
     }
+    Ok(())
 }

@@ -21,16 +21,14 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let args: Args = match cli::parse() {
-        Ok(a) => a,
-        Err(code) => return code,
-    };
-    let (config, common) = match args.common.load("sm-body") {
-        Ok(c) => c,
-        Err(code) => return code,
-    };
-    match body::run(&config, &body::BodyOptions { common, retain_contacts: args.retain_contacts }) {
-        Ok(_) => ExitCode::SUCCESS,
-        Err(e) => cli::fail("sm-body", &e),
+    match cli::parse::<Args>() {
+        Ok(args) => cli::finish("sm-body", run(&args)),
+        Err(code) => code,
     }
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    let (config, common) = args.common.load()?;
+    body::run(&config, &body::BodyOptions { common, retain_contacts: args.retain_contacts })?;
+    Ok(())
 }

@@ -39,21 +39,18 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let args: Args = match cli::parse() {
-        Ok(a) => a,
-        Err(code) => return code,
-    };
-    let (config, common) = match args.common.load("sm-collect") {
-        Ok(c) => c,
-        Err(code) => return code,
-    };
-    if !(args.plan_timeout > 0.0
-        && args.plan_timeout.is_finite()
-        && args.peer_timeout > 0.0
-        && args.peer_timeout.is_finite())
-    {
-        eprintln!("sm-collect: --plan-timeout and --peer-timeout must be > 0 seconds");
-        return ExitCode::from(2);
+    match cli::parse::<Args>() {
+        Ok(args) => cli::finish("sm-collect", run(&args)),
+        Err(code) => code,
+    }
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    let (config, common) = args.common.load()?;
+    for (argument, seconds) in [("--plan-timeout", args.plan_timeout), ("--peer-timeout", args.peer_timeout)] {
+        if !(seconds > 0.0 && seconds.is_finite()) {
+            return Err(cli::bad_argument(argument, "must be > 0 seconds").into());
+        }
     }
     let options = collect::CollectOptions {
         common,
@@ -64,41 +61,37 @@ fn main() -> ExitCode {
         plan_timeout: Duration::from_secs_f64(args.plan_timeout),
         peer_timeout: Duration::from_secs_f64(args.peer_timeout),
     };
-    match collect::run(&config, &options) {
-        Ok(m) => {
-            let e = &m.embedding;
-            sensorimotor::say!("{}\n", format_args!("{} (agent, online mapper) -> {}", m.name, args.out.display()));
-            sensorimotor::say!(
-                "{}\n",
-                format_args!(
-                    "  samples {}  contacts {}  kernel sets {}  members {}  delta {:.4}  lost {}",
-                    m.samples,
-                    m.contacts,
-                    m.kernel_sets,
-                    m.members,
-                    m.delta,
-                    m.extra.get("lost").cloned().unwrap_or_default()
-                )
-            );
-            sensorimotor::say!(
-                "{}\n",
-                format_args!(
-                    "  embedding {} {}-D: trustworthiness {:.4}  continuity {:.4}  residual {:.4} d_body",
-                    e.method, e.dim, e.trustworthiness, e.continuity, e.residual_rms_over_size
-                )
-            );
-            if let Some(p) = &m.plan {
-                println!(
-                    "  plan ({}): {} -> {} over {} kernel sets, {} commands, {:.1}% in contact, largest step {:.1} mm, final distance {:.4} -> {}",
-                    p.variant, p.start_kernel, p.goal_kernel, p.kernel_path_length, p.steps, 100.0 * p.contact_fraction, p.max_step_mm, p.final_sensation_distance,
-                    if p.reached { "reached" } else { "NOT reached" }
-                );
-            }
-            if let Some(t) = m.extra.get("throughput") {
-                sensorimotor::say!("{}\n", format_args!("  throughput {t}"));
-            }
-            ExitCode::SUCCESS
-        }
-        Err(e) => cli::fail("sm-collect", &e),
+    let m = collect::run(&config, &options)?;
+    let e = &m.embedding;
+    sensorimotor::say!("{}\n", format_args!("{} (agent, online mapper) -> {}", m.name, args.out.display()));
+    sensorimotor::say!(
+        "{}\n",
+        format_args!(
+            "  samples {}  contacts {}  kernel sets {}  members {}  delta {:.4}  lost {}",
+            m.samples,
+            m.contacts,
+            m.kernel_sets,
+            m.members,
+            m.delta,
+            m.extra.get("lost").cloned().unwrap_or_default()
+        )
+    );
+    sensorimotor::say!(
+        "{}\n",
+        format_args!(
+            "  embedding {} {}-D: trustworthiness {:.4}  continuity {:.4}  residual {:.4} d_body",
+            e.method, e.dim, e.trustworthiness, e.continuity, e.residual_rms_over_size
+        )
+    );
+    if let Some(p) = &m.plan {
+        println!(
+            "  plan ({}): {} -> {} over {} kernel sets, {} commands, {:.1}% in contact, largest step {:.1} mm, final distance {:.4} -> {}",
+            p.variant, p.start_kernel, p.goal_kernel, p.kernel_path_length, p.steps, 100.0 * p.contact_fraction, p.max_step_mm, p.final_sensation_distance,
+            if p.reached { "reached" } else { "NOT reached" }
+        );
     }
+    if let Some(t) = m.extra.get("throughput") {
+        sensorimotor::say!("{}\n", format_args!("  throughput {t}"));
+    }
+    Ok(())
 }

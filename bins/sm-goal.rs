@@ -33,32 +33,27 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let args: Args = match cli::parse() {
-        Ok(a) => a,
-        Err(code) => return code,
-    };
-    let (config, common) = match args.common.load("sm-goal") {
-        Ok(c) => c,
-        Err(code) => return code,
-    };
+    match cli::parse::<Args>() {
+        Ok(args) => cli::finish("sm-goal", run(&args)),
+        Err(code) => code,
+    }
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    let (config, common) = args.common.load()?;
     let spec = match (&args.set_id, &args.sensation, &args.random) {
         (Some(g), None, None) => goal::GoalSpec::Set { start: args.start, goal: *g },
         (None, Some(s), None) => goal::GoalSpec::Sensation { start: args.start, sensation: s.clone() },
         (None, None, Some(n)) if *n > 0 => goal::GoalSpec::Random { count: *n, seed: args.seed },
         _ => {
-            eprintln!("sm-goal: give one of --set-id N, --sensation v1,..,vS or --random N (N > 0)");
-            return ExitCode::from(2);
+            let reason = "give one of --set-id N, --sensation v1,..,vS or --random N (N > 0)";
+            return Err(cli::bad_argument("the goal", reason).into());
         }
     };
     if !(args.timeout > 0.0 && args.timeout.is_finite()) {
-        eprintln!("sm-goal: --timeout must be > 0 seconds");
-        return ExitCode::from(2);
+        return Err(cli::bad_argument("--timeout", "must be > 0 seconds").into());
     }
-    match goal::run(&config, &common, &spec, Duration::from_secs_f64(args.timeout)) {
-        Ok(answers) => {
-            sensorimotor::say!("{}", goal::report(&answers));
-            ExitCode::SUCCESS
-        }
-        Err(e) => cli::fail("sm-goal", &e),
-    }
+    let answers = goal::run(&config, &common, &spec, Duration::from_secs_f64(args.timeout))?;
+    sensorimotor::say!("{}", goal::report(&answers));
+    Ok(())
 }

@@ -41,17 +41,19 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let args: Args = match cli::parse() {
-        Ok(a) => a,
-        Err(code) => return code,
-    };
-    let (config, common) = match args.common.load("sm-mapper") {
-        Ok(c) => c,
-        Err(code) => return code,
-    };
-    if !(args.snapshot_every.is_finite() && args.snapshot_every > 0.0) || args.pending_batches == 0 {
-        eprintln!("sm-mapper: --snapshot-every must be > 0 seconds and --pending-batches > 0");
-        return ExitCode::from(2);
+    match cli::parse::<Args>() {
+        Ok(args) => cli::finish("sm-mapper", run(args)),
+        Err(code) => code,
+    }
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let (config, common) = args.common.load()?;
+    if !(args.snapshot_every.is_finite() && args.snapshot_every > 0.0) {
+        return Err(cli::bad_argument("--snapshot-every", "must be > 0 seconds").into());
+    }
+    if args.pending_batches == 0 {
+        return Err(cli::bad_argument("--pending-batches", "must be > 0").into());
     }
     let options = mapper::MapperOptions {
         common,
@@ -62,8 +64,6 @@ fn main() -> ExitCode {
         ingest_nice: args.ingest_nice,
         flush_threads: args.flush_threads as usize,
     };
-    match mapper::run(&config, &options) {
-        Ok(_) => ExitCode::SUCCESS,
-        Err(e) => cli::fail("sm-mapper", &e),
-    }
+    mapper::run(&config, &options)?;
+    Ok(())
 }

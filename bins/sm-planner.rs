@@ -31,20 +31,22 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let args: Args = match cli::parse() {
-        Ok(a) => a,
-        Err(code) => return code,
-    };
-    let (config, common) = match args.common.load("sm-planner") {
-        Ok(c) => c,
-        Err(code) => return code,
-    };
-    if args.batch_steps == 0
-        || !(args.babble_interval_ms >= 0.0 && args.babble_interval_ms.is_finite())
-        || !(args.feedback_timeout > 0.0 && args.feedback_timeout.is_finite())
-    {
-        eprintln!("sm-planner: --batch-steps must be > 0, --babble-interval-ms >= 0, --feedback-timeout > 0");
-        return ExitCode::from(2);
+    match cli::parse::<Args>() {
+        Ok(args) => cli::finish("sm-planner", run(args)),
+        Err(code) => code,
+    }
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let (config, common) = args.common.load()?;
+    if args.batch_steps == 0 {
+        return Err(cli::bad_argument("--batch-steps", "must be > 0").into());
+    }
+    if !(args.babble_interval_ms >= 0.0 && args.babble_interval_ms.is_finite()) {
+        return Err(cli::bad_argument("--babble-interval-ms", "must be >= 0").into());
+    }
+    if !(args.feedback_timeout > 0.0 && args.feedback_timeout.is_finite()) {
+        return Err(cli::bad_argument("--feedback-timeout", "must be > 0 seconds").into());
     }
     let options = planner::PlannerOptions {
         common,
@@ -54,8 +56,6 @@ fn main() -> ExitCode {
         feedback_timeout: Duration::from_secs_f64(args.feedback_timeout),
         ..Default::default()
     };
-    match planner::run(&config, &options) {
-        Ok(_) => ExitCode::SUCCESS,
-        Err(e) => cli::fail("sm-planner", &e),
-    }
+    planner::run(&config, &options)?;
+    Ok(())
 }

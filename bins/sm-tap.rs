@@ -66,29 +66,19 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    let args: Args = match cli::parse() {
-        Ok(a) => a,
-        Err(code) => return code,
-    };
+    match cli::parse::<Args>() {
+        Ok(args) => cli::finish("sm-tap", run(&args)),
+        Err(code) => code,
+    }
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
     sensorimotor::process::quiet_iceoryx();
-    let agent = match Agent::new(&args.agent, args.iceoryx_config.as_deref()) {
-        Ok(a) => a,
-        Err(e) => {
-            eprintln!("sm-tap: {e}");
-            return ExitCode::from(2);
-        }
-    };
+    let agent = Agent::new(&args.agent, args.iceoryx_config.as_deref()).map_err(AgentError::from)?;
     if let Command::Check { config, sets } = &args.command {
-        return match sensorimotor::config::Config::load(config, sets) {
-            Ok(c) => {
-                sensorimotor::say!("{}\n", format_args!("{} {:016x}", c.name, c.fingerprint()));
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                eprintln!("{e}");
-                ExitCode::from(2)
-            }
-        };
+        let c = sensorimotor::config::Config::load(config, sets)?;
+        sensorimotor::say!("{}\n", format_args!("{} {:016x}", c.name, c.fingerprint()));
+        return Ok(());
     }
     // A tap on an agent that is not running must not leave the agent's files behind.
     let was_running = service::list_nodes(&agent).map(|n| n.iter().any(|x| x.alive)).unwrap_or(true);
@@ -102,7 +92,7 @@ fn main() -> ExitCode {
             Command::WaitReady { roles, timeout } => {
                 let mut list = Vec::new();
                 for r in roles.split(',').filter(|s| !s.is_empty()) {
-                    list.push(Role::parse(r.trim()).ok_or_else(|| AgentError::Failed(format!("unknown role {r:?}")))?);
+                    list.push(Role::parse(r.trim()).ok_or_else(|| AgentError::UnknownRole(r.trim().to_string()))?);
                 }
                 tap::wait_ready(&agent, &list, Duration::from_secs_f64(timeout.max(0.0)))?;
             }
@@ -144,8 +134,5 @@ fn main() -> ExitCode {
     if tidy {
         let _ = service::remove_agent_leftovers(&agent);
     }
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => cli::fail("sm-tap", &e),
-    }
+    Ok(result?)
 }

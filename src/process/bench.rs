@@ -140,7 +140,7 @@ fn start(
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
-            .map_err(|e| AgentError::Failed(format!("{}: {e}", dir.join(name).display())))?;
+            .map_err(|source| AgentError::Spawn { program: dir.join(name), source })?;
         set.children.push(child);
     }
     Ok(set)
@@ -167,7 +167,7 @@ fn wait_for(
             }
         }
         if Instant::now() > until {
-            return Err(AgentError::Failed(format!("timed out waiting for {what}")));
+            return Err(AgentError::TimedOut { what: what.to_string() });
         }
         std::thread::sleep(Duration::from_millis(100));
     }
@@ -180,7 +180,7 @@ fn c(s: &crate::ipc::wire::Status, name: &str) -> u64 {
 /// Runs the benchmark, printing the table as it goes.
 pub fn run(o: &BenchOptions) -> Result<BenchReport, AgentError> {
     crate::process::quiet_iceoryx();
-    let config = Config::load(&o.config, &o.throughput_sets).map_err(|e| AgentError::Failed(e.to_string()))?;
+    let config = Config::load(&o.config, &o.throughput_sets)?;
     let total = config.explore.samples();
     let mut report = BenchReport { samples: total, ..Default::default() };
     crate::say!("{}\n", format_args!("| measure | value | note |\n|---|---|---|"));
@@ -211,7 +211,7 @@ pub fn run(o: &BenchOptions) -> Result<BenchReport, AgentError> {
             vec!["explore.walks=1".to_string(), "explore.steps=400000".to_string(), "map.targets=200".to_string()];
         let _set = start(o, &idle_name, &sets, &["--batch-steps", "1024", "--babble-interval-ms", "10"], &[])?;
         wait_for(&idle_agent, Duration::from_secs(60), "idle batches", |_, m, _| c(m, "batches_received") >= 200)?;
-        let m = status_of(&idle_agent, Role::Mapper).ok_or_else(|| AgentError::Failed("no mapper status".into()))?;
+        let m = status_of(&idle_agent, Role::Mapper).ok_or_else(|| AgentError::TimedOut { what: "the mapper's status".into() })?;
         report.latency_idle_us = (c(&m, "latency_p50_ns") as f64 / 1e3, c(&m, "latency_p99_ns") as f64 / 1e3);
         crate::say!("{}\n", format_args!("| sample batch body -> mapper, idle | p50 {:.0} µs, p99 {:.0} µs | one batch of 1024 commands every 10 ms |", report.latency_idle_us.0, report.latency_idle_us.1));
     }
@@ -221,7 +221,7 @@ pub fn run(o: &BenchOptions) -> Result<BenchReport, AgentError> {
         let name = format!("bench-plan-{variant}-{}", std::process::id());
         let a = Agent::new(&name, o.iceoryx_config.as_deref())?;
         let sets = vec!["explore.steps=100000".to_string(), format!("plan.variant=\"{variant}\"")];
-        let cfg = Config::load(&o.config, &sets).map_err(|e| AgentError::Failed(e.to_string()))?;
+        let cfg = Config::load(&o.config, &sets)?;
         let _set = start(o, &name, &sets, &[], &[])?;
         wait_for(&a, Duration::from_secs(600), "the 10^7 map", |_, m, p| {
             c(m, "exploration_complete") == 1

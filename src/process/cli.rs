@@ -6,9 +6,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use crate::config::Config;
-use crate::ipc::service::IpcError;
-use crate::map::online::MapError;
+use crate::config::{Config, ConfigError};
 use crate::process::{AgentError, CommonOptions};
 
 /// Arguments of every agent process.
@@ -32,13 +30,10 @@ pub struct CommonArgs {
 }
 
 impl CommonArgs {
-    /// Loads the scenario; on failure prints the message (naming the file and the key) and gives
-    /// exit status 2.
-    pub fn load(&self, program: &str) -> Result<(Config, CommonOptions), ExitCode> {
-        let config = Config::load(&self.config, &self.sets).map_err(|e| {
-            eprintln!("{program}: {e}");
-            ExitCode::from(2)
-        })?;
+    /// Loads the scenario (a bad file or `--set` is an [`AgentError::Config`] naming the file and
+    /// the key) and the options every process shares.
+    pub fn load(&self) -> Result<(Config, CommonOptions), AgentError> {
+        let config = Config::load(&self.config, &self.sets)?;
         let mut source = self.config.display().to_string();
         for s in &self.sets {
             source.push_str(&format!(" --set {s}"));
@@ -67,16 +62,20 @@ pub fn parse<A: clap::Parser>() -> Result<A, ExitCode> {
     })
 }
 
-/// The exit status of an error.
+/// The exit status of an error: 2 for bad usage or configuration, 1 for anything else.
 pub fn exit_code(e: &AgentError) -> ExitCode {
-    match e {
-        AgentError::ScenarioMismatch { .. } | AgentError::Ipc(IpcError::BadAgentName(_) | IpcError::Config { .. }) => {
-            ExitCode::from(2)
-        }
-        AgentError::Map(
-            MapError::ScenarioMismatch { .. } | MapError::SnapshotVersion { .. } | MapError::NotASnapshot { .. },
-        ) => ExitCode::from(2),
-        _ => ExitCode::from(1),
+    ExitCode::from(if e.is_usage() { 2 } else { 1 })
+}
+
+/// The exit status of a binary's error: what [`exit_code`] says of an [`AgentError`], 2 for a
+/// [`ConfigError`], 1 for anything else.
+pub fn exit_status(e: &anyhow::Error) -> ExitCode {
+    if let Some(a) = e.downcast_ref::<AgentError>() {
+        exit_code(a)
+    } else if e.downcast_ref::<ConfigError>().is_some() {
+        ExitCode::from(2)
+    } else {
+        ExitCode::from(1)
     }
 }
 
@@ -84,4 +83,26 @@ pub fn exit_code(e: &AgentError) -> ExitCode {
 pub fn fail(program: &str, e: &AgentError) -> ExitCode {
     eprintln!("{program}: {e}");
     exit_code(e)
+}
+
+/// The end of every binary's `main`: success, or the error reported once on stderr (prefixed with
+/// the program's name) and its exit status.
+pub fn finish(program: &str, result: anyhow::Result<()>) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // Our own errors already name their causes; a bare anyhow chain is printed whole.
+            if e.downcast_ref::<AgentError>().is_some() || e.downcast_ref::<ConfigError>().is_some() {
+                eprintln!("{program}: {e}");
+            } else {
+                eprintln!("{program}: {e:#}");
+            }
+            exit_status(&e)
+        }
+    }
+}
+
+/// A command-line value the program cannot use (exit status 2).
+pub fn bad_argument(argument: &'static str, reason: impl Into<String>) -> AgentError {
+    AgentError::BadArgument { argument, reason: reason.into() }
 }

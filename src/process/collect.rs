@@ -154,10 +154,9 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
             if options.progress && terminal {
                 eprintln!();
             }
-            return Err(AgentError::Failed(format!(
-                "stopped before the run was complete ({})",
-                if stop == Stop::Signal { "signal" } else { "launcher gone" }
-            )));
+            return Err(AgentError::StoppedEarly {
+                reason: if stop == Stop::Signal { "signal" } else { "launcher gone" },
+            });
         }
         peers.poll_mismatch(rt.fingerprint);
         // Truth of planned moves (babbling truth is only counted).
@@ -185,11 +184,7 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
                     if options.progress && terminal {
                         eprintln!();
                     }
-                    return Err(AgentError::Failed(format!(
-                        "the {} has not reported for {:?}: it is not running (see its log)",
-                        role.name(),
-                        options.peer_timeout
-                    )));
+                    return Err(AgentError::PeerSilent { role: role.name(), silent_for: options.peer_timeout });
                 }
             }
         }
@@ -360,7 +355,7 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
         eprintln!();
     }
     let Some((map, rho, snapshot)) = final_map else {
-        return Err(AgentError::Failed("no map was collected".into()));
+        return Err(AgentError::NoMap);
     };
     if map.len() < 2 {
         return Err(AgentError::Pipeline(pipeline::PipelineError::TooFewContacts(snapshot.contacts as usize)));

@@ -44,6 +44,16 @@ pub fn run(
     spec: &GoalSpec,
     timeout: Duration,
 ) -> Result<Vec<Answer>, AgentError> {
+    // A goal the body cannot feel is bad usage, refused before joining the agent.
+    if let GoalSpec::Sensation { sensation, .. } = spec {
+        if sensation.len() != config.fields() || sensation.len() > MAX_FIELDS {
+            return Err(AgentError::SensationLength {
+                given: sensation.len(),
+                fields: config.fields(),
+                config: common.config_source.clone(),
+            });
+        }
+    }
     quiet_iceoryx();
     let agent = Agent::new(&common.agent, common.iceoryx_config.as_deref())?;
     let node = agent.node("sm-goal")?;
@@ -60,7 +70,7 @@ pub fn run(
         std::thread::sleep(Duration::from_millis(20));
     }
     let Some(p) = planner else {
-        return Err(AgentError::Failed(format!("no planner is running in agent {:?}", agent.name)));
+        return Err(AgentError::NotRunning { role: "planner", agent: agent.name.clone() });
     };
     if p.envelope.fingerprint != fingerprint {
         return Err(AgentError::ScenarioMismatch {
@@ -93,13 +103,6 @@ pub fn run(
             list.push(Goal { kind: goal::SET, start_set: start.unwrap_or(goal::FROM_CURRENT), goal_set: *g, ..base(0) })
         }
         GoalSpec::Sensation { start, sensation } => {
-            if sensation.len() != config.fields() || sensation.len() > MAX_FIELDS {
-                return Err(AgentError::Failed(format!(
-                    "the sensation has {} values, the body has {} fields",
-                    sensation.len(),
-                    config.fields()
-                )));
-            }
             let mut g = Goal {
                 kind: goal::SENSATION,
                 start_set: start.unwrap_or(goal::FROM_CURRENT),
@@ -111,7 +114,7 @@ pub fn run(
         }
         GoalSpec::Random { count, seed } => {
             if sets < 2 {
-                return Err(AgentError::Failed(format!("the planner's map has {sets} kernel sets")));
+                return Err(AgentError::TooFewKernelSets { kernel_sets: sets });
             }
             let mut rng = Xoshiro256PlusPlus::seed_from_u64(*seed);
             for i in 0..*count {
@@ -128,12 +131,12 @@ pub fn run(
     for g in list {
         let sent = Instant::now();
         if !service::send_single(&goals, g) {
-            return Err(AgentError::Failed("the goal could not be sent".into()));
+            return Err(AgentError::GoalNotSent);
         }
         wake.notify();
         let answer = loop {
             if node.wait(Duration::from_millis(1)).is_err() {
-                return Err(AgentError::Failed("interrupted".into()));
+                return Err(AgentError::Interrupted);
             }
             if let Ok(Some(s)) = results.receive() {
                 let h = *s.user_header();
@@ -147,7 +150,7 @@ pub fn run(
         };
         match answer {
             Some(a) => answers.push(a),
-            None => return Err(AgentError::Failed(format!("no result for goal {} after {timeout:?}", g.request_id))),
+            None => return Err(AgentError::NoResult { request_id: g.request_id, timeout }),
         }
     }
     Ok(answers)

@@ -225,7 +225,7 @@ struct RxSetup {
 /// The receiving thread: takes every sample batch the credit allows, checks it, queues it for
 /// ingestion and keeps the body's credit current, so the mapper's own work (calibration, rho)
 /// never holds the body up beyond the queue's capacity.
-fn receive_samples(setup: RxSetup, tx: Sender<Pending>, shared: Arc<RxShared>, ready: Sender<Result<(), String>>) {
+fn receive_samples(setup: RxSetup, tx: Sender<Pending>, shared: Arc<RxShared>, ready: Sender<Result<(), crate::ipc::service::IpcError>>) {
     let opened = (|| -> Result<_, crate::ipc::service::IpcError> {
         let node = setup.agent.node("sm-mapper-rx")?;
         let samples_factory = service::open_slices::<SampleRecord, SampleHeader>(&node, names::SAMPLES, qos::SAMPLES)?;
@@ -242,7 +242,7 @@ fn receive_samples(setup: RxSetup, tx: Sender<Pending>, shared: Arc<RxShared>, r
             p
         }
         Err(e) => {
-            let _ = ready.send(Err(e.to_string()));
+            let _ = ready.send(Err(e));
             return;
         }
     };
@@ -448,11 +448,11 @@ pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, A
     let rx_thread = std::thread::Builder::new()
         .name("mapper-receive".into())
         .spawn(move || receive_samples(setup, tx, rx_shared, ready_tx))
-        .map_err(|e| AgentError::Failed(format!("cannot start the receiving thread: {e}")))?;
+        .map_err(|source| AgentError::Thread { thread: "receiving", source })?;
     match ready_rx.recv() {
         Ok(Ok(())) => {}
-        Ok(Err(e)) => return Err(AgentError::Failed(e)),
-        Err(_) => return Err(AgentError::Failed("the receiving thread ended at start".into())),
+        Ok(Err(e)) => return Err(AgentError::Ipc(e)),
+        Err(_) => return Err(AgentError::ThreadEnded { thread: "receiving" }),
     }
 
     if options.ingest_nice != 0 {

@@ -30,12 +30,15 @@ pub mod bench;
 pub mod body;
 pub mod cli;
 pub mod collect;
+mod error;
 pub mod goal;
 pub mod mapper;
 pub mod plan_index;
 pub mod planner;
 pub mod replica;
 pub mod tap;
+
+pub use error::AgentError;
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -46,28 +49,8 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
 use crate::config::Config;
-use crate::ipc::service::{self, names, qos, Agent, IpcError, Role, Srv};
+use crate::ipc::service::{self, names, qos, Agent, Role, Srv};
 use crate::ipc::wire::{self, Envelope, Kind, Status};
-
-/// Errors of an agent process.
-#[derive(Debug, thiserror::Error)]
-pub enum AgentError {
-    #[error(transparent)]
-    Ipc(#[from] IpcError),
-    /// Another scenario is running under this agent name.
-    #[error("refusing to join agent {agent:?}: its {role} runs scenario fingerprint {found:016x}, this process was started with scenario fingerprint {expected:016x} ({config}); use the same configuration and --set overrides, or another --agent")]
-    ScenarioMismatch { agent: String, role: &'static str, found: u64, expected: u64, config: String },
-    #[error("another {role} (pid {pid}) is already running in agent {agent:?}")]
-    AlreadyRunning { agent: String, role: &'static str, pid: u32 },
-    #[error(transparent)]
-    Map(#[from] crate::map::online::MapError),
-    #[error(transparent)]
-    Pipeline(#[from] crate::pipeline::PipelineError),
-    #[error(transparent)]
-    Report(#[from] crate::report::ReportError),
-    #[error("{0}")]
-    Failed(String),
-}
 
 /// Options every process shares.
 #[derive(Debug, Clone)]

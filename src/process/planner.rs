@@ -161,7 +161,7 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
     let mut babbler = match options.explore {
         true => Some(
             BabbleThread::spawn(config, options.batch_steps, &config.explore.growth_milestones(), 8)
-                .map_err(|e| AgentError::Failed(format!("cannot start the babbling thread: {e}")))?,
+                .map_err(|source| AgentError::Thread { thread: "babbling", source })?,
         ),
         false => None,
     };

@@ -116,11 +116,11 @@ pub fn wait_ready(agent: &Agent, roles: &[Role], timeout: Duration) -> Result<()
             return Ok(());
         }
         if node.wait(Duration::from_millis(20)).is_err() {
-            return Err(AgentError::Failed("interrupted".into()));
+            return Err(AgentError::Interrupted);
         }
     }
     let missing: Vec<&str> = roles.iter().zip(&ready).filter(|(_, r)| !**r).map(|(r, _)| r.name()).collect();
-    Err(AgentError::Failed(format!("not ready after {timeout:?}: {}", missing.join(", "))))
+    Err(AgentError::NotReady { timeout, missing: missing.join(", ") })
 }
 
 /// One line about a message: the envelope, then the rest of the header.
@@ -185,7 +185,7 @@ fn watch_slices<T: Debug + ZeroCopySend + 'static, H: Debug + ZeroCopySend + 'st
     let sub = factory
         .subscriber_builder()
         .create()
-        .map_err(|e| AgentError::Failed(format!("{name}: cannot subscribe: {e}")))?;
+        .map_err(|e| AgentError::Subscribe { service: name.to_string(), detail: e.to_string() })?;
     watch_generic(node, name, seconds, |r| match sub.receive() {
         Ok(Some(s)) => {
             let h = s.user_header();
@@ -224,7 +224,7 @@ fn watch_single<T: Debug + ZeroCopySend + Copy + 'static>(
     let sub = factory
         .subscriber_builder()
         .create()
-        .map_err(|e| AgentError::Failed(format!("{name}: cannot subscribe: {e}")))?;
+        .map_err(|e| AgentError::Subscribe { service: name.to_string(), detail: e.to_string() })?;
     watch_generic(node, name, seconds, |r| match sub.receive() {
         Ok(Some(s)) => {
             let v = *s.payload();
@@ -334,8 +334,8 @@ pub fn watch(agent: &Agent, which: &str, seconds: f64) -> Result<(), AgentError>
         ),
         s if s.starts_with("status/") => match Role::parse(&s["status/".len()..]) {
             Some(r) => watch_single::<Status>(&node, &names::status(r), seconds, |v| v.envelope),
-            None => Err(AgentError::Failed(format!("no such role in {which:?}"))),
+            None => Err(AgentError::UnknownRole(s["status/".len()..].to_string())),
         },
-        _ => Err(AgentError::Failed(format!("unknown service {which:?}; one of: {}", WATCHABLE.join(", ")))),
+        _ => Err(AgentError::UnknownService { name: which.to_string(), known: WATCHABLE.join(", ") }),
     }
 }
