@@ -166,10 +166,26 @@ fn another_scenario_is_refused() {
             .fingerprint();
     assert_eq!(o.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains(&format!("{mine:016x}")) && stderr.contains(&format!("{theirs:016x}")), "{stderr}");
-    // The body is unharmed and refused nothing it should have taken.
-    assert!(p.alive("body"));
-    let st = statuses(&p.agent);
-    assert_eq!(counter(&st, "body", "samples"), 0);
+    // The body is unharmed: with a mapper and a planner of its own scenario, samples flow from
+    // planner to body to mapper, and none of the stream is refused on either side.
+    assert!(p.alive("body"), "{}", p.logs());
+    p.spawn("sm-mapper", &args, "mapper");
+    p.spawn("sm-planner", &args, "planner");
+    wait_ready(&p, &[Role::Body, Role::Mapper, Role::Planner]);
+    let st = wait_until(&p, "samples through body and mapper", Duration::from_secs(30), |s| {
+        counter(s, "body", "samples") > 0 && counter(s, "mapper", "samples_ingested") > 0
+    });
+    for (role, name) in [
+        ("body", "refused_commands"),
+        ("body", "malformed_commands"),
+        ("body", "refused_acks"),
+        ("mapper", "refused_batches"),
+        ("mapper", "malformed_batches"),
+        ("mapper", "stream_gaps"),
+        ("planner", "refused_samples"),
+    ] {
+        assert_eq!(counter(&st, role, name), 0, "{role} {name}: {st:?}\n{}", p.logs());
+    }
     for (role, status) in p.stop_all() {
         assert!(status.is_some_and(|s| s.success()), "{role}: {status:?}");
     }

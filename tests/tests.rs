@@ -1,7 +1,9 @@
-//! Integration tests of `sm-batch` as a process: the run folder it writes, and its answer to bad
-//! configuration and bad usage.
+//! Integration tests of the binaries as processes: the run folder `sm-batch` writes, and every
+//! binary's answer to bad configuration and bad usage (exit status 2, a message that names the key
+//! and the file, never a panic).
 
 mod layers;
+mod util;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -111,7 +113,10 @@ fn online_mapper_runs_and_reports_its_counters() {
     let (_dir, _out, m) = run_small(&["--mapper", "online", "--set", "map.calibration_contacts=500"]);
     assert_eq!(m["mapper"], "online");
     assert_eq!(m["online"]["calibration_contacts"], 500);
-    assert_eq!(m["online"]["missing_batches"], 0);
+    // Every contact of the exploration reached the online mapper (a batch lost on the way would
+    // show here; the counting of missing batches itself is tested in map::online).
+    assert!(m["contacts"].as_u64().unwrap() > 1000, "{m}");
+    assert_eq!(m["online"]["contacts"], m["contacts"], "{}", m["online"]);
     // 1400 contacts make a coarse map; it is still far from random (0.5).
     assert!(m["embedding"]["trustworthiness"].as_f64().unwrap() > 0.7, "{}", m["embedding"]);
 }
@@ -248,4 +253,131 @@ fn practice_moves_are_reported_and_the_move_after_them_loses_contact_less() {
     );
     let out = |m: &serde_json::Value| m["commands_out_of_contact"].as_u64().unwrap();
     assert!(out(p) < out(n), "out of contact after practice {} against {} before", out(p), out(n));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Every binary: a bad configuration or a bad value exits 2 with a message naming the key and the
+// file. Each test joins (or would join) an agent of its own.
+// ---------------------------------------------------------------------------------------------
+
+/// A scenario file with an unknown key, in its own folder.
+fn broken_scenario() -> (tempfile::TempDir, String) {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("broken.toml");
+    std::fs::write(&file, "[body]\nradius = 3.0\n").unwrap();
+    (dir, file.display().to_string())
+}
+
+/// Runs `binary` with `args`; asserts exit status 2, no panic, and that stderr names each of
+/// `expected`.
+fn assert_refused(binary: &str, args: &[String], expected: &[&str]) {
+    let o = Command::new(util::bin(binary)).args(args).output().expect("the binary runs");
+    let message = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{binary} {args:?}: {message}");
+    for e in expected {
+        assert!(message.contains(e), "{binary}: message {message:?} should name {e:?}");
+    }
+    assert!(!message.contains("panicked"), "{binary}: {message}");
+}
+
+/// An agent process refuses an unknown key in the file, a bad `--set` value and a bad option
+/// value, and leaves nothing of the agent behind.
+fn agent_process_refuses_bad_configuration(binary: &str, extra: &[&str], bad_option: (&str, &str)) {
+    let agent = util::agent_name(&format!("bad-config-{binary}"));
+    let (_dir, broken) = broken_scenario();
+    let with = |config: &str, sets: &[&str], more: &[&str]| -> Vec<String> {
+        let mut a = vec!["--config".to_string(), config.to_string()];
+        for s in sets {
+            a.extend(["--set".to_string(), s.to_string()]);
+        }
+        a.extend(["--agent".to_string(), agent.clone(), "--iceoryx-config".to_string(), repo("config/iceoryx2.toml")]);
+        a.extend(["--exit-with-parent".to_string()]);
+        a.extend(extra.iter().chain(more).map(|s| s.to_string()));
+        a
+    };
+    assert_refused(binary, &with(&broken, &[], &[]), &["broken.toml", "radius"]);
+    let good = repo("config/sphere-one-finger.toml");
+    assert_refused(binary, &with(&good, &["body.gain=\"strong\""], &[]), &["sphere-one-finger.toml", "body.gain"]);
+    assert_refused(binary, &with(&good, &["explore.stepz=5"], &[]), &["sphere-one-finger.toml", "stepz"]);
+    assert_refused(binary, &with(&good, &[], &[bad_option.0, bad_option.1]), &[bad_option.0]);
+    util::assert_nothing_left(&agent);
+}
+
+#[test]
+fn sm_body_refuses_bad_configuration_with_status_2() {
+    agent_process_refuses_bad_configuration("sm-body", &[], ("--retain-contacts", "many"));
+}
+
+#[test]
+fn sm_mapper_refuses_bad_configuration_with_status_2() {
+    agent_process_refuses_bad_configuration("sm-mapper", &[], ("--pending-batches", "0"));
+}
+
+#[test]
+fn sm_planner_refuses_bad_configuration_with_status_2() {
+    agent_process_refuses_bad_configuration("sm-planner", &[], ("--feedback-timeout", "0"));
+}
+
+#[test]
+fn sm_collect_refuses_bad_configuration_with_status_2() {
+    let out = tempfile::tempdir().unwrap();
+    let run = out.path().join("run").display().to_string();
+    agent_process_refuses_bad_configuration("sm-collect", &["--out", &run], ("--peer-timeout", "0"));
+    assert!(!out.path().join("run").exists(), "nothing is written for a bad configuration");
+}
+
+#[test]
+fn sm_goal_refuses_bad_configuration_and_a_sensation_of_the_wrong_length_with_status_2() {
+    agent_process_refuses_bad_configuration("sm-goal", &["--set-id", "1"], ("--timeout", "0"));
+    // Three values for a body of 20 fields: refused before any planner is looked for.
+    let agent = util::agent_name("bad-sensation");
+    let mut args = util::common_args(&agent, util::SMALL);
+    args.extend(["--sensation".to_string(), "0.1,0.2,0.3".to_string()]);
+    let started = std::time::Instant::now();
+    assert_refused("sm-goal", &args, &["--sensation", "3 values", "20 fields", "sphere-one-finger.toml"]);
+    assert!(started.elapsed() < std::time::Duration::from_secs(2), "sm-goal looked for a planner first");
+    util::assert_nothing_left(&agent);
+}
+
+#[test]
+fn sm_bench_refuses_bad_configuration_with_status_2() {
+    // Refused before any process is started: a good configuration would run the benchmark.
+    let (_dir, broken) = broken_scenario();
+    assert_refused("sm-bench", &["--config".into(), broken], &["broken.toml", "radius"]);
+    let good = repo("config/sphere-one-finger.toml");
+    let sets = ["--config".to_string(), good, "--set".into(), "explore.stepz=5".into()];
+    assert_refused("sm-bench", &sets, &["sphere-one-finger.toml", "stepz"]);
+}
+
+#[test]
+fn sm_tap_refuses_bad_configuration_with_status_2() {
+    let agent = util::agent_name("bad-config-tap");
+    let (_dir, broken) = broken_scenario();
+    let tap = |more: &[&str]| -> Vec<String> {
+        let mut a = vec!["--agent".to_string(), agent.clone(), "--iceoryx-config".into(), repo("config/iceoryx2.toml")];
+        a.extend(more.iter().map(|s| s.to_string()));
+        a
+    };
+    assert_refused("sm-tap", &tap(&["check", "--config", &broken]), &["broken.toml", "radius"]);
+    let good = repo("config/sphere-one-finger.toml");
+    assert_refused("sm-tap", &tap(&["check", "--config", &good, "--set", "map.delta=\"x\""]), &["sphere-one-finger.toml", "map.delta"]);
+    assert_refused("sm-tap", &tap(&["wait-ready", "--roles", "body,brain", "--timeout", "1"]), &["brain"]);
+    assert_refused("sm-tap", &tap(&["watch", "nonsense"]), &["nonsense"]);
+    // A good scenario passes and prints its fingerprint.
+    let o = Command::new(util::bin("sm-tap")).args(tap(&["check", "--config", &good])).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).starts_with("sphere-one-finger "), "{:?}", o.stdout);
+    util::assert_nothing_left(&agent);
+}
+
+#[test]
+fn sm_batch_refuses_bad_configuration_with_status_2() {
+    let (_dir, broken) = broken_scenario();
+    let out = tempfile::tempdir().unwrap();
+    let run = out.path().join("run").display().to_string();
+    assert_refused("sm-batch", &["--config".into(), broken, "--out".into(), run.clone()], &["broken.toml", "radius"]);
+    let good = repo("config/sphere-one-finger.toml");
+    let args = ["--config".to_string(), good, "--out".into(), run, "--threads".into(), "many".into()];
+    assert_refused("sm-batch", &args, &["--threads"]);
+    assert!(!out.path().join("run").exists());
 }

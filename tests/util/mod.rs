@@ -24,6 +24,7 @@ pub fn bin(name: &str) -> PathBuf {
         "sm-tap" => env!("CARGO_BIN_EXE_sm-tap"),
         "sm-goal" => env!("CARGO_BIN_EXE_sm-goal"),
         "sm-batch" => env!("CARGO_BIN_EXE_sm-batch"),
+        "sm-bench" => env!("CARGO_BIN_EXE_sm-bench"),
         other => panic!("no binary {other}"),
     })
 }
