@@ -360,7 +360,11 @@ fn sm_tap_refuses_bad_configuration_with_status_2() {
     };
     assert_refused("sm-tap", &tap(&["check", "--config", &broken]), &["broken.toml", "radius"]);
     let good = repo("config/sphere-one-finger.toml");
-    assert_refused("sm-tap", &tap(&["check", "--config", &good, "--set", "map.delta=\"x\""]), &["sphere-one-finger.toml", "map.delta"]);
+    assert_refused(
+        "sm-tap",
+        &tap(&["check", "--config", &good, "--set", "map.delta=\"x\""]),
+        &["sphere-one-finger.toml", "map.delta"],
+    );
     assert_refused("sm-tap", &tap(&["wait-ready", "--roles", "body,brain", "--timeout", "1"]), &["brain"]);
     assert_refused("sm-tap", &tap(&["watch", "nonsense"]), &["nonsense"]);
     // A good scenario passes and prints its fingerprint.

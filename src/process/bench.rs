@@ -211,7 +211,8 @@ pub fn run(o: &BenchOptions) -> Result<BenchReport, AgentError> {
             vec!["explore.walks=1".to_string(), "explore.steps=400000".to_string(), "map.targets=200".to_string()];
         let _set = start(o, &idle_name, &sets, &["--batch-steps", "1024", "--babble-interval-ms", "10"], &[])?;
         wait_for(&idle_agent, Duration::from_secs(60), "idle batches", |_, m, _| c(m, "batches_received") >= 200)?;
-        let m = status_of(&idle_agent, Role::Mapper).ok_or_else(|| AgentError::TimedOut { what: "the mapper's status".into() })?;
+        let m = status_of(&idle_agent, Role::Mapper)
+            .ok_or_else(|| AgentError::TimedOut { what: "the mapper's status".into() })?;
         report.latency_idle_us = (c(&m, "latency_p50_ns") as f64 / 1e3, c(&m, "latency_p99_ns") as f64 / 1e3);
         crate::say!("{}\n", format_args!("| sample batch body -> mapper, idle | p50 {:.0} µs, p99 {:.0} µs | one batch of 1024 commands every 10 ms |", report.latency_idle_us.0, report.latency_idle_us.1));
     }

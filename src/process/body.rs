@@ -27,9 +27,8 @@ use crate::ipc::wire::{
     TruthRecord,
 };
 use crate::motor::{Motor, JOINTS};
-use crate::process::{
-    peak_memory_kib, AgentError, CommonOptions, Runtime, Seen, SequenceTracker, Stop, DEBUG, INFO, WARN,
-};
+use crate::process::startup;
+use crate::process::{peak_memory_kib, AgentError, CommonOptions, Seen, SequenceTracker, Stop, DEBUG, INFO, WARN};
 use crate::world::{Body, Trig};
 
 /// Exact sin/cos recomputation period of the incremental update.
@@ -317,11 +316,7 @@ impl BodyState {
 
 /// Runs `sm-body` until SIGINT/SIGTERM or the launcher's death.
 pub fn run(config: &Config, options: &BodyOptions) -> Result<BodyCounters, AgentError> {
-    let mut rt = Runtime::start(Role::Body, config, &options.common)?;
-    rt.check_single()?;
-    let mut peers = rt.peers(&[Role::Mapper, Role::Planner, Role::Collect])?;
-    rt.publish_status(state::STARTING, &[], Duration::ZERO, true);
-    rt.check_peers(&mut peers, &options.common, Duration::from_millis(250))?;
+    let (mut rt, mut peers) = startup::join(Role::Body, config, &options.common)?;
 
     let node = &rt.node;
     let commands_factory = service::open_slices::<MotorCommand, CommandHeader>(node, names::COMMANDS, qos::COMMANDS)?;
@@ -355,13 +350,7 @@ pub fn run(config: &Config, options: &BodyOptions) -> Result<BodyCounters, Agent
         mapper_alive: false,
     };
     let me = rt.incarnation;
-    agent_log!(
-        INFO,
-        "body",
-        "ready (agent {}, scenario {:016x}, incarnation {me:016x})",
-        rt.agent.name,
-        rt.fingerprint
-    );
+    startup::announce_ready(&rt, &format!("incarnation {me:016x}"));
 
     let stop = loop {
         if let Some(stop) = rt.should_stop() {

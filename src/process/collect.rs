@@ -28,7 +28,8 @@ use crate::motor::JOINTS;
 use crate::pipeline::{self, GrowthPoint, PlanRun};
 use crate::plan::{Command, Execution, Plan};
 use crate::process::replica::MapFollower;
-use crate::process::{AgentError, CommonOptions, Runtime, Seen, SequenceTracker, Stop, INFO, WARN};
+use crate::process::startup;
+use crate::process::{AgentError, CommonOptions, Seen, SequenceTracker, Stop, INFO, WARN};
 use crate::report::{self, Metrics, PlanMetrics};
 use crate::world::{Body, Tips};
 
@@ -110,11 +111,7 @@ fn human(v: f64) -> String {
 /// Runs `sm-collect` to the end of the run; returns the metrics written.
 pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentError> {
     let started = Instant::now();
-    let mut rt = Runtime::start(Role::Collect, config, &options.common)?;
-    rt.check_single()?;
-    let mut peers = rt.peers(&[Role::Body, Role::Mapper, Role::Planner])?;
-    rt.publish_status(state::STARTING, &[], Duration::ZERO, true);
-    rt.check_peers(&mut peers, &options.common, Duration::from_millis(250))?;
+    let (mut rt, mut peers) = startup::join(Role::Collect, config, &options.common)?;
     report::create_dir(&options.out)?;
     report::write_atomic(&options.out.join("config.toml"), config.to_toml().as_bytes())?;
 

@@ -31,6 +31,7 @@ use crate::ipc::wire::{
 };
 use crate::map::online::{MapEvent, OnlineMapper};
 use crate::motor::JOINTS;
+use crate::process::startup;
 use crate::process::{peak_memory_kib, AgentError, CommonOptions, Latencies, Runtime, Stop, DEBUG, INFO, WARN};
 
 use super::replica::{encode_target, Replica};
@@ -225,7 +226,12 @@ struct RxSetup {
 /// The receiving thread: takes every sample batch the credit allows, checks it, queues it for
 /// ingestion and keeps the body's credit current, so the mapper's own work (calibration, rho)
 /// never holds the body up beyond the queue's capacity.
-fn receive_samples(setup: RxSetup, tx: Sender<Pending>, shared: Arc<RxShared>, ready: Sender<Result<(), crate::ipc::service::IpcError>>) {
+fn receive_samples(
+    setup: RxSetup,
+    tx: Sender<Pending>,
+    shared: Arc<RxShared>,
+    ready: Sender<Result<(), crate::ipc::service::IpcError>>,
+) {
     let opened = (|| -> Result<_, crate::ipc::service::IpcError> {
         let node = setup.agent.node("sm-mapper-rx")?;
         let samples_factory = service::open_slices::<SampleRecord, SampleHeader>(&node, names::SAMPLES, qos::SAMPLES)?;
@@ -377,11 +383,7 @@ fn receive_samples(setup: RxSetup, tx: Sender<Pending>, shared: Arc<RxShared>, r
 
 /// Runs `sm-mapper` until SIGINT/SIGTERM or the launcher's death.
 pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, AgentError> {
-    let mut rt = Runtime::start(Role::Mapper, config, &options.common)?;
-    rt.check_single()?;
-    let mut peers = rt.peers(&[Role::Body, Role::Planner, Role::Collect])?;
-    rt.publish_status(state::STARTING, &[], Duration::ZERO, true);
-    rt.check_peers(&mut peers, &options.common, Duration::from_millis(250))?;
+    let (mut rt, mut peers) = startup::join(Role::Mapper, config, &options.common)?;
 
     // Resume from the snapshot if there is one (another scenario's is refused by `load`).
     let mut sidecar = Sidecar::default();
@@ -466,14 +468,7 @@ pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, A
     let mut saved_at = mapper.next_sequence();
     let mut served: Vec<Served> = Vec::new();
     let mut records: Vec<MapChange> = Vec::new();
-    agent_log!(
-        INFO,
-        "mapper",
-        "ready (agent {}, scenario {:016x}, expecting sample batch {})",
-        rt.agent.name,
-        rt.fingerprint,
-        mapper.next_sequence()
-    );
+    startup::announce_ready(&rt, &format!("expecting sample batch {}", mapper.next_sequence()));
 
     let stop = loop {
         if let Some(stop) = rt.should_stop() {

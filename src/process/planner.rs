@@ -27,6 +27,7 @@ use crate::plan::{self, Plan, World};
 use crate::process::babble::BabbleThread;
 use crate::process::plan_index::PlanIndex;
 use crate::process::replica::MapFollower;
+use crate::process::startup;
 use crate::process::{peak_memory_kib, AgentError, CommonOptions, Runtime, Stop, DEBUG, INFO, WARN};
 
 /// How long a goal may be planned on an index older than the map (the map keeps growing from
@@ -135,11 +136,7 @@ fn nearest_set(map: &KernelMap, q: &Motor) -> Option<usize> {
 
 /// Runs `sm-planner` until SIGINT/SIGTERM or the launcher's death.
 pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters, AgentError> {
-    let mut rt = Runtime::start(Role::Planner, config, &options.common)?;
-    rt.check_single()?;
-    let mut peers = rt.peers(&[Role::Body, Role::Mapper, Role::Collect])?;
-    rt.publish_status(state::STARTING, &[], Duration::ZERO, true);
-    rt.check_peers(&mut peers, &options.common, Duration::from_millis(250))?;
+    let (mut rt, mut peers) = startup::join(Role::Planner, config, &options.common)?;
 
     let node = &rt.node;
     let commands_factory = service::open_slices::<MotorCommand, CommandHeader>(node, names::COMMANDS, qos::COMMANDS)?;
@@ -182,14 +179,7 @@ pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters,
     let mut last_version = 0u64;
     let mut last_change = Instant::now();
     let mut pending_babble: Option<(crate::process::babble::BatchInfo, Vec<MotorCommand>)> = None;
-    agent_log!(
-        INFO,
-        "planner",
-        "ready (agent {}, scenario {:016x}, {})",
-        rt.agent.name,
-        rt.fingerprint,
-        if options.explore { "explore mode" } else { "goals only" }
-    );
+    startup::announce_ready(&rt, if options.explore { "explore mode" } else { "goals only" });
 
     let stop = loop {
         if let Some(stop) = rt.should_stop() {
