@@ -28,7 +28,8 @@ use crate::motor::JOINTS;
 use crate::pipeline::{self, GrowthPoint, PlanRun};
 use crate::plan::{Command, Execution, Plan};
 use crate::process::replica::MapFollower;
-use crate::process::{AgentError, CommonOptions, Runtime, Seen, SequenceTracker, Stop, INFO, WARN};
+use crate::process::startup;
+use crate::process::{AgentError, CommonOptions, Seen, SequenceTracker, Stop, INFO, WARN};
 use crate::report::{self, Metrics, PlanMetrics};
 use crate::world::{Body, Tips};
 
@@ -110,11 +111,7 @@ fn human(v: f64) -> String {
 /// Runs `sm-collect` to the end of the run; returns the metrics written.
 pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentError> {
     let started = Instant::now();
-    let mut rt = Runtime::start(Role::Collect, config, &options.common)?;
-    rt.check_single()?;
-    let mut peers = rt.peers(&[Role::Body, Role::Mapper, Role::Planner])?;
-    rt.publish_status(state::STARTING, &[], Duration::ZERO, true);
-    rt.check_peers(&mut peers, &options.common, Duration::from_millis(250))?;
+    let (mut rt, mut peers) = startup::join(Role::Collect, config, &options.common)?;
     report::create_dir(&options.out)?;
     report::write_atomic(&options.out.join("config.toml"), config.to_toml().as_bytes())?;
 
@@ -154,10 +151,9 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
             if options.progress && terminal {
                 eprintln!();
             }
-            return Err(AgentError::Failed(format!(
-                "stopped before the run was complete ({})",
-                if stop == Stop::Signal { "signal" } else { "launcher gone" }
-            )));
+            return Err(AgentError::StoppedEarly {
+                reason: if stop == Stop::Signal { "signal" } else { "launcher gone" },
+            });
         }
         peers.poll_mismatch(rt.fingerprint);
         // Truth of planned moves (babbling truth is only counted).
@@ -185,11 +181,7 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
                     if options.progress && terminal {
                         eprintln!();
                     }
-                    return Err(AgentError::Failed(format!(
-                        "the {} has not reported for {:?}: it is not running (see its log)",
-                        role.name(),
-                        options.peer_timeout
-                    )));
+                    return Err(AgentError::PeerSilent { role: role.name(), silent_for: options.peer_timeout });
                 }
             }
         }
@@ -360,7 +352,7 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
         eprintln!();
     }
     let Some((map, rho, snapshot)) = final_map else {
-        return Err(AgentError::Failed("no map was collected".into()));
+        return Err(AgentError::NoMap);
     };
     if map.len() < 2 {
         return Err(AgentError::Pipeline(pipeline::PipelineError::TooFewContacts(snapshot.contacts as usize)));
