@@ -1,0 +1,161 @@
+//! Learning what hops show before a move that counts: practice moves between random kernel sets
+//! executed closed loop ([`Index::practice`], `plan.practice_moves`: goal babbling), and the
+//! answers of an open-loop execution recorded hop by hop ([`Index::remember_open_loop`]). Both
+//! write the member graph's hop memory (`plan.remember_hops`).
+
+use std::sync::atomic::Ordering;
+
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+use super::member_graph::HopExperience;
+use super::{Index, Plan, World};
+
+/// What [`Index::practice`] did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Practice {
+    pub moves: usize,
+    /// Commands sent over all the practice moves.
+    pub commands: usize,
+    pub out_of_contact: usize,
+    /// Practice moves that ended within δ/2 of their goal's sensation.
+    pub reached: usize,
+    /// Hops of the member graph known, after practice, to keep contact / to lose it.
+    pub hops_felt: usize,
+    pub hops_lost: usize,
+}
+
+impl Index<'_> {
+    /// Practice ("goal babbling"): `moves` moves between kernel sets drawn at random (a
+    /// xoshiro256++ stream from `seed`), each planned and executed closed loop in `world` as
+    /// [`Index::plan`] and [`Index::execute`] do, so that what their hops showed is remembered
+    /// for the moves that follow (`plan.remember_hops`). Member-path only (nothing is done for
+    /// the published variant or without `remember_hops`). The agent picks the goals from its own
+    /// map; nothing but its commands and sensations is involved.
+    pub fn practice(&self, moves: usize, seed: u64, world: &mut dyn World) -> Practice {
+        let mut out = Practice::default();
+        let Some(graph) = self.memory() else {
+            return out;
+        };
+        let map = &*self.map;
+        let usable: Vec<usize> = (0..map.len()).filter(|&i| map.set_size(i) > 0).collect();
+        if usable.len() < 2 {
+            return out;
+        }
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        while out.moves < moves {
+            let (start, goal) = (usable[rng.random_range(0..usable.len())], usable[rng.random_range(0..usable.len())]);
+            if start == goal {
+                continue;
+            }
+            out.moves += 1;
+            let Ok(planned) = self.plan(start, goal, 1) else { continue };
+            let run = self.execute(&planned, goal, world);
+            out.commands += run.execution.contact.len();
+            out.out_of_contact += run.execution.contact.iter().filter(|&&c| !c).count();
+            out.reached += run.execution.reached as usize;
+        }
+        for seen in &graph.experience {
+            match seen.load(Ordering::Relaxed) {
+                x if x == HopExperience::Felt as u8 => out.hops_felt += 1,
+                x if x == HopExperience::Lost as u8 => out.hops_lost += 1,
+                _ => {}
+            }
+        }
+        // Each hop is stored in both directions.
+        out.hops_felt /= 2;
+        out.hops_lost /= 2;
+        out
+    }
+
+    /// Records what an open-loop execution of `plan` (a member-path plan of this index) showed:
+    /// each hop whose commands all came back in contact as felt, each with one that did not as
+    /// lost (`contact`: one flag per command of `plan`). Returns the hops recorded (0 for a plan
+    /// this index did not make, the published variant, or without `plan.remember_hops`). The
+    /// planner process, which executes open loop, learns this way from the body's answers.
+    pub fn remember_open_loop(&self, plan: &Plan, contact: &[bool]) -> usize {
+        let Some(graph) = self.memory() else {
+            return 0;
+        };
+        let Some(chain) = self.chain_of(plan) else { return 0 };
+        if contact.len() != plan.commands.len() {
+            return 0;
+        }
+        let stride = self.spec.interpolation + 1;
+        let mut recorded = 0;
+        for (h, w) in chain.windows(2).enumerate() {
+            let felt = contact[1 + h * stride..1 + (h + 1) * stride].iter().all(|&c| c);
+            graph.remember(w[0], w[1], if felt { HopExperience::Felt } else { HopExperience::Lost });
+            recorded += 1;
+        }
+        recorded
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::PlanVariant;
+    use crate::plan::execute;
+    use crate::plan::fixtures::{chain_map, out_of_contact, remembering, spec, Ridge};
+
+    #[test]
+    fn open_loop_answers_are_remembered_too() {
+        let map = chain_map();
+        let rho = crate::metric::compute(&map, None, 1).rho;
+        let index = Index::new(&map, &rho, &remembering(PlanVariant::MemberPath));
+        let first = index.plan(0, 5, 1).unwrap();
+        let ex = execute(&first, &map, 5, &mut Ridge);
+        assert!(ex.contact.iter().any(|&c| !c), "the first plan should meet the ridge");
+        // Answers that do not match the plan are not recorded, nor by an index that forgets.
+        assert_eq!(index.remember_open_loop(&first, &ex.contact[1..]), 0);
+        assert_eq!(
+            Index::new(&map, &rho, &spec(PlanVariant::MemberPath, 3)).remember_open_loop(&first, &ex.contact),
+            0
+        );
+        // Goal after goal, open loop: no plan goes over a hop already lost, and the planner ends
+        // up on the one way over the ridge that keeps contact.
+        let hops = |p: &Plan| index.chain_of(p).unwrap().windows(2).map(|w| (w[0], w[1])).collect::<Vec<_>>();
+        let mut lost: Vec<(usize, usize)> = Vec::new();
+        let (mut p, mut ex) = (first, ex);
+        for _ in 0..12 {
+            assert_eq!(index.remember_open_loop(&p, &ex.contact), hops(&p).len());
+            for (h, &(u, v)) in hops(&p).iter().enumerate() {
+                if ex.contact[1 + h * 4..1 + (h + 1) * 4].iter().any(|&c| !c) {
+                    lost.extend([(u, v), (v, u)]);
+                }
+            }
+            p = index.plan(0, 5, 1).unwrap();
+            assert!(hops(&p).iter().all(|h| !lost.contains(h)), "a lost hop planned again");
+            ex = execute(&p, &map, 5, &mut Ridge);
+            if ex.contact.iter().all(|&c| c) {
+                break;
+            }
+        }
+        assert!(ex.contact.iter().all(|&c| c) && ex.reached);
+    }
+
+    #[test]
+    fn practice_is_seeded_and_remembers_what_it_felt() {
+        let map = chain_map();
+        let rho = crate::metric::compute(&map, None, 1).rho;
+        let practised = |seed: u64| {
+            let index = Index::new(&map, &rho, &remembering(PlanVariant::MemberPath));
+            let practice = index.practice(12, seed, &mut Ridge);
+            let after = index.execute(&index.plan(0, 5, 1).unwrap(), 5, &mut Ridge);
+            (practice, after)
+        };
+        let (practice, after) = practised(3);
+        assert_eq!(practice.moves, 12);
+        assert!(practice.commands > 0 && practice.hops_felt > 0);
+        assert!(practice.reached <= practice.moves);
+        assert_eq!(practised(3), (practice, after.clone()));
+        // Nothing is practised without memory, nor for the published variant.
+        for spec in [spec(PlanVariant::MemberPath, 3), remembering(PlanVariant::Published)] {
+            assert_eq!(Index::new(&map, &rho, &spec).practice(12, 3, &mut Ridge), Practice::default());
+        }
+        if practice.hops_lost > 0 {
+            assert_eq!(out_of_contact(&after), 0);
+        }
+    }
+}
