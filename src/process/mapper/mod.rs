@@ -14,6 +14,14 @@
 //! - δ = "auto" is fixed after `map.calibration_contacts` contacts, or when the last babbling batch
 //!   (walk L-1, step V) has been ingested, as in `sm-batch --mapper online`.
 
+mod disk;
+mod feed;
+mod receive;
+use disk::*;
+pub use feed::encode_events;
+use feed::*;
+use receive::*;
+
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -77,107 +85,6 @@ impl Default for MapperOptions {
 /// Contacts ingested before rho is brought up to date (see the main loop, step 2).
 const INGEST_CONTACTS: usize = 4096;
 
-/// Encodes the mapper's change events as feed records: new targets first, then members in
-/// order, then the last value of each rho entry that changed.
-pub fn encode_events(events: &[MapEvent], out: &mut Vec<MapChange>) {
-    for e in events {
-        if let MapEvent::NewTarget { set, sensation, delta } = e {
-            encode_target(*set, sensation, *delta, [f32::NAN; JOINTS], out);
-        }
-    }
-    let mut rho: HashMap<(u32, u32), f32> = HashMap::new();
-    for e in events {
-        match e {
-            MapEvent::NewMember { set, motor, replaced } => out.push(MapChange {
-                kind: change::MEMBER,
-                set: *set,
-                other: replaced.unwrap_or(u32::MAX),
-                count: 0,
-                value: 0.0,
-                data: *motor,
-            }),
-            MapEvent::Rho { i, j, value } => {
-                rho.insert(((*i).min(*j), (*i).max(*j)), *value);
-            }
-            MapEvent::NewTarget { .. } => {}
-        }
-    }
-    let mut entries: Vec<((u32, u32), f32)> = rho.into_iter().collect();
-    entries.sort_unstable_by_key(|e| e.0);
-    for ((i, j), value) in entries {
-        out.push(MapChange { kind: change::RHO, set: i, other: j, count: 0, value: value as f64, data: [0.0; 6] });
-    }
-}
-
-/// A received batch waiting to be ingested.
-struct Pending {
-    sequence: u64,
-    origin: u32,
-    walk: u64,
-    first_step: u64,
-    executed: u64,
-    motor: Vec<[f32; JOINTS]>,
-    sensation: Vec<f32>,
-}
-
-/// The stream position saved next to the snapshot (the snapshot itself holds the map).
-#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
-struct Sidecar {
-    next_sequence: u64,
-    samples_ingested: u64,
-    exploration_complete: bool,
-}
-
-fn sidecar_path(snapshot: &Path) -> PathBuf {
-    let mut name = snapshot.file_name().map(|n| n.to_os_string()).unwrap_or_default();
-    name.push(".stream.json");
-    snapshot.with_file_name(name)
-}
-
-/// A snapshot being served: built once per request id, sent in windows of parts.
-struct Served {
-    request_id: u64,
-    header: SnapshotHeader,
-    records: Vec<MapChange>,
-    built: Instant,
-    /// Kept until pulled (growth milestones), not expired after 30 s.
-    pinned: bool,
-}
-
-/// The whole map as a snapshot to serve.
-#[allow(clippy::too_many_arguments)]
-fn build_snapshot(
-    rt: &Runtime,
-    mapper: &OnlineMapper,
-    request_id: u64,
-    feed_sequence: u64,
-    samples: u64,
-    exploration_complete: bool,
-    fields: usize,
-    pinned: bool,
-) -> Served {
-    let map = mapper.to_kernel_map();
-    let records = Replica::encode(&map, &mapper.rho());
-    let header = SnapshotHeader {
-        envelope: rt.envelope(Kind::Snapshot, 0),
-        request_id,
-        part: 0,
-        parts: records.len().div_ceil(flow::MAP_RECORDS_PER_BATCH).max(1) as u32,
-        as_of_feed_sequence: feed_sequence.wrapping_sub(1),
-        ingested_batches: mapper.next_sequence(),
-        samples,
-        contacts: mapper.stats().contacts,
-        members: map.members.len() as u64,
-        kernel_sets: map.len() as u32,
-        fields: fields as u32,
-        delta: mapper.delta().unwrap_or(f64::NAN),
-        records: records.len() as u64,
-        exploration_complete: exploration_complete as u32,
-        _reserved: 0,
-    };
-    Served { request_id, header, records, built: Instant::now(), pinned }
-}
-
 /// Counters of the mapper's ingesting thread.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct MapperCounters {
@@ -190,195 +97,6 @@ pub struct MapperCounters {
     pub snapshot_parts_sent: u64,
     pub snapshots_saved: u64,
     pub failed_sends: u64,
-}
-
-/// What the receiving thread and the ingesting thread share.
-#[derive(Debug, Default)]
-struct RxShared {
-    stop: AtomicBool,
-    /// Set by the ingesting thread after each snapshot on disk.
-    durable: AtomicU64,
-    next_expected: AtomicU64,
-    batches_received: AtomicU64,
-    samples_received: AtomicU64,
-    contacts_received: AtomicU64,
-    stream_gaps: AtomicU64,
-    duplicate_batches: AtomicU64,
-    refused_batches: AtomicU64,
-    malformed_batches: AtomicU64,
-    failed_sends: AtomicU64,
-    latency_p50_ns: AtomicU64,
-    latency_p99_ns: AtomicU64,
-    /// Without a snapshot file, received counts as settled.
-    durable_is_received: AtomicBool,
-}
-
-/// Everything the receiving thread needs.
-struct RxSetup {
-    agent: crate::ipc::service::Agent,
-    fingerprint: u64,
-    incarnation: u64,
-    fields: usize,
-    start: u64,
-    capacity: usize,
-}
-
-/// The receiving thread: takes every sample batch the credit allows, checks it, queues it for
-/// ingestion and keeps the body's credit current, so the mapper's own work (calibration, rho)
-/// never holds the body up beyond the queue's capacity.
-fn receive_samples(
-    setup: RxSetup,
-    tx: Sender<Pending>,
-    shared: Arc<RxShared>,
-    ready: Sender<Result<(), crate::ipc::service::IpcError>>,
-) {
-    let opened = (|| -> Result<_, crate::ipc::service::IpcError> {
-        let node = setup.agent.node("sm-mapper-rx")?;
-        let samples_factory = service::open_slices::<SampleRecord, SampleHeader>(&node, names::SAMPLES, qos::SAMPLES)?;
-        let samples = service::subscriber(&samples_factory, names::SAMPLES, qos::SAMPLES)?;
-        let ack_factory = service::open_single::<SampleAck>(&node, names::SAMPLE_ACK, qos::SAMPLE_ACK)?;
-        let acks = service::single_publisher(&ack_factory, names::SAMPLE_ACK)?;
-        let wake_body = Wakers::new(&node, &[Role::Body])?;
-        let inbox = service::inbox(&node, Role::Mapper)?;
-        Ok((node, samples, acks, wake_body, inbox))
-    })();
-    let (node, samples, acks, wake_body, inbox) = match opened {
-        Ok(p) => {
-            let _ = ready.send(Ok(()));
-            p
-        }
-        Err(e) => {
-            let _ = ready.send(Err(e));
-            return;
-        }
-    };
-    // Connected before the first credit goes out: nothing the body sends after it is dropped.
-    let _ = samples.has_samples();
-    let fields = setup.fields;
-    let mut received_next = setup.start;
-    let mut body_incarnation = 0u64;
-    let mut ack_sequence = 0u64;
-    let mut last_ack: Option<(Instant, u64, u64, u64)> = None;
-    let mut latency = Latencies::default();
-    let mut latency_at = (Instant::now(), 0u64);
-    let mut refused_warned = false;
-    let envelope = |kind, seq| wire::Envelope::new(kind, setup.fingerprint, setup.incarnation, seq);
-    while !shared.stop.load(Ordering::Relaxed) {
-        let mut busy = false;
-        while tx.len() < setup.capacity {
-            let sample = match samples.receive() {
-                Ok(Some(s)) => s,
-                Ok(None) => break,
-                Err(e) => {
-                    agent_log!(WARN, "mapper", "receiving samples: {e:?}");
-                    break;
-                }
-            };
-            busy = true;
-            let h = *sample.user_header();
-            if let Err(e) = h.envelope.check(Kind::Samples, setup.fingerprint) {
-                shared.refused_batches.fetch_add(1, Ordering::Relaxed);
-                if !refused_warned {
-                    refused_warned = true;
-                    agent_log!(WARN, "mapper", "refused a sample batch: {e}");
-                }
-                continue;
-            }
-            let seq = h.envelope.sequence;
-            if body_incarnation != h.envelope.incarnation {
-                if body_incarnation != 0 {
-                    agent_log!(
-                        INFO,
-                        "mapper",
-                        "a new body ({:016x}) continues the stream at batch {seq}",
-                        h.envelope.incarnation
-                    );
-                }
-                body_incarnation = h.envelope.incarnation;
-            }
-            if seq < received_next {
-                shared.duplicate_batches.fetch_add(1, Ordering::Relaxed);
-                continue;
-            }
-            if seq > received_next {
-                shared.stream_gaps.fetch_add(seq - received_next, Ordering::Relaxed);
-                agent_log!(WARN, "mapper", "sample batches {received_next}..{seq} never arrived");
-            }
-            received_next = seq + 1;
-            latency.add(wire::now_unix_ns().saturating_sub(h.envelope.sent_unix_ns));
-            let payload = sample.payload();
-            let valid = h.fields as usize == fields
-                && h.contacts == payload.len() as u64
-                && payload.iter().all(|r| {
-                    (r.index as u64) < h.executed
-                        && r.motor.iter().all(|v| v.is_finite())
-                        && r.sensation[..fields].iter().all(|v| v.is_finite())
-                });
-            let mut p = Pending {
-                sequence: seq,
-                origin: h.origin,
-                walk: h.walk,
-                first_step: h.first_step,
-                executed: h.executed,
-                motor: Vec::new(),
-                sensation: Vec::new(),
-            };
-            if valid {
-                shared.batches_received.fetch_add(1, Ordering::Relaxed);
-                shared.samples_received.fetch_add(h.executed, Ordering::Relaxed);
-                shared.contacts_received.fetch_add(h.contacts, Ordering::Relaxed);
-                p.motor.reserve(payload.len());
-                p.sensation.reserve(payload.len() * fields);
-                for r in payload {
-                    p.motor.push(r.motor);
-                    p.sensation.extend_from_slice(&r.sensation[..fields]);
-                }
-            } else {
-                // Refused, but the stream position is kept: an empty batch stands in for it.
-                shared.malformed_batches.fetch_add(1, Ordering::Relaxed);
-                agent_log!(WARN, "mapper", "refused malformed sample batch {seq} ({} records, header says {} contacts of {} samples, {} fields)", payload.len(), h.contacts, h.executed, h.fields);
-            }
-            if tx.send(p).is_err() {
-                return;
-            }
-        }
-        shared.next_expected.store(received_next, Ordering::Relaxed);
-        // The credit: the queue's free room, at most the window.
-        let durable = if shared.durable_is_received.load(Ordering::Relaxed) {
-            received_next
-        } else {
-            shared.durable.load(Ordering::Relaxed)
-        };
-        let window = flow::SAMPLE_WINDOW.min(setup.capacity.saturating_sub(tx.len()) as u64);
-        if last_ack.is_none_or(|(t, n, d, w)| {
-            n != received_next || d != durable || w != window || t.elapsed() > Duration::from_millis(50)
-        }) {
-            let ack = SampleAck {
-                envelope: envelope(Kind::SampleAck, ack_sequence),
-                body_incarnation,
-                next_expected: received_next,
-                durable,
-                window,
-                pending: tx.len() as u64,
-            };
-            ack_sequence += 1;
-            if service::send_single(&acks, ack) {
-                wake_body.notify();
-            } else {
-                shared.failed_sends.fetch_add(1, Ordering::Relaxed);
-            }
-            last_ack = Some((Instant::now(), received_next, durable, window));
-        }
-        if latency.count() != latency_at.1 && latency_at.0.elapsed() > Duration::from_millis(250) {
-            shared.latency_p50_ns.store(latency.quantile(0.5), Ordering::Relaxed);
-            shared.latency_p99_ns.store(latency.quantile(0.99), Ordering::Relaxed);
-            latency_at = (Instant::now(), latency.count());
-        }
-        if !busy {
-            let _ = inbox.timed_wait(|_| {}, Duration::from_millis(10));
-        }
-    }
-    drop(node);
 }
 
 /// Runs `sm-mapper` until SIGINT/SIGTERM or the launcher's death.
@@ -737,19 +455,4 @@ fn lower_this_thread_priority(nice: i32) {
     }
     #[cfg(not(target_os = "linux"))]
     let _ = nice;
-}
-
-fn save(
-    mapper: &OnlineMapper,
-    path: &Path,
-    samples_ingested: u64,
-    exploration_complete: bool,
-    c: &mut MapperCounters,
-) -> Result<(), AgentError> {
-    mapper.save(path)?;
-    let sidecar = Sidecar { next_sequence: mapper.next_sequence(), samples_ingested, exploration_complete };
-    let text = serde_json::to_string(&sidecar).unwrap_or_default();
-    crate::report::write_atomic(&sidecar_path(path), text.as_bytes())?;
-    c.snapshots_saved += 1;
-    Ok(())
 }
