@@ -29,18 +29,25 @@ fn main() -> anyhow::Result<()> {
     println!("|---|---|---|---|");
     // The sink runs on this thread, in walk order, chunk by chunk; `last` closes a walk.
     let progress = AtomicU64::new(0);
-    world::explore_each(&body, config.seed, &config.explore, threads::default_threads(), &progress, |walk, mut c, last| {
-        if failure.is_some() {
-            return;
-        }
-        pipeline::perceive_contacts(&config, &mut c);
-        contacts += c.len();
-        if let Err(e) = mapper.ingest_contacts(&c, 4096) {
-            failure = Some(e);
-        } else if last {
-            println!("| {} | {contacts} | {} | {} |", walk + 1, mapper.len(), mapper.members());
-        }
-    });
+    world::explore_each(
+        &body,
+        config.seed,
+        &config.explore,
+        threads::default_threads(),
+        &progress,
+        |walk, mut c, last| {
+            if failure.is_some() {
+                return;
+            }
+            pipeline::perceive_contacts(&config, &mut c);
+            contacts += c.len();
+            if let Err(e) = mapper.ingest_contacts(&c, 4096) {
+                failure = Some(e);
+            } else if last {
+                println!("| {} | {contacts} | {} | {} |", walk + 1, mapper.len(), mapper.members());
+            }
+        },
+    );
     if let Some(e) = failure {
         return Err(e).context("feeding the online mapper");
     }

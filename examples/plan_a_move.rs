@@ -37,7 +37,10 @@ fn main() -> anyhow::Result<()> {
     let run = pipeline::plan_and_execute(&config, &body, &map, &metric, start, goal).context("planning the move")?;
     let m = &run.metrics;
     println!("move from kernel set {start} to {goal} ({} variant):", m.variant);
-    println!("  {} commands over {} kernel sets, {} out of contact", m.steps, m.kernel_path_length, m.commands_out_of_contact);
+    println!(
+        "  {} commands over {} kernel sets, {} out of contact",
+        m.steps, m.kernel_path_length, m.commands_out_of_contact
+    );
     println!("  {:.1}% in contact, largest fingertip step {:.2} mm", 100.0 * m.contact_fraction, m.max_step_mm);
     println!(
         "  goal {} (final sensation distance {:.4})",

@@ -220,8 +220,12 @@ impl LaneRngs {
     }
 
     /// [`LaneRngs::normals`] in AVX2 instructions (one 256-bit register per state word, the
-    /// layer tables gathered), the same numbers bit for bit. Callers without AVX2 enabled call it
-    /// in an `unsafe` block, after checking that the processor has AVX2 ([`crate::isa`]).
+    /// layer tables gathered), the same numbers bit for bit.
+    ///
+    /// # Safety
+    ///
+    /// The processor must run AVX2: callers without AVX2 enabled call it in an `unsafe` block
+    /// after checking that with [`crate::isa`].
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     #[inline]
@@ -231,8 +235,14 @@ impl LaneRngs {
         let p = self.s.as_mut_ptr() as *mut __m256i;
         // SAFETY: `self.s` is four rows of four u64, 32 bytes each: `p.add(k)` for k < 4 is row k,
         // in bounds; the loads are unaligned ones.
-        let (s0, s1, s2, s3) =
-            unsafe { (_mm256_loadu_si256(p), _mm256_loadu_si256(p.add(1)), _mm256_loadu_si256(p.add(2)), _mm256_loadu_si256(p.add(3))) };
+        let (s0, s1, s2, s3) = unsafe {
+            (
+                _mm256_loadu_si256(p),
+                _mm256_loadu_si256(p.add(1)),
+                _mm256_loadu_si256(p.add(2)),
+                _mm256_loadu_si256(p.add(3)),
+            )
+        };
         let sum = _mm256_add_epi64(s0, s3);
         let r = _mm256_add_epi64(_mm256_or_si256(_mm256_slli_epi64::<23>(sum), _mm256_srli_epi64::<41>(sum)), s0);
         let t = _mm256_slli_epi64::<17>(s1);
@@ -255,8 +265,9 @@ impl LaneRngs {
         let u = _mm256_sub_pd(_mm256_mul_pd(_mm256_set1_pd(2.0), one_two), _mm256_set1_pd(3.0));
         // SAFETY: every index is `r & 0xFF` < 256 = LAYERS, and `z.x` has LAYERS + 1 entries,
         // `z.ratio` LAYERS: the gathers read inside both tables.
-        let (width, ratio) =
-            unsafe { (_mm256_i64gather_pd::<8>(z.x.as_ptr(), layer), _mm256_i64gather_pd::<8>(z.ratio.as_ptr(), layer)) };
+        let (width, ratio) = unsafe {
+            (_mm256_i64gather_pd::<8>(z.x.as_ptr(), layer), _mm256_i64gather_pd::<8>(z.ratio.as_ptr(), layer))
+        };
         let abs_u = _mm256_andnot_pd(_mm256_set1_pd(-0.0), u);
         let rejected = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(abs_u, ratio)) as u32;
         let mut x = F64s::default();

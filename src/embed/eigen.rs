@@ -119,7 +119,6 @@ fn subspace_iteration<O: SymOp>(op: &O, k: usize, p: usize, shift: f64) -> Subsp
     result
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -4,7 +4,6 @@
 
 use nalgebra::{DMatrix, SVD};
 
-
 /// Result of a similarity alignment source -> target: `aligned_i = scale * rotation * source_i +
 /// translation`.
 #[derive(Debug, Clone, PartialEq)]

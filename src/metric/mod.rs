@@ -36,23 +36,6 @@ pub use shortest_paths::shortest_paths;
 use crate::motor::{chordal, chordal_distance2, CHORDAL};
 use pairs::set_min_distance2;
 
-// For map::online until it uses crate::isa.
-pub(crate) use crate::isa::Isa as PairIsa;
-
-/// For map::online until it uses crate::isa: [`crate::isa::isa`].
-pub(crate) fn pair_isa() -> PairIsa {
-    crate::isa::isa()
-}
-
-/// For plan until it uses crate::threads: [`crate::threads::for_each_chunk`] over the rows of
-/// an n-column buffer.
-pub fn parallel_rows<T: Send, F: Fn(usize, &mut [T]) + Sync>(n: usize, threads: usize, values: &mut [T], f: F) {
-    if n == 0 {
-        return;
-    }
-    crate::threads::for_each_chunk("metric", threads, values, n, f);
-}
-
 /// rho and rho~ of a map.
 #[derive(Debug, Clone)]
 pub struct Metric {

@@ -28,7 +28,9 @@ pub mod execute;
 pub mod growth;
 pub mod run_folder;
 
-pub use evaluate::{evaluate, evaluate_rho_tilde, farthest_targets, target_truth, Evaluation, CCA_INPUT_DIMS_PER_OUTPUT};
+pub use evaluate::{
+    evaluate, evaluate_rho_tilde, farthest_targets, target_truth, Evaluation, CCA_INPUT_DIMS_PER_OUTPUT,
+};
 pub use execute::{largest_step_mm, plan_and_execute, plan_and_execute_with, planning_map, BodyWorld, PlanRun};
 pub use growth::{build_batch, explore_online, growth_point, BuiltMap, GrowthPoint, GROWTH_RHO_MEMBERS};
 pub use run_folder::{map_metrics, write_figures, write_growth, write_tables};

@@ -10,8 +10,8 @@ use crate::config::{ArmGeometry, BodySpec, Config, Fingertips, Shape};
 use crate::lanes::F64s;
 use crate::motor::Motor;
 
-pub use super::arm::{Scalar, Trig, TrigLanes};
 use super::arm::{axis_point, point_in_base, tool_x_axis};
+pub use super::arm::{Scalar, Trig, TrigLanes};
 
 /// The true fingertip positions of one configuration, mm, base frame (truth: analysis only).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -91,12 +91,6 @@ const LOWERED_BEFORE_REFRESH: usize = 64;
 /// with fewer than twice as many stays on the caller's thread).
 pub(crate) const MIN_QUERIES_PER_THREAD: usize = 256;
 
-/// For map::online until it uses crate::threads: [`crate::threads::on_threads`] with the
-/// arguments in the old order.
-pub(crate) fn on_threads<T: Send>(threads: usize, name: &str, work: impl Fn(usize) -> T + Sync) -> Vec<T> {
-    crate::threads::on_threads(name, threads, work)
-}
-
 /// One member as the index sees it.
 #[derive(Debug, Clone, Copy)]
 pub struct Entry {

@@ -118,14 +118,7 @@ impl OnlineMapper {
         }
     }
 
-    /// The queries of [`OnlineMapper::flush`] (grouped by set) in one pass over each set's members.
-    ///
-    /// With [`OnlineMapper::set_threads`] > 1 (and at least [`PLAIN_PAIRS_PER_THREAD`] query ×
-    /// member pairs a thread) the sets are split into runs of about as many members, each run on
-    /// a named scoped thread. Every thread bounds its queries by rho as it stood when this pass
-    /// began (after the flush recomputed the entries of replaced members, which may rise), and
-    /// the hits are then applied in set order with the exact test against rho as it stands. rho
-
+    /// The queries of [`OnlineMapper::flush`] through the cell index (`map::cells`): every pair
     /// of a new member and a kept member of another set nearer than their sets' rho, then, per
     /// set pair, the nearest such pair (ties to the lowest slots) lowers rho. Both orders of a
     /// pair of new members meet in the same entry, so the result is the exact minimum over the
@@ -185,7 +178,7 @@ mod tests {
     /// AVX-512 passes filter by dot products first: they must drop nothing the exact test keeps).
     #[test]
     fn cell_index_passes_agree_across_instruction_sets() {
-        use crate::metric::{pair_isa, PairIsa};
+        use crate::isa::Isa;
         // One group of cells partly filled (parts of it without cells), then several groups.
         for (steps, groups) in [(50_000, 1..2), (1_400_000, 3..usize::MAX)] {
             let config = scenario(&[
@@ -225,12 +218,10 @@ mod tests {
                 let picks: Vec<(usize, usize)> = queries.iter().map(|q| m.cells.pick_on(isa, q)).collect();
                 (out, visits, picks)
             };
-            let portable = run(PairIsa::Portable);
+            let portable = run(Isa::Portable);
             assert!(!portable.0.is_empty(), "some queries lie nearer than their sets' rho");
-            for isa in [PairIsa::Avx2, PairIsa::Avx512] {
-                if pair_isa() == isa || (isa == PairIsa::Avx2 && pair_isa() == PairIsa::Avx512) {
-                    assert_eq!(run(isa), portable, "{isa:?}");
-                }
+            for isa in crate::isa::available().into_iter().filter(|&isa| isa != Isa::Portable) {
+                assert_eq!(run(isa), portable, "{isa:?}");
             }
         }
     }
@@ -255,14 +246,7 @@ mod tests {
         }
         assert!(queries.len() >= 3 * crate::map::cells::MIN_QUERIES_PER_THREAD, "{} queries", queries.len());
         let rho = m.rho.clone();
-        use crate::metric::{pair_isa, PairIsa};
-        for isa in [PairIsa::Portable, PairIsa::Avx2, PairIsa::Avx512] {
-            if !(isa == PairIsa::Portable
-                || pair_isa() == isa
-                || (isa == PairIsa::Avx2 && pair_isa() == PairIsa::Avx512))
-            {
-                continue;
-            }
+        for isa in crate::isa::available() {
             let mut run = |threads| {
                 m.cells.threads = threads;
                 m.cells.most_threads = 0;

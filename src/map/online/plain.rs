@@ -75,6 +75,14 @@ fn plain_hits(
 }
 
 impl OnlineMapper {
+    /// The queries of [`OnlineMapper::flush`] (grouped by set) in one pass over each set's members.
+    ///
+    /// With [`OnlineMapper::set_threads`] > 1 (and at least [`PLAIN_PAIRS_PER_THREAD`] query ×
+    /// member pairs a thread) the sets are split into runs of about as many members, each run on
+    /// a named scoped thread. Every thread bounds its queries by rho as it stood when this pass
+    /// began (after the flush recomputed the entries of replaced members, which may rise), and
+    /// the hits are then applied in set order with the exact test against rho as it stands. rho
+    /// only falls during the pass, so a bound is never tighter than the one a set-by-set pass
     /// would use, a looser one only lets through pairs that the strict test refuses, and each
     /// query's nearest member below its bound does not depend on the bound: the map and the
     /// change feed are the same on any number of threads (tested), and the same as setting rho
