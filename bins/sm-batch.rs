@@ -1,4 +1,4 @@
-//! `sm-batch`: the whole method in one process (DESIGN §6). Thin over `pipeline::run`.
+//! `sm-batch`: the whole method in one process (docs/design.md#command-lines). Thin over `pipeline::run`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -16,7 +16,7 @@ use sensorimotor::process::cli;
     about = "Explore, map, embed, evaluate and plan in one process; writes a run folder."
 )]
 struct Args {
-    /// Scenario file (TOML, DESIGN §4).
+    /// Scenario file (TOML, docs/design.md#configuration).
     #[arg(long)]
     config: PathBuf,
     /// Run folder to write.

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # scripts/run.sh FILE --out DIR [--set KEY=VALUE]... [--agent NAME] [--no-build] [--quiet]
 #
-# The whole method as the multi-process agent (DESIGN §6): builds if needed, starts sm-body,
+# The whole method as the multi-process agent (docs/design.md#command-lines): builds if needed, starts sm-body,
 # sm-mapper and sm-planner (explore mode) under a per-run iceoryx2 prefix, waits for their ready
 # handshake, runs sm-collect (progress line, the exploration, then one planned move between the
 # two farthest targets, the run folder), and stops everything. Ctrl-C or SIGTERM stops every child

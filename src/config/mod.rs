@@ -1,4 +1,4 @@
-//! Scenario configuration: the TOML schema of DESIGN §4, `--set` overrides, and validation into a
+//! Scenario configuration: the TOML schema of docs/design.md#configuration, `--set` overrides, and validation into a
 //! [`Config`] whose values are already checked, so code further down never re-checks or panics.
 //!
 //! Two layers, as in ripgrep's low-level/high-level arguments: [`RawConfig`] mirrors the file
@@ -34,7 +34,7 @@ impl ConfigError {
 // Raw layer: what the file says.
 // ---------------------------------------------------------------------------------------------
 
-/// The file as written (DESIGN §4). Every key has a default: the reference agent.
+/// The file as written (docs/design.md#configuration). Every key has a default: the reference agent.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RawConfig {
@@ -218,7 +218,7 @@ impl Default for RawPlan {
 // Resolved layer: what the code uses.
 // ---------------------------------------------------------------------------------------------
 
-/// Link lengths of the reference arm (DESIGN §2), mm.
+/// Link lengths of the reference arm (docs/design.md#the-reference-agent), mm.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ArmGeometry {
     pub shoulder_height_mm: f64,
@@ -661,7 +661,7 @@ fn validate(raw: RawConfig, file: &Path) -> Result<Config, ConfigError> {
 }
 
 impl Default for Config {
-    /// The reference agent: sphere, one fingertip (DESIGN §2).
+    /// The reference agent: sphere, one fingertip (docs/design.md#the-reference-agent).
     fn default() -> Self {
         validate(RawConfig::default(), Path::new("(defaults)")).expect("the defaults are valid")
     }

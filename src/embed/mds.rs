@@ -276,24 +276,63 @@ mod tests {
         assert!(classical_mds(&[], 0, 3).is_empty());
         assert_eq!(classical_mds(&[0.0], 1, 3), vec![0.0; 3]);
         let two = classical_mds(&[0.0, 2.0, 2.0, 0.0], 2, 2);
-        assert!((two[0] - two[2]).abs() - 2.0 < 1e-12 && two[1] == 0.0 && two[3] == 0.0);
+        // Two points 2 apart: ±1 on the first axis (centred), nothing on the second.
+        assert!(((two[0] - two[2]).abs() - 2.0).abs() < 1e-12, "{two:?}");
+        assert!((two[0] + two[2]).abs() < 1e-12, "centred: {two:?}");
+        assert!(two[1] == 0.0 && two[3] == 0.0, "{two:?}");
         for n in [5usize, 200] {
             let zero = classical_mds(&vec![0.0; n * n], n, 3);
             assert!(zero.iter().all(|&v| v == 0.0));
             let mut d = distance_matrix(&uniform(n * 3, 7), n, 3);
+            // Non-finite distances count as the largest finite one.
+            let far = d.iter().fold(0.0f64, |m, &v| m.max(v));
+            let mut d_far = d.clone();
+            d_far[1] = far;
+            d_far[n] = far;
             d[1] = f64::NAN;
             d[n] = f64::INFINITY;
-            assert!(classical_mds(&d, n, 3).iter().all(|v| v.is_finite()));
+            let y = classical_mds(&d, n, 3);
+            assert!(y.iter().all(|v| v.is_finite()));
+            assert_eq!(y, classical_mds(&d_far, n, 3), "n = {n}");
         }
         assert_eq!(classical_mds(&[0.0; 5], 2, 2), vec![0.0; 4], "wrong length");
         assert!(classical_mds(&[0.0; 4], 2, 0).is_empty());
     }
 
+    /// A centred cloud turned onto its principal axes (largest variance first) is its own
+    /// classical MDS once each axis follows the sign convention (its largest component positive):
+    /// a known answer, computed without MDS, for the dense (n <= 128) and the iterative path.
     #[test]
-    fn mds_is_deterministic() {
-        let n = 250;
-        let d = distance_matrix(&uniform(n * 3, 8), n, 3);
-        assert_eq!(classical_mds(&d, n, 3), classical_mds(&d, n, 3));
+    fn mds_gives_the_principal_axes_with_fixed_signs() {
+        for n in [60usize, 250] {
+            let mut p = uniform(n * 3, 8);
+            for r in p.chunks_exact_mut(3) {
+                r[0] *= 4.0;
+                r[1] *= 2.0;
+            }
+            let mut mean = [0.0; 3];
+            for r in p.chunks_exact(3) {
+                for c in 0..3 {
+                    mean[c] += r[c] / n as f64;
+                }
+            }
+            let x = DMatrix::from_fn(n, 3, |i, c| p[i * 3 + c] - mean[c]);
+            let scatter = nalgebra::SymmetricEigen::new(x.tr_mul(&x));
+            let mut axes: Vec<usize> = (0..3).collect();
+            axes.sort_by(|&a, &b| scatter.eigenvalues[b].total_cmp(&scatter.eigenvalues[a]));
+            let mut want = vec![0.0; n * 3];
+            for (c, &axis) in axes.iter().enumerate() {
+                let col = &x * scatter.eigenvectors.column(axis);
+                let big = col.iter().fold(0.0f64, |m, &v| if v.abs() > m.abs() { v } else { m });
+                for i in 0..n {
+                    want[i * 3 + c] = col[i] * big.signum();
+                }
+            }
+            let d = distance_matrix(&p, n, 3);
+            let y = classical_mds(&d, n, 3);
+            assert!(max_abs_diff(&y, &want) < 1e-9, "n = {n}: {}", max_abs_diff(&y, &want));
+            assert_eq!(y, classical_mds(&d, n, 3), "n = {n}: the same on every call");
+        }
     }
 
     #[test]

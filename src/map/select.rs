@@ -1,5 +1,5 @@
-//! Farthest-point selection of the target sensations (the paper's Algorithm 1, DESIGN §3 step
-//! 2), keeping every contact's nearest target, and δ = "auto" (the targets' smallest distance).
+//! Farthest-point selection of the target sensations (the paper's Algorithm 1, step 2;
+//! docs/design.md#batch-algorithm-1), keeping every contact's nearest target, and δ = "auto" (the targets' smallest distance).
 //!
 //! A new target can only take contacts from clusters whose target lies within twice the
 //! cluster's radius (triangle inequality), so late selections touch a small part of the data.
@@ -24,7 +24,7 @@ pub struct Selection {
     pub nearest_distance: Vec<f32>,
 }
 
-/// Greedy farthest-point selection in sensation space (DESIGN §3 step 2), starting from the first
+/// Greedy farthest-point selection in sensation space (docs/design.md#batch-algorithm-1, step 2), starting from the first
 /// contact. With `Delta::Auto`, N targets are chosen; with `Delta::Fixed(δ)`, targets are taken
 /// farthest-first until N are chosen or the next would lie closer than δ. Ties go to the lowest
 /// contact index, so the result is deterministic.

@@ -12,7 +12,7 @@ use crate::process::{AgentError, CommonOptions};
 /// Arguments of every agent process.
 #[derive(Debug, Clone, clap::Args)]
 pub struct CommonArgs {
-    /// Scenario file (TOML, DESIGN §4).
+    /// Scenario file (TOML, docs/design.md#configuration).
     #[arg(long)]
     pub config: PathBuf,
     /// Override one key: --set explore.steps=100000 (dotted path, TOML value).

@@ -6,8 +6,8 @@
 //! the map's growth (a snapshot at each milestone of `ExploreSpec::growth_milestones`), waits until the
 //! mapper has ingested the whole exploration, takes the final map, evaluates it, chooses the task
 //! (the two farthest targets, by truth), sends it to the planner as a goal, receives the result and
-//! the truth of the executed commands, and writes the run folder of DESIGN §5 (the same files as
-//! `sm-batch`) with, in `metrics.json`, `lost` and the counters of every process.
+//! the truth of the executed commands, and writes the run folder
+//! (docs/design.md#the-run-folder, the same files as `sm-batch`) with, in `metrics.json`, `lost` and the counters of every process.
 
 use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};

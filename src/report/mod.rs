@@ -1,4 +1,4 @@
-//! The run folder of DESIGN §5: `config.toml`, `metrics.json`, `kernel_sets.csv`, `plan.csv`,
+//! The run folder (docs/design.md#the-run-folder): `config.toml`, `metrics.json`, `kernel_sets.csv`, `plan.csv`,
 //! `growth.csv` and the PNG figures. Files are written to a temporary name and renamed, so a
 //! reader never sees half a file.
 

@@ -1,4 +1,4 @@
-//! The reference arm's forward kinematics (DESIGN §2): the chain of six revolute joints from the
+//! The reference arm's forward kinematics (docs/design.md#the-reference-agent): the chain of six revolute joints from the
 //! base to the last link, on the joints' cosines and sines ([`Trig`] for one configuration,
 //! [`TrigLanes`] for [`LANES`] side by side, both through the [`Scalar`] code). The tactile body
 //! that the fingertips touch is [`super::body`].

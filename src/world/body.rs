@@ -1,4 +1,4 @@
-//! The tactile body and its skin (DESIGN §2, Eq. 7 and 8): where the fingertips are ([`Tips`],
+//! The tactile body and its skin (docs/design.md#the-reference-agent, Eq. 7 and 8): where the fingertips are ([`Tips`],
 //! through the arm's kinematics, [`super::arm`]), whether they touch, and what the receptive
 //! fields sense.
 //!

@@ -1,5 +1,5 @@
-//! The online, incremental mapper: kernel sets that grow as sensations arrive (DESIGN §3
-//! "Online").
+//! The online, incremental mapper: kernel sets that grow as sensations arrive
+//! (docs/design.md#online-the-mapper).
 //!
 //! - Contacts arrive in batches with sequence numbers; gaps and duplicates are counted
 //!   (`ingest`).
