@@ -1,4 +1,4 @@
-//! Motor babbling (Eq. 9) issued by the agent side: the walks of `explore::Walk`, walk after walk,
+//! Motor babbling (Eq. 9) issued by the agent side: the walks of `babble::Walk`, walk after walk,
 //! cut into command batches of absolute configurations. The planner process runs it in explore
 //! mode; the body only executes what it receives.
 //!

@@ -1,5 +1,5 @@
 //! `sm-body`: the world as a process. It executes every motor command batch it receives, in
-//! order (forward kinematics + skin, `body::Body`), and publishes what the agent may know — one
+//! order (forward kinematics + skin, `world::Body`), and publishes what the agent may know — one
 //! sample batch per command batch: the contacts (motor configuration + sensation) and the count
 //! of executed commands — and, on a separate service that only analysis reads, the truth
 //! (fingertip positions of the contacts, or of every command of a planned move). It never
@@ -9,7 +9,7 @@
 //! joint's sine and cosine incrementally (a rotation by the step, from short series), resyncs
 //! exactly every 64 commands and whenever a step is large, and evaluates exactly (`Body::sense`)
 //! every pose that might touch. Which commands touch, and their sensations, therefore do not
-//! depend on the approximation: the contacts equal those of `explore::explore` for the same walk.
+//! depend on the approximation: the contacts equal those of `world::explore` for the same walk.
 //!
 //! Flow control (see `process`): a sample batch is published only within the mapper's credit; every
 //! batch is retained until the mapper reports it durable (in a snapshot on disk) and replayed to a
