@@ -13,7 +13,7 @@ use std::sync::atomic::AtomicU64;
 use anyhow::{ensure, Context};
 use sensorimotor::config::Config;
 use sensorimotor::world::{self, Body};
-use sensorimotor::{embed, map, metric, pipeline, threads};
+use sensorimotor::{embed, eval, map, metric, pipeline, threads};
 
 fn main() -> anyhow::Result<()> {
     // The reference scenario, explored briefly: 10 walks of 100 000 steps, 300 kernel sets.
@@ -44,8 +44,8 @@ fn main() -> anyhow::Result<()> {
     let truth_distances = embed::distance_matrix(&truth, n, 3);
     let learned_distances = embed::distance_matrix(&embedding, n, dim);
     let k = 10;
-    let trust = embed::trustworthiness(&truth_distances, &learned_distances, n, k);
-    let cont = embed::continuity(&truth_distances, &learned_distances, n, k);
+    let trust = eval::trustworthiness(&truth_distances, &learned_distances, n, k);
+    let cont = eval::continuity(&truth_distances, &learned_distances, n, k);
     println!("MDS of rho~: trustworthiness {trust:.4}, continuity {cont:.4} (k = {k})");
     Ok(())
 }

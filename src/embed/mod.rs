@@ -23,11 +23,5 @@ pub use cca::cca;
 pub use distances::{distance_matrix, unordered_pair_distance_matrix};
 pub use mds::{classical_mds, mds_distances};
 
-// Callers that have not moved to eval yet.
-pub use crate::eval::{
-    align_similarity, align_unordered_pairs, continuity, correlation_dimension, trustworthiness, twonn_dimension,
-    Alignment,
-};
-
 #[cfg(test)]
 pub(crate) mod test_support;

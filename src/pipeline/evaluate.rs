@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use crate::config::Config;
 use crate::embed;
+use crate::eval;
 use crate::map::KernelMap;
 use crate::metric::Metric;
 use crate::report::{EmbeddingMetrics, EmbeddingQuality};
@@ -95,8 +96,8 @@ pub fn evaluate_rho_tilde(
     let k = 10;
     let measure = |points: &[f64]| -> (EmbeddingQuality, Vec<f64>, Vec<f64>) {
         let d = embed::distance_matrix(points, n, dim);
-        let trust = embed::trustworthiness(&truth_distances, &d, n, k);
-        let cont = embed::continuity(&truth_distances, &d, n, k);
+        let trust = eval::trustworthiness(&truth_distances, &d, n, k);
+        let cont = eval::continuity(&truth_distances, &d, n, k);
         // Align in the truth's dimension (pad with zeros if the embedding has fewer).
         if dim > truth_dim {
             return (
@@ -113,9 +114,9 @@ pub fn evaluate_rho_tilde(
         let padded: Vec<f64> =
             (0..n).flat_map(|i| (0..truth_dim).map(move |c| if c < dim { points[i * dim + c] } else { 0.0 })).collect();
         let (alignment, matched_truth) = if tips == 1 {
-            (embed::align_similarity(&padded, &truth, n, truth_dim, true), truth.clone())
+            (eval::align_similarity(&padded, &truth, n, truth_dim, true), truth.clone())
         } else {
-            let (a, swapped) = embed::align_unordered_pairs(&padded, &truth, n, true);
+            let (a, swapped) = eval::align_unordered_pairs(&padded, &truth, n, true);
             let matched: Vec<f64> = (0..n)
                 .flat_map(|i| {
                     let row = &truth[i * 6..i * 6 + 6];
@@ -161,8 +162,8 @@ pub fn evaluate_rho_tilde(
         cca: q_cca,
         cca_rho_tilde: q_cca_rho,
     };
-    let intrinsic_dimension = embed::correlation_dimension(rho_tilde, n, 0.01, 0.1);
-    let intrinsic_dimension_truth = embed::correlation_dimension(&truth_distances, n, 0.01, 0.1);
+    let intrinsic_dimension = eval::correlation_dimension(rho_tilde, n, 0.01, 0.1);
+    let intrinsic_dimension_truth = eval::correlation_dimension(&truth_distances, n, 0.01, 0.1);
     timer_out.insert("evaluate".into(), t.elapsed().as_secs_f64());
     Evaluation { metrics, aligned, truth: matched_truth, intrinsic_dimension, intrinsic_dimension_truth }
 }

@@ -8,6 +8,7 @@ use std::path::Path;
 use crate::config::{Config, Delta};
 use crate::contacts::Contacts;
 use crate::embed;
+use crate::eval;
 use crate::map::{self, online::OnlineMapper, KernelMap};
 use crate::metric;
 use crate::world;
@@ -51,7 +52,7 @@ pub fn growth_point(
             embed::unordered_pair_distance_matrix(&truth, n)
         };
         let d = embed::distance_matrix(&mds, n, config.embed.dim);
-        (embed::trustworthiness(&truth_d, &d, n, 10), embed::continuity(&truth_d, &d, n, 10))
+        (eval::trustworthiness(&truth_d, &d, n, 10), eval::continuity(&truth_d, &d, n, 10))
     } else {
         (f64::NAN, f64::NAN)
     };
