@@ -17,7 +17,9 @@ use sensorimotor::{pipeline, threads};
 
 fn main() -> anyhow::Result<()> {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sphere-one-finger.toml");
-    let sets = ["explore.walks=12", "explore.steps=100000", "map.targets=300"];
+    // δ = "auto" is fixed from the first 2000 contacts (map.calibration_contacts): no kernel sets
+    // before that, then the sets grow members as contacts arrive.
+    let sets = ["explore.walks=12", "explore.steps=100000", "map.targets=300", "map.calibration_contacts=2000"];
     let config = Config::load(&path, &sets.map(String::from)).context("loading the scenario")?;
     let body = Body::new(&config);
 
