@@ -13,13 +13,13 @@
 //! configuration must be the one the map was made with (the truth comes from its body).
 
 use std::collections::BTreeMap;
-use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicU64;
 use std::time::Instant;
 
 use anyhow::{bail, Context};
 use clap::Parser;
+use sensorimotor::codec::{Reader, Writer};
 use sensorimotor::config::Config;
 use sensorimotor::map::KernelMap;
 use sensorimotor::motor::JOINTS;
@@ -43,71 +43,41 @@ struct Args {
 }
 
 fn save(path: &Path, m: &KernelMap) -> anyhow::Result<()> {
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
-    for v in [m.fields, m.len(), m.members.len()] {
-        f.write_all(&(v as u64).to_le_bytes())?;
-    }
-    f.write_all(&m.delta.to_le_bytes())?;
-    let motor = |q: &[[f32; JOINTS]]| q.iter().flatten().copied().collect::<Vec<f32>>();
-    for v in m.targets.iter().chain(&motor(&m.target_motor)) {
-        f.write_all(&v.to_le_bytes())?;
+    let mut w = Writer::new();
+    w.u64(m.fields as u64).u64(m.len() as u64).u64(m.members.len() as u64).f64(m.delta).f32s(&m.targets);
+    for q in m.target_motor.iter() {
+        w.f32s(q);
     }
     for &o in &m.set_offsets {
-        f.write_all(&(o as u64).to_le_bytes())?;
+        w.u64(o as u64);
     }
-    for v in motor(&m.members) {
-        f.write_all(&v.to_le_bytes())?;
+    for q in m.members.iter() {
+        w.f32s(q);
     }
-    f.flush()?;
-    Ok(())
-}
-
-/// Reads a byte buffer front to back.
-struct Reader {
-    bytes: Vec<u8>,
-    at: usize,
-}
-
-impl Reader {
-    fn take(&mut self, len: usize) -> anyhow::Result<&[u8]> {
-        let s = self.bytes.get(self.at..self.at + len).context("truncated map file")?;
-        self.at += len;
-        Ok(s)
-    }
-
-    fn u64s(&mut self, k: usize) -> anyhow::Result<Vec<usize>> {
-        Ok(self
-            .take(8 * k)?
-            .chunks_exact(8)
-            .map(|c| u64::from_le_bytes(c.try_into().unwrap_or_default()) as usize)
-            .collect())
-    }
-
-    fn f32s(&mut self, k: usize) -> anyhow::Result<Vec<f32>> {
-        Ok(self.take(4 * k)?.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap_or_default())).collect())
-    }
-
-    fn motor(&mut self, k: usize) -> anyhow::Result<Vec<[f32; JOINTS]>> {
-        Ok(self.f32s(k * JOINTS)?.chunks_exact(JOINTS).map(|c| c.try_into().unwrap_or_default()).collect())
-    }
+    std::fs::write(path, w.into_bytes()).with_context(|| path.display().to_string())
 }
 
 fn load(path: &Path) -> anyhow::Result<KernelMap> {
-    let mut bytes = Vec::new();
-    std::fs::File::open(path).with_context(|| path.display().to_string())?.read_to_end(&mut bytes)?;
-    let mut r = Reader { bytes, at: 0 };
-    let head = r.u64s(3)?;
-    let (fields, n, members) = (head[0], head[1], head[2]);
-    let delta = f64::from_le_bytes(r.take(8)?.try_into()?);
-    let targets = r.f32s(n * fields)?;
-    let target_motor = r.motor(n)?;
-    let set_offsets = r.u64s(n + 1)?;
-    let members = r.motor(members)?;
-    if set_offsets.first() != Some(&0)
+    let bytes = std::fs::read(path).with_context(|| path.display().to_string())?;
+    let mut r = Reader::new(&bytes);
+    let truncated = || anyhow::anyhow!("{}: truncated map file", path.display());
+    let limit = bytes.len();
+    let (fields, n, members) = (
+        r.len_at_most(limit).ok_or_else(truncated)?,
+        r.len_at_most(limit).ok_or_else(truncated)?,
+        r.len_at_most(limit).ok_or_else(truncated)?,
+    );
+    let delta = r.f64().ok_or_else(truncated)?;
+    let targets = n.checked_mul(fields).and_then(|k| r.f32s(k)).ok_or_else(truncated)?;
+    let target_motor = (0..n).map(|_| r.f32_array::<JOINTS>()).collect::<Option<Vec<_>>>().ok_or_else(truncated)?;
+    let set_offsets = (0..=n).map(|_| r.len_at_most(members)).collect::<Option<Vec<_>>>().ok_or_else(truncated)?;
+    let members = (0..members).map(|_| r.f32_array::<JOINTS>()).collect::<Option<Vec<_>>>().ok_or_else(truncated)?;
+    if !r.is_done()
+        || set_offsets.first() != Some(&0)
         || set_offsets.last() != Some(&members.len())
         || set_offsets.windows(2).any(|w| w[0] > w[1])
     {
-        bail!("inconsistent map file");
+        bail!("{}: inconsistent map file", path.display());
     }
     Ok(KernelMap { fields, delta, targets, target_motor, set_offsets, members })
 }
