@@ -31,6 +31,7 @@ const AGENT_SIDE: &[&str] = &[
     "process/babble.rs",
     "process/plan_index.rs",
     "process/replica.rs",
+    "process/replica",
 ];
 
 /// What the agent side may not name: the world's modules, what reads the truth, and the
