@@ -1,0 +1,107 @@
+//! Everything the planner keeps from one loop turn to the next ([`PlannerState`]): the babbling
+//! thread and the batch it could not send yet, the map follower and the planning index, the
+//! command stream's position and the body's answers to it, the goals waiting and the planned move
+//! waiting for the body.
+
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+use super::goal::Active;
+use super::{PlannerCounters, PlannerOptions};
+use crate::config::Config;
+use crate::ipc::wire::{Goal, MotorCommand};
+use crate::motor::Motor;
+use crate::process::babble::{BabbleThread, BatchInfo};
+use crate::process::plan_index::PlanIndex;
+use crate::process::replica::MapFollower;
+use crate::process::AgentError;
+
+/// Everything the planner keeps from one loop turn to the next.
+pub(super) struct PlannerState<'a> {
+    pub(super) config: &'a Config,
+    pub(super) options: &'a PlannerOptions,
+    /// Sensation values per contact.
+    pub(super) fields: usize,
+    /// The walk, generated ahead (explore mode only).
+    pub(super) babbler: Option<BabbleThread>,
+    pub(super) follower: MapFollower,
+    pub(super) counters: PlannerCounters,
+    /// Next command-batch sequence to assign.
+    pub(super) sequence: u64,
+    /// Command batches answered by the body (the highest answered sequence + 1).
+    pub(super) answered: u64,
+    pub(super) last_commanded: Option<Motor>,
+    /// Goals waiting, with the time each arrived.
+    pub(super) queue: VecDeque<(Goal, Instant)>,
+    pub(super) active: Option<Active>,
+    pub(super) last_babble: Instant,
+    pub(super) body_ready: bool,
+    pub(super) result_sequence: u64,
+    /// (plan_ns, first_command_ns) of the last planned move.
+    pub(super) last_plan: (u64, u64),
+    pub(super) warned_refusal: bool,
+    pub(super) index: Option<PlanIndex>,
+    /// A planning index being built in the background.
+    pub(super) building: Option<crossbeam_channel::Receiver<PlanIndex>>,
+    /// Since when the index is older than the map.
+    pub(super) diverged_since: Option<Instant>,
+    pub(super) last_version: u64,
+    pub(super) last_change: Instant,
+    pub(super) pending_babble: Option<(BatchInfo, Vec<MotorCommand>)>,
+}
+
+impl<'a> PlannerState<'a> {
+    /// The state at start; starts the babbling thread in explore mode.
+    pub(super) fn new(
+        config: &'a Config,
+        options: &'a PlannerOptions,
+        follower: MapFollower,
+    ) -> Result<PlannerState<'a>, AgentError> {
+        let fields = config.fields();
+        let babbler = match options.explore {
+            true => Some(
+                BabbleThread::spawn(config, options.batch_steps, &config.explore.growth_milestones(), 8)
+                    .map_err(|source| AgentError::Thread { thread: "babbling", source })?,
+            ),
+            false => None,
+        };
+        Ok(PlannerState {
+            config,
+            options,
+            fields,
+            babbler,
+            follower,
+            counters: PlannerCounters::default(),
+            sequence: 0,
+            answered: 0,
+            last_commanded: None,
+            queue: VecDeque::new(),
+            active: None,
+            last_babble: Instant::now(),
+            body_ready: false,
+            result_sequence: 0,
+            last_plan: (0, 0),
+            warned_refusal: false,
+            index: None,
+            building: None,
+            diverged_since: None,
+            last_version: 0,
+            last_change: Instant::now(),
+            pending_babble: None,
+        })
+    }
+
+    /// Command batches sent and not yet answered by the body.
+    pub(super) fn outstanding(&self) -> u64 {
+        self.sequence - self.answered.min(self.sequence)
+    }
+
+    /// How long a turn without work sleeps (shorter while babbling at a set interval).
+    pub(super) fn idle_timeout(&self) -> Duration {
+        if self.babbler.as_ref().is_some_and(|b| !b.done()) && !self.options.babble_interval.is_zero() {
+            self.options.babble_interval.min(Duration::from_millis(20))
+        } else {
+            Duration::from_millis(20)
+        }
+    }
+}
