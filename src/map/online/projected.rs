@@ -160,10 +160,11 @@ impl ProjectedTargets {
         self.within_body(s, targets, radius)
     }
 
-    /// As `within_body`, with the window's blocks tested in one register per axis.
+    /// As `within_body`, with the window's blocks tested in one register per axis. Safe to call
+    /// where AVX2 and FMA are enabled; elsewhere only after checking the processor has them.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn within_avx2(&self, s: &[f32], targets: &[f32], radius: f64) -> Option<(usize, f32)> {
+    fn within_avx2(&self, s: &[f32], targets: &[f32], radius: f64) -> Option<(usize, f32)> {
         use std::arch::x86_64::*;
         let p = self.project(s);
         let r = (radius * (1.0 + 1e-3) + 1e-6) as f32;
