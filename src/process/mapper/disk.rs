@@ -1,8 +1,13 @@
 //! The mapper's state on disk: the snapshot (`OnlineMapper::save`, atomic) and the sidecar with
-//! the stream position next to it.
+//! the stream position next to it, and the resumption from them on start.
 
-#[allow(unused_imports)]
-use super::*;
+use std::path::{Path, PathBuf};
+
+use super::MapperCounters;
+use crate::agent_log;
+use crate::config::Config;
+use crate::map::online::OnlineMapper;
+use crate::process::{AgentError, INFO};
 
 /// The stream position saved next to the snapshot (the snapshot itself holds the map).
 #[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
@@ -10,6 +15,40 @@ pub(super) struct Sidecar {
     pub(super) next_sequence: u64,
     pub(super) samples_ingested: u64,
     pub(super) exploration_complete: bool,
+}
+
+/// The mapper to start from: the snapshot's if there is one (`load` refuses another scenario's),
+/// with the sidecar's stream position if it matches the snapshot; else a new mapper. Also tells
+/// whether it was resumed.
+pub(super) fn resume(config: &Config, snapshot: Option<&Path>) -> Result<(OnlineMapper, Sidecar, bool), AgentError> {
+    let mut sidecar = Sidecar::default();
+    let mut restored = false;
+    let mapper = match snapshot {
+        Some(path) if path.exists() => {
+            let m = OnlineMapper::load(path, config)?;
+            if let Some(s) =
+                std::fs::read_to_string(sidecar_path(path)).ok().and_then(|t| serde_json::from_str::<Sidecar>(&t).ok())
+            {
+                if s.next_sequence == m.next_sequence() {
+                    sidecar = s;
+                }
+            }
+            sidecar.next_sequence = m.next_sequence();
+            restored = true;
+            agent_log!(
+                INFO,
+                "mapper",
+                "resumed from {}: {} kernel sets, {} members, next sample batch {}",
+                path.display(),
+                m.len(),
+                m.members(),
+                m.next_sequence()
+            );
+            m
+        }
+        _ => OnlineMapper::new(config)?,
+    };
+    Ok((mapper, sidecar, restored))
 }
 
 pub(super) fn sidecar_path(snapshot: &Path) -> PathBuf {

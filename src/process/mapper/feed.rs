@@ -1,8 +1,15 @@
-//! What the mapper publishes of its map: change records as the map grows (`sm/map/changes`) and
-//! whole-map snapshots served on request (`sm/map/requests` → `sm/map/snapshot`).
+//! The map's change feed (`sm/map/changes`): the mapper's change events encoded as records
+//! (targets, members, rho) and published after each group of batches ingested.
 
-#[allow(unused_imports)]
-use super::*;
+use std::collections::HashMap;
+
+use super::step::{MapperState, Ports};
+use crate::ipc::service::{self, flow};
+use crate::ipc::wire::{change, Kind, MapChange, MapHeader};
+use crate::map::online::MapEvent;
+use crate::motor::JOINTS;
+use crate::process::replica::encode_target;
+use crate::process::Runtime;
 
 /// Encodes the mapper's change events as feed records: new targets first, then members in
 /// order, then the last value of each rho entry that changed.
@@ -36,46 +43,34 @@ pub fn encode_events(events: &[MapEvent], out: &mut Vec<MapChange>) {
     }
 }
 
-/// A snapshot being served: built once per request id, sent in windows of parts.
-pub(super) struct Served {
-    pub(super) request_id: u64,
-    pub(super) header: SnapshotHeader,
-    pub(super) records: Vec<MapChange>,
-    pub(super) built: Instant,
-    /// Kept until pulled (growth milestones), not expired after 30 s.
-    pub(super) pinned: bool,
-}
-
-/// The whole map as a snapshot to serve.
-#[allow(clippy::too_many_arguments)]
-pub(super) fn build_snapshot(
-    rt: &Runtime,
-    mapper: &OnlineMapper,
-    request_id: u64,
-    feed_sequence: u64,
-    samples: u64,
-    exploration_complete: bool,
-    fields: usize,
-    pinned: bool,
-) -> Served {
-    let map = mapper.to_kernel_map();
-    let records = Replica::encode(&map, &mapper.rho());
-    let header = SnapshotHeader {
-        envelope: rt.envelope(Kind::Snapshot, 0),
-        request_id,
-        part: 0,
-        parts: records.len().div_ceil(flow::MAP_RECORDS_PER_BATCH).max(1) as u32,
-        as_of_feed_sequence: feed_sequence.wrapping_sub(1),
-        ingested_batches: mapper.next_sequence(),
-        samples,
-        contacts: mapper.stats().contacts,
-        members: map.members.len() as u64,
-        kernel_sets: map.len() as u32,
-        fields: fields as u32,
-        delta: mapper.delta().unwrap_or(f64::NAN),
-        records: records.len() as u64,
-        exploration_complete: exploration_complete as u32,
-        _reserved: 0,
-    };
-    Served { request_id, header, records, built: Instant::now(), pinned }
+impl MapperState {
+    /// Publishes the map's changes since the last group (rho updates of the group coalesced) and
+    /// wakes the readers; nothing if the map did not change.
+    pub(super) fn publish_changes(&mut self, rt: &Runtime, ports: &Ports) {
+        let events = self.mapper.drain_events();
+        if !events.is_empty() {
+            self.records.clear();
+            encode_events(&events, &mut self.records);
+            for chunk in self.records.chunks(flow::MAP_RECORDS_PER_BATCH) {
+                let header = MapHeader {
+                    envelope: rt.envelope(Kind::MapChanges, self.feed_sequence),
+                    ingested_batches: self.mapper.next_sequence(),
+                    samples: self.counters.samples_ingested,
+                    contacts: self.mapper.stats().contacts,
+                    members: self.mapper.members() as u64,
+                    kernel_sets: self.mapper.len() as u32,
+                    fields: self.fields as u32,
+                    delta: self.mapper.delta().unwrap_or(f64::NAN),
+                };
+                if service::send_slice(&ports.changes, header, chunk) {
+                    self.counters.feed_batches += 1;
+                    self.counters.feed_records += chunk.len() as u64;
+                } else {
+                    self.counters.failed_sends += 1;
+                }
+                self.feed_sequence += 1;
+            }
+            ports.wake_readers.notify();
+        }
+    }
 }

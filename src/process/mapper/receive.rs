@@ -2,8 +2,19 @@
 //! (`SampleAck`: next expected batch, window, durable point), checks each batch (protocol,
 //! scenario, widths, finite values) and queues it, bounded, for the ingesting thread.
 
-#[allow(unused_imports)]
-use super::*;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, Sender};
+
+use super::MapperOptions;
+use crate::agent_log;
+use crate::ipc::service::{self, flow, names, qos, Role, Wakers};
+use crate::ipc::wire::{self, Kind, SampleAck, SampleHeader, SampleRecord};
+use crate::motor::JOINTS;
+use crate::process::{AgentError, Latencies, Runtime, INFO, WARN};
 
 /// A received batch waiting to be ingested.
 pub(super) struct Pending {
@@ -45,6 +56,49 @@ pub(super) struct RxSetup {
     pub(super) fields: usize,
     pub(super) start: u64,
     pub(super) capacity: usize,
+}
+
+/// The receiving thread as the ingesting thread holds it: what they share, the queue, the thread.
+pub(super) struct Receiving {
+    pub(super) shared: Arc<RxShared>,
+    pub(super) pending: Receiver<Pending>,
+    pub(super) thread: JoinHandle<()>,
+}
+
+impl Receiving {
+    /// Starts the receiving thread at sample batch `start` and waits until it is connected.
+    pub(super) fn start(
+        rt: &Runtime,
+        start: u64,
+        fields: usize,
+        options: &MapperOptions,
+    ) -> Result<Receiving, AgentError> {
+        let shared = Arc::new(RxShared::default());
+        shared.durable.store(start, Ordering::Relaxed);
+        shared.next_expected.store(start, Ordering::Relaxed);
+        shared.durable_is_received.store(options.snapshot.is_none(), Ordering::Relaxed);
+        let (tx, pending) = crossbeam_channel::bounded::<Pending>(options.pending_batches);
+        let (ready_tx, ready_rx) = crossbeam_channel::bounded(1);
+        let setup = RxSetup {
+            agent: rt.agent.clone(),
+            fingerprint: rt.fingerprint,
+            incarnation: rt.incarnation,
+            fields,
+            start,
+            capacity: options.pending_batches,
+        };
+        let rx_shared = shared.clone();
+        let thread = std::thread::Builder::new()
+            .name("mapper-receive".into())
+            .spawn(move || receive_samples(setup, tx, rx_shared, ready_tx))
+            .map_err(|source| AgentError::Thread { thread: "receiving", source })?;
+        match ready_rx.recv() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => return Err(AgentError::Ipc(e)),
+            Err(_) => return Err(AgentError::ThreadEnded { thread: "receiving" }),
+        }
+        Ok(Receiving { shared, pending, thread })
+    }
 }
 
 /// The receiving thread: takes every sample batch the credit allows, checks it, queues it for
