@@ -1,0 +1,154 @@
+//! One turn of the collector's loop: take the truth of planned moves, bring the map's copy up to
+//! date, give up on a silent peer, show the progress line, move the run's phase on, publish the
+//! status. [`CollectState::step`] reads top to bottom in that order.
+
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+
+use super::phase::Phase;
+use super::progress::Progress;
+use super::CollectOptions;
+use crate::agent_log;
+use crate::config::Config;
+use crate::ipc::service::{self, names, qos, Role, Srv, Wakers};
+use crate::ipc::wire::{self, state, Goal, Kind, Origin, PlanResultHeader, PlanStep, TruthHeader, TruthRecord};
+use crate::map::KernelMap;
+use crate::metric;
+use crate::pipeline::GrowthPoint;
+use crate::process::replica::MapFollower;
+use crate::process::{AgentError, Peers, Runtime, Seen, SequenceTracker, WARN};
+use crate::world::Body;
+
+/// The collector's ports: the truth (subscribed to right before the planned move: the babbling's
+/// truth is not needed here), the planner's results in, goals out, wake-ups out, and the map (a
+/// follower of the mapper's snapshots).
+pub(super) struct Ports {
+    pub(super) truth_factory: PortFactory<Srv, [TruthRecord], TruthHeader>,
+    pub(super) truth: Option<Subscriber<Srv, [TruthRecord], TruthHeader>>,
+    pub(super) results: Subscriber<Srv, [PlanStep], PlanResultHeader>,
+    pub(super) goals: Publisher<Srv, Goal, ()>,
+    pub(super) wake_planner: Wakers,
+    pub(super) follower: MapFollower,
+}
+
+impl Ports {
+    pub(super) fn open(node: &Node<Srv>, config: &Config, incarnation: u64) -> Result<Ports, AgentError> {
+        let truth_factory = service::open_slices::<TruthRecord, TruthHeader>(node, names::TRUTH, qos::TRUTH)?;
+        let results_factory =
+            service::open_slices::<PlanStep, PlanResultHeader>(node, names::PLAN_RESULTS, qos::PLAN_RESULTS)?;
+        let results = service::subscriber(&results_factory, names::PLAN_RESULTS, qos::PLAN_RESULTS)?;
+        let goals_factory = service::open_single::<Goal>(node, names::GOALS, qos::GOALS)?;
+        let goals = service::single_publisher(&goals_factory, names::GOALS)?;
+        let wake_planner = Wakers::new(node, &[Role::Planner])?;
+        let follower = MapFollower::new(node, config, "collect", incarnation, false)?;
+        let _ = results.has_samples();
+        Ok(Ports { truth_factory, truth: None, results, goals, wake_planner, follower })
+    }
+}
+
+/// Everything the collector keeps from one loop turn to the next, and what the evaluation at the
+/// end needs of it.
+pub(super) struct CollectState<'a> {
+    pub(super) config: &'a Config,
+    pub(super) options: &'a CollectOptions,
+    pub(super) started: Instant,
+    /// The scenario's body model (the task and the evaluation use truth).
+    pub(super) body: Body,
+    pub(super) total: u64,
+    pub(super) milestones: Vec<u64>,
+    /// The next growth milestone to pull from the mapper, and whether its snapshot is on its way.
+    pub(super) next_milestone: usize,
+    pub(super) growth_pending: bool,
+    pub(super) growth: Vec<GrowthPoint>,
+    pub(super) phase: Phase,
+    pub(super) truth_tracker: SequenceTracker,
+    /// The truth of planned moves by (request id, command sequence).
+    pub(super) plan_truth: BTreeMap<(u64, u64), Vec<TruthRecord>>,
+    pub(super) final_map: Option<(KernelMap, metric::SquareMatrix, wire::SnapshotHeader)>,
+    pub(super) result: Option<(PlanResultHeader, Vec<PlanStep>)>,
+    pub(super) timings: BTreeMap<String, f64>,
+    pub(super) progress: Progress,
+    pub(super) explore_done_at: Option<Instant>,
+}
+
+impl<'a> CollectState<'a> {
+    pub(super) fn new(config: &'a Config, options: &'a CollectOptions, started: Instant) -> CollectState<'a> {
+        CollectState {
+            config,
+            options,
+            started,
+            body: Body::new(config),
+            total: config.explore.samples(),
+            milestones: config.explore.growth_milestones(),
+            next_milestone: 0,
+            growth_pending: false,
+            growth: Vec::new(),
+            phase: Phase::Exploring,
+            truth_tracker: SequenceTracker::default(),
+            plan_truth: BTreeMap::new(),
+            final_map: None,
+            result: None,
+            timings: BTreeMap::new(),
+            progress: Progress::new(options.progress),
+            explore_done_at: None,
+        }
+    }
+
+    /// One loop turn; false once the loop is over (the map taken and the planned move done, or
+    /// not to be done).
+    pub(super) fn step(&mut self, rt: &mut Runtime, peers: &mut Peers, ports: &mut Ports) -> Result<bool, AgentError> {
+        peers.poll_mismatch(rt.fingerprint);
+        self.take_truth(rt, ports);
+        ports.follower.poll();
+        let body_status = peers.get_any(Role::Body).copied();
+        let mapper_status = peers.get_any(Role::Mapper).copied();
+        let planner_status = peers.get_any(Role::Planner).copied();
+        self.check_peers(peers)?;
+        self.progress.show(&rt.agent.name, self.total, body_status.as_ref(), mapper_status.as_ref(), self.phase);
+        if !self.advance(rt, ports, mapper_status.as_ref(), planner_status.as_ref())? {
+            return Ok(false);
+        }
+        rt.publish_status(
+            state::RUNNING,
+            &[("growth_points", self.growth.len() as u64), ("truth_gaps", self.truth_tracker.gaps)],
+            Duration::from_millis(100),
+            false,
+        );
+        Ok(true)
+    }
+
+    /// Truth of planned moves (babbling truth is only counted).
+    fn take_truth(&mut self, rt: &Runtime, ports: &Ports) {
+        while let Some(Ok(Some(sample))) = ports.truth.as_ref().map(|t| t.receive()) {
+            let h = *sample.user_header();
+            if h.envelope.check(Kind::Truth, rt.fingerprint).is_err() {
+                continue;
+            }
+            if let Seen::AfterGap { missing } = self.truth_tracker.see(&h.envelope) {
+                agent_log!(WARN, "collect", "{missing} truth batches lost (this reader fell behind)");
+            }
+            if h.origin == Origin::Plan as u32 {
+                self.plan_truth.insert((h.request_id, h.command_sequence), sample.payload().to_vec());
+            }
+        }
+    }
+
+    /// Nothing waits forever on a process that died: a peer silent for too long ends the run.
+    fn check_peers(&self, peers: &Peers) -> Result<(), AgentError> {
+        if self.phase != Phase::Done {
+            for role in [Role::Body, Role::Mapper, Role::Planner] {
+                let silent = peers.get(role, self.options.peer_timeout).is_none();
+                if silent && self.started.elapsed() > self.options.peer_timeout {
+                    self.progress.end_line();
+                    return Err(AgentError::PeerSilent { role: role.name(), silent_for: self.options.peer_timeout });
+                }
+            }
+        }
+        Ok(())
+    }
+}
