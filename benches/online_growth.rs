@@ -16,8 +16,8 @@
 //! are all full the map no longer changes, the steady state of a soak run (a reservoir cap
 //! keeps replacing members, fewer each round). With `--threads=N` the flush's queries (the plain
 //! pass, then the cell index's) run on N threads (`OnlineMapper::set_threads`); by default on one
-//! core, as issue 3 asks. `--index-from=MEMBERS` moves the point where the flush starts to use the cell
-//! index (`map::cells::INDEX_MIN_MEMBERS` by default).
+//! core (the rate a single mapper thread reaches). `--index-from=MEMBERS` moves the point where
+//! the flush starts to use the cell index (`map::cells::INDEX_MIN_MEMBERS` by default).
 
 use std::sync::atomic::AtomicU64;
 use std::time::Instant;
