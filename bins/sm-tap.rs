@@ -56,6 +56,9 @@ enum Command {
     /// Removes what crashed launches of scripts/run.sh left: agents named run-PID whose launcher
     /// PID is gone and that have no live process (other agents are never touched).
     Sweep,
+    /// The wire types' layouts as JSON (type names, sizes, alignments, field offsets and sizes)
+    /// and the constants they use, for mirrors in other languages.
+    Layout,
     /// Checks a scenario (exit 2 with the file and key on error) and prints its fingerprint.
     Check {
         #[arg(long)]
@@ -74,6 +77,15 @@ fn main() -> ExitCode {
 
 fn run(args: &Args) -> anyhow::Result<()> {
     sensorimotor::process::quiet_iceoryx();
+    if let Command::Layout = &args.command {
+        let json = serde_json::json!({
+            "types": sensorimotor::ipc::wire::layouts(),
+            "constants": sensorimotor::ipc::wire::constants(),
+        });
+        let json = serde_json::to_string_pretty(&json)?;
+        sensorimotor::say!("{}\n", json);
+        return Ok(());
+    }
     let agent = Agent::new(&args.agent, args.iceoryx_config.as_deref()).map_err(AgentError::from)?;
     if let Command::Check { config, sets } = &args.command {
         let c = sensorimotor::config::Config::load(config, sets)?;
@@ -107,7 +119,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
                     sensorimotor::say!("{}\n", format_args!("left: {}", f.display()));
                 }
             }
-            Command::Check { .. } => {}
+            Command::Check { .. } | Command::Layout => {}
             Command::Sweep => {
                 for name in service::agents_on_disk(&agent.iceoryx) {
                     let launcher_gone = name

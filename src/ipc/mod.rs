@@ -2,5 +2,6 @@
 //! where types cross a process boundary) and the services, their names, QoS and per-agent prefix
 //! ([`service`]).
 
+pub mod raw;
 pub mod service;
 pub mod wire;

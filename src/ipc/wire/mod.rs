@@ -21,7 +21,9 @@
 #![allow(clippy::derivable_impls)]
 
 mod commands;
+mod decode;
 mod flow;
+mod layout;
 mod map;
 mod plan;
 mod samples;
@@ -29,7 +31,9 @@ mod status;
 mod truth;
 
 pub use commands::*;
+pub use decode::{bytes_of, decode, message_json, to_json, values_from, WireValue};
 pub use flow::*;
+pub use layout::{constants, layouts, FieldLayout, FieldType, TypeLayout};
 pub use map::*;
 pub use plan::*;
 pub use samples::*;
