@@ -1,5 +1,5 @@
 //! `sm-tap`: attaches to a running agent — lists its services and nodes, prints the processes'
-//! status, watches one service — and holds the launcher's helpers (ready handshake, cleanup of
+//! status, watches one service, measures all of them (`hz`), prints one decoded (`echo`) — and holds the launcher's helpers (ready handshake, cleanup of
 //! what crashed runs left). Thin over `process::tap`.
 
 use std::path::PathBuf;
@@ -38,6 +38,31 @@ enum Command {
     Watch {
         service: String,
         /// Seconds to watch (0: until Ctrl-C).
+        #[arg(long, default_value_t = 0.0)]
+        seconds: f64,
+    },
+    /// Every service measured at once (or the ones named): messages, records and motor samples
+    /// per second, MB/s, latency from the publisher's timestamp (p50/p99/max), messages missed.
+    Hz {
+        /// Services (short names as for watch); none: all of them.
+        services: Vec<String>,
+        /// Seconds to measure (0: until Ctrl-C).
+        #[arg(long, default_value_t = 0.0)]
+        seconds: f64,
+        /// Seconds per printed table.
+        #[arg(long, default_value_t = 1.0)]
+        interval: f64,
+    },
+    /// One service's messages decoded, a JSON object a line (header and records by field name).
+    Echo {
+        service: String,
+        /// Stop after this many messages (0: no limit).
+        #[arg(long, default_value_t = 0)]
+        count: u64,
+        /// Records printed per message (the line's "count" says how many it had).
+        #[arg(long, default_value_t = usize::MAX, hide_default_value = true)]
+        records: usize,
+        /// Seconds to print (0: until Ctrl-C or --count).
         #[arg(long, default_value_t = 0.0)]
         seconds: f64,
     },
@@ -101,6 +126,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 sensorimotor::say!("{}", tap::format_statuses(&tap::statuses(&agent, Duration::from_millis(400))?))
             }
             Command::Watch { service, seconds } => tap::watch(&agent, service, *seconds)?,
+            Command::Hz { services, seconds, interval } => tap::hz(&agent, services, *seconds, interval.max(0.05))?,
+            Command::Echo { service, count, records, seconds } => {
+                let limits = tap::EchoLimits { count: *count, records: *records, seconds: *seconds };
+                tap::echo(&agent, service, limits)?
+            }
             Command::WaitReady { roles, timeout } => {
                 let mut list = Vec::new();
                 for r in roles.split(',').filter(|s| !s.is_empty()) {
@@ -142,7 +172,15 @@ fn run(args: &Args) -> anyhow::Result<()> {
         Ok(())
     })();
     let tidy = !was_running
-        && matches!(args.command, Command::List | Command::Status | Command::Watch { .. } | Command::Files);
+        && matches!(
+            args.command,
+            Command::List
+                | Command::Status
+                | Command::Watch { .. }
+                | Command::Hz { .. }
+                | Command::Echo { .. }
+                | Command::Files
+        );
     if tidy {
         let _ = service::remove_agent_leftovers(&agent);
     }

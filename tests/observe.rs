@@ -61,3 +61,63 @@ fn the_subscriber_example_reads_the_whole_exploration_and_the_map() {
     procs.stop_all();
     assert_nothing_left(&procs.agent);
 }
+
+/// `sm-tap echo` prints whole, decoded batches in order; `sm-tap hz` measures the stream; and a
+/// tap stopped with SIGSTOP for the whole exploration costs the agent nothing: every motor
+/// sample reaches the mapper.
+#[test]
+fn tap_echo_decodes_hz_measures_and_a_stopped_tap_holds_nothing_back() {
+    let mut procs = Procs::new("tap-echo-hz");
+    let args = common_args(&procs.agent, SMALL);
+    procs.spawn("sm-body", &args, "body");
+    procs.spawn("sm-mapper", &args, "mapper");
+    wait_ready(&procs, &[Role::Body, Role::Mapper]);
+    let tap = |extra: &[&str]| {
+        let mut c = Command::new(bin("sm-tap"));
+        c.args(["--agent", &procs.agent, "--iceoryx-config"]).arg(repo("config/iceoryx2.toml")).args(extra);
+        c.stdout(Stdio::piped()).stderr(Stdio::piped());
+        c
+    };
+    let echo = tap(&["echo", "samples", "--count", "5", "--records", "2", "--seconds", "60"]).spawn().expect("echo");
+    let hz = tap(&["hz", "samples", "changes", "--seconds", "3"]).spawn().expect("hz");
+    let stopped = tap(&["hz", "--seconds", "120"]).spawn().expect("a second hz");
+    std::thread::sleep(Duration::from_millis(300));
+    signal(stopped.id(), "STOP");
+    procs.spawn("sm-planner", &args, "planner");
+
+    let echo = echo.wait_with_output().expect("echo ends");
+    assert!(echo.status.success(), "{}", String::from_utf8_lossy(&echo.stderr));
+    let lines: Vec<serde_json::Value> =
+        String::from_utf8_lossy(&echo.stdout).lines().map(|l| serde_json::from_str(l).expect("a JSON line")).collect();
+    assert_eq!(lines.len(), 5);
+    for (i, l) in lines.iter().enumerate() {
+        assert_eq!(l["service"], "sm/body/samples");
+        assert_eq!(
+            l["header"]["envelope"]["sequence"],
+            lines[0]["header"]["envelope"]["sequence"].as_u64().unwrap() + i as u64
+        );
+        assert_eq!(l["header"]["fields"], 20);
+        assert_eq!(l["count"], l["header"]["contacts"]);
+        assert_eq!(l["records"].as_array().unwrap().len(), l["count"].as_u64().unwrap().min(2) as usize);
+        assert_eq!(l["records"][0]["motor"].as_array().map(Vec::len), Some(6));
+    }
+    assert!(String::from_utf8_lossy(&echo.stderr).contains("5 messages printed, 0 missed"));
+
+    let hz = hz.wait_with_output().expect("hz ends");
+    let text = String::from_utf8_lossy(&hz.stdout);
+    let rows: Vec<Vec<&str>> =
+        text.lines().filter(|l| l.starts_with("sm/body/samples")).map(|l| l.split_whitespace().collect()).collect();
+    assert!(rows.len() >= 2, "{text}");
+    let samples: f64 = rows.iter().map(|r| r[3].parse::<f64>().unwrap_or(0.0)).sum();
+    assert!(samples > 0.0 && rows.iter().all(|r| r[6] == "0"), "{text}");
+
+    let st = wait_until(&procs, "the map", Duration::from_secs(60), |st| counter(st, "mapper", "kernel_sets") > 0);
+    assert_eq!(counter(&st, "mapper", "samples_ingested"), 200_000);
+    assert_eq!(counter(&st, "body", "samples"), 200_000);
+    let mut stopped = stopped;
+    signal(stopped.id(), "CONT");
+    signal(stopped.id(), "TERM");
+    assert!(wait_for(&mut stopped, Duration::from_secs(10)).is_some());
+    procs.stop_all();
+    assert_nothing_left(&procs.agent);
+}
