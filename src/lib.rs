@@ -23,6 +23,7 @@ pub mod motor;
 pub mod pipeline;
 pub mod plan;
 pub mod process;
+pub mod recording;
 pub mod report;
 pub mod rng;
 pub mod threads;
