@@ -135,11 +135,11 @@ impl Recording {
         let Some(path) = self.files.first() else { return Ok(None) };
         let bytes = mapped(path)?;
         let summary = summary_of(path, &bytes)?;
-        for index in summary.attachment_indexes.iter().filter(|a| a.name == CONFIG_ATTACHMENT) {
-            let a = mcap::read::attachment(&bytes, index).map_err(|e| mcap_error(path, e))?;
-            return Ok(Some(String::from_utf8_lossy(&a.data).into_owned()));
-        }
-        Ok(None)
+        let Some(index) = summary.attachment_indexes.iter().find(|a| a.name == CONFIG_ATTACHMENT) else {
+            return Ok(None);
+        };
+        let a = mcap::read::attachment(&bytes, index).map_err(|e| mcap_error(path, e))?;
+        Ok(Some(String::from_utf8_lossy(&a.data).into_owned()))
     }
 
     /// The counts the files end with, added up, and the raw messages per channel in the files'
