@@ -1,18 +1,20 @@
 #!/usr/bin/env bash
-# scripts/run.sh FILE --out DIR [--set KEY=VALUE]... [--agent NAME] [--no-build] [--quiet]
+# scripts/run.sh FILE --out DIR [--set KEY=VALUE]... [--agent NAME] [--record] [--rotate-mb N] [--no-build] [--quiet]
 #
 # The whole method as the multi-process agent (docs/design.md#command-lines): builds if needed, starts sm-body,
 # sm-mapper and sm-planner (explore mode) under a per-run iceoryx2 prefix, waits for their ready
 # handshake, runs sm-collect (progress line, the exploration, then one planned move between the
 # two farthest targets, the run folder), and stops everything. Ctrl-C or SIGTERM stops every child
 # cleanly; if this script is killed, the children notice (--exit-with-parent) and exit by
-# themselves. Process logs and the mapper's snapshot go to DIR/agent/.
+# themselves. Process logs and the mapper's snapshot go to DIR/agent/. With --record, sm-record
+# joins before the babbling starts and writes DIR/recording.mcap (numbered files with
+# --rotate-mb); its summary goes to DIR/agent/recorder.txt.
 #
 # Exit status: that of sm-collect (0 success, 2 bad usage or configuration, 1 other failure).
 set -uo pipefail
 
 usage() {
-    echo "usage: scripts/run.sh FILE --out DIR [--set KEY=VALUE]... [--agent NAME] [--no-build] [--quiet]" >&2
+    echo "usage: scripts/run.sh FILE --out DIR [--set KEY=VALUE]... [--agent NAME] [--record] [--rotate-mb N] [--no-build] [--quiet]" >&2
     exit 2
 }
 
@@ -25,6 +27,8 @@ SETS=()
 AGENT="run-$$"
 BUILD=1
 QUIET=()
+RECORD=0
+ROTATE=()
 while [ $# -gt 0 ]; do
     case "$1" in
         --out) [ $# -ge 2 ] || usage; OUT="$2"; shift 2 ;;
@@ -33,6 +37,8 @@ while [ $# -gt 0 ]; do
         --set=*) SETS+=(--set "${1#--set=}"); shift ;;
         --agent) [ $# -ge 2 ] || usage; AGENT="$2"; shift 2 ;;
         --no-build) BUILD=0; shift ;;
+        --record) RECORD=1; shift ;;
+        --rotate-mb) [ $# -ge 2 ] || usage; RECORD=1; ROTATE=(--rotate-mb "$2"); shift 2 ;;
         --quiet) QUIET=(--quiet); shift ;;
         -h|--help) usage ;;
         -*) echo "run.sh: unknown option $1" >&2; usage ;;
@@ -47,7 +53,7 @@ BIN="${SM_BIN_DIR:-$ROOT/target/release}"
 if [ "$BUILD" = 1 ] && [ -z "${SM_BIN_DIR:-}" ]; then
     cargo build --release --quiet --bins || { echo "run.sh: build failed" >&2; exit 1; }
 fi
-for b in sm-body sm-mapper sm-planner sm-collect sm-tap; do
+for b in sm-body sm-mapper sm-planner sm-collect sm-tap sm-record; do
     [ -x "$BIN/$b" ] || { echo "run.sh: $BIN/$b missing (build with cargo build --release)" >&2; exit 1; }
 done
 
@@ -82,6 +88,7 @@ stop_children() {
 on_signal() {
     echo "" >&2
     echo "run.sh: stopping agent $AGENT" >&2
+    if [ -n "${RECORDER:-}" ]; then kill -TERM "$RECORDER" 2>/dev/null; wait "$RECORDER" 2>/dev/null; fi
     stop_children
     exit 130
 }
@@ -94,6 +101,23 @@ start_mapper() {
 "$BIN/sm-body" "${COMMON[@]}" 2>"$STATE/body.log" &
 BODY=$!
 start_mapper
+PIDS=($BODY $MAPPER)
+RECORDER=""
+if [ "$RECORD" = 1 ]; then
+    # The recorder reads the body's samples before the planner starts babbling, so the recording
+    # holds the whole experience.
+    rm -f "$OUT"/recording.mcap "$OUT"/recording-[0-9][0-9][0-9][0-9].mcap "$STATE/recorder.ready"
+    "$BIN/sm-tap" --agent "$AGENT" wait-ready --roles body,mapper --timeout 60 >/dev/null 2>&1
+    "$BIN/sm-record" --agent "$AGENT" --out "$OUT/recording.mcap" "${ROTATE[@]}" --config "$FILE" "${SETS[@]}" \
+        --ready-file "$STATE/recorder.ready" --exit-with-parent >"$STATE/recorder.txt" 2>"$STATE/recorder.log" &
+    RECORDER=$!
+    for _ in $(seq 1 300); do
+        [ -f "$STATE/recorder.ready" ] && break
+        kill -0 "$RECORDER" 2>/dev/null || break
+        sleep 0.1
+    done
+    [ -f "$STATE/recorder.ready" ] || { echo "run.sh: the recorder did not start; see $STATE/recorder.log" >&2; stop_children; kill "$RECORDER" 2>/dev/null; exit 1; }
+fi
 "$BIN/sm-planner" "${COMMON[@]}" 2>"$STATE/planner.log" &
 PLANNER=$!
 PIDS=($BODY $MAPPER $PLANNER)
@@ -143,6 +167,12 @@ while kill -0 "$COLLECT" 2>/dev/null; do
 done
 wait "$COLLECT"
 STATUS=$?
+if [ -n "$RECORDER" ]; then
+    # The recorder first, while the others still run: it takes what is waiting and closes its file.
+    kill -TERM "$RECORDER" 2>/dev/null
+    wait "$RECORDER"
+    [ "${QUIET[*]}" = "--quiet" ] || cat "$STATE/recorder.txt" >&2
+fi
 PIDS=($BODY $MAPPER $PLANNER)
 stop_children
 if [ $STATUS -ne 0 ]; then

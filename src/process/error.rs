@@ -26,6 +26,8 @@ pub enum AgentError {
     Pipeline(#[from] crate::pipeline::PipelineError),
     #[error(transparent)]
     Report(#[from] crate::report::ReportError),
+    #[error(transparent)]
+    Recording(#[from] crate::recording::RecordingError),
     /// A command-line value the program cannot use.
     #[error("{argument}: {reason}")]
     BadArgument { argument: &'static str, reason: String },

@@ -36,6 +36,8 @@ mod log;
 pub mod mapper;
 pub mod plan_index;
 pub mod planner;
+pub mod record;
+pub mod replay;
 pub mod replica;
 mod runtime;
 mod sequence;

@@ -2,12 +2,12 @@
 //! the JSON channels, rotated by size. Memory stays bounded: the MCAP writer holds one chunk
 //! (1 MiB) and the indexes of the current file, and rotation bounds the file.
 
-use std::cell::Cell;
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
-use std::rc::Rc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 
 use mcap::records::MessageHeader;
 use serde::Serialize;
@@ -45,14 +45,14 @@ impl FileCounts {
 struct Counted {
     file: BufWriter<File>,
     position: u64,
-    written: Rc<Cell<u64>>,
+    written: Arc<AtomicU64>,
 }
 
 impl Write for Counted {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
         let n = self.file.write(buf)?;
         self.position += n as u64;
-        self.written.set(self.written.get().max(self.position));
+        self.written.fetch_max(self.position, Ordering::Relaxed);
         Ok(n)
     }
     fn flush(&mut self) -> std::io::Result<()> {
@@ -70,7 +70,7 @@ impl Seek for Counted {
 struct OpenFile {
     path: PathBuf,
     mcap: mcap::Writer<Counted>,
-    written: Rc<Cell<u64>>,
+    written: Arc<AtomicU64>,
     channels: HashMap<String, u16>,
     counts: FileCounts,
     messages: u64,
@@ -123,7 +123,7 @@ impl RecordingWriter {
         let path = self.path_of(self.next_index);
         self.next_index += 1;
         let file = File::create(&path).map_err(|source| RecordingError::Io { path: path.clone(), source })?;
-        let written = Rc::new(Cell::new(0));
+        let written = Arc::new(AtomicU64::new(0));
         let sink = Counted { file: BufWriter::with_capacity(1 << 20, file), position: 0, written: written.clone() };
         let options = mcap::WriteOptions::new()
             .profile("sensorimotor")
@@ -162,14 +162,14 @@ impl RecordingWriter {
         f.mcap.write_metadata(&record).map_err(|e| mcap_error(&f.path, e))?;
         f.mcap.finish().map_err(|e| mcap_error(&f.path, e))?;
         drop(f.mcap);
-        f.counts.bytes = f.written.get();
+        f.counts.bytes = f.written.load(Ordering::Relaxed);
         self.totals.add(&f.counts);
         Ok(())
     }
 
     fn rotate_if_full(&mut self) -> Result<(), RecordingError> {
         let full = match (&self.file, self.rotate.max_file_bytes) {
-            (Some(f), Some(max)) => f.messages > 0 && f.written.get() >= max,
+            (Some(f), Some(max)) => f.messages > 0 && f.written.load(Ordering::Relaxed) >= max,
             _ => false,
         };
         if full {

@@ -19,8 +19,10 @@ use crate::motor::{chordal, JOINTS};
 
 use super::{MapError, OnlineMapper, OnlineStats};
 
-/// Snapshot file format version; bump on any layout change.
-pub const SNAPSHOT_VERSION: u32 = 1;
+/// Snapshot file format version; bump on any layout change. Version 2: the count of rho updates
+/// is no longer saved (it depends on how the batches were grouped into flushes, which follows
+/// their arrival times; the map does not), so the same experience saves the same bytes.
+pub const SNAPSHOT_VERSION: u32 = 2;
 const SNAPSHOT_MAGIC: &[u8; 8] = b"SMMAPSNP";
 
 impl OnlineMapper {
@@ -46,7 +48,6 @@ impl OnlineMapper {
             s.outside_sets,
             s.dropped_by_cap,
             s.replaced_by_cap,
-            s.rho_updates,
             s.calibration_contacts,
         ] {
             w.u64(v);
@@ -129,11 +130,11 @@ impl OnlineMapper {
         m.delta = (!delta.is_nan()).then_some(delta);
         m.next_sequence = r.u64().ok_or_else(corrupt)?;
         m.draws = r.u64().ok_or_else(corrupt)?;
-        let mut counters = [0u64; 10];
+        let mut counters = [0u64; 9];
         for c in counters.iter_mut() {
             *c = r.u64().ok_or_else(corrupt)?;
         }
-        let [batches, contacts, missing_batches, duplicate_batches, members, outside_sets, dropped_by_cap, replaced_by_cap, rho_updates, calibration_contacts] =
+        let [batches, contacts, missing_batches, duplicate_batches, members, outside_sets, dropped_by_cap, replaced_by_cap, calibration_contacts] =
             counters;
         m.stats = OnlineStats {
             batches,
@@ -144,7 +145,8 @@ impl OnlineMapper {
             outside_sets,
             dropped_by_cap,
             replaced_by_cap,
-            rho_updates,
+            // Work done since this start (not part of the map).
+            rho_updates: 0,
             calibration_contacts,
         };
         // (Every count is bounded by the bytes left: each item it counts takes at least one.)

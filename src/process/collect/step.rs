@@ -141,7 +141,13 @@ impl<'a> CollectState<'a> {
     /// Nothing waits forever on a process that died: a peer silent for too long ends the run.
     fn check_peers(&self, peers: &Peers) -> Result<(), AgentError> {
         if self.phase != Phase::Done {
-            for role in [Role::Body, Role::Mapper, Role::Planner] {
+            // Without the planned move, the planner is not needed (a replay runs none).
+            let roles: &[Role] = if self.options.plan {
+                &[Role::Body, Role::Mapper, Role::Planner]
+            } else {
+                &[Role::Body, Role::Mapper]
+            };
+            for &role in roles {
                 let silent = peers.get(role, self.options.peer_timeout).is_none();
                 if silent && self.started.elapsed() > self.options.peer_timeout {
                     self.progress.end_line();

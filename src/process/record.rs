@@ -1,0 +1,235 @@
+//! `sm-record`: the agent's services into an MCAP recording (`recording` for the format). A reader
+//! thread subscribes to every service (opening each as it appears), copies each message out of
+//! shared memory at once and hands it to the writer thread through a bounded queue; the writer
+//! thread compresses and writes, and decodes the messages a person looks at onto JSON channels.
+//! Memory stays bounded by the queue (at most [`QUEUE_MESSAGES`] messages) and the writer's one
+//! chunk. Nothing the recorder does can slow the agent: it subscribes with the services' overflow,
+//! so if it ever fell behind it would lose its own oldest messages, and it counts those as
+//! missed (gaps in the senders' sequence numbers), per service and per file.
+//!
+//! The motor commands are left out by default: they are the planner's babbling, 25 times the
+//! bytes of the samples, and the samples carry what the body executed. So are the mapper's
+//! acknowledgements (flow control, hundreds a second, each one replacing the last) and the
+//! snapshot traffic.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{bounded, Receiver, Sender};
+use serde_json::{json, Value};
+
+use crate::ipc::raw::{self, RawSubscriber, ServiceSpec};
+use crate::ipc::service::{Agent, Srv};
+use crate::ipc::wire::{change, decode, layouts, Envelope, MapChange, MapHeader, WireValue};
+use crate::process::{peak_memory_kib, quiet_iceoryx, AgentError, Seen, SequenceTracker};
+use crate::recording::{FileCounts, RecordingWriter, RotatePolicy};
+use iceoryx2::prelude::*;
+
+/// The most messages between the reader and the writer thread.
+pub const QUEUE_MESSAGES: usize = 512;
+
+/// What to record and where.
+#[derive(Debug, Clone)]
+pub struct RecordOptions {
+    /// `recording.mcap` (numbered files beside it when it rotates).
+    pub out: PathBuf,
+    pub rotate: RotatePolicy,
+    /// Stop after this long (0: at SIGINT or SIGTERM).
+    pub seconds: f64,
+    /// The scenario, attached to every file.
+    pub config_toml: Option<String>,
+    pub services: Vec<ServiceSpec>,
+    /// Written once the recorder reads the services in `ready_when` (for launchers that start the
+    /// babbling only then).
+    pub ready_file: Option<PathBuf>,
+    pub ready_when: Vec<ServiceSpec>,
+    /// Finish the recording when the launching process dies.
+    pub exit_with_parent: bool,
+}
+
+/// The services recorded by default: the samples, the truth, the map's change feed, goals, plan
+/// results and every status. Left out (`--services` takes them): the motor commands, the
+/// mapper's acknowledgements, and snapshot requests and parts (the feed carries the map).
+pub fn default_services() -> Vec<ServiceSpec> {
+    let left_out = ["commands", "ack", "requests", "snapshot"];
+    raw::catalogue().into_iter().filter(|s| !left_out.contains(&s.short.as_str())).collect()
+}
+
+/// What a recording run did.
+#[derive(Debug, Clone)]
+pub struct RecordReport {
+    pub files: Vec<PathBuf>,
+    pub counts: FileCounts,
+    pub seconds: f64,
+    /// The fullest the queue to the writer thread was.
+    pub peak_queue: usize,
+    pub peak_memory_kib: u64,
+}
+
+enum Item {
+    Message { service: usize, log_time: u64, envelope: Envelope, data: Vec<u8> },
+    Missed { service: usize, count: u64 },
+}
+
+/// Records until `options.seconds` have passed or SIGINT/SIGTERM, then drains what is waiting.
+pub fn record(agent: &Agent, options: &RecordOptions) -> Result<RecordReport, AgentError> {
+    quiet_iceoryx();
+    let node = agent.node("sm-record")?;
+    let writer = RecordingWriter::create(&options.out, options.rotate, options.config_toml.clone())?;
+    let (tx, rx) = bounded::<Item>(QUEUE_MESSAGES);
+    let services = options.services.clone();
+    let thread = std::thread::Builder::new()
+        .name("sm-record-writer".into())
+        .spawn(move || write_all(writer, &services, rx))
+        .map_err(|source| AgentError::Thread { thread: "sm-record-writer", source })?;
+    let started = Instant::now();
+    let read = read_all(&node, options, &tx, started);
+    drop(tx);
+    let written = thread.join().map_err(|_| AgentError::ThreadEnded { thread: "sm-record-writer" })?;
+    let peak_queue = read?;
+    let (files, counts) = written?;
+    Ok(RecordReport {
+        files,
+        counts,
+        seconds: started.elapsed().as_secs_f64(),
+        peak_queue,
+        peak_memory_kib: peak_memory_kib(),
+    })
+}
+
+struct Reading {
+    sub: Box<dyn RawSubscriber>,
+    index: usize,
+    tracker: SequenceTracker,
+}
+
+/// The reader thread's loop; returns the peak queue length.
+fn read_all(
+    node: &Node<Srv>,
+    options: &RecordOptions,
+    tx: &Sender<Item>,
+    started: Instant,
+) -> Result<usize, AgentError> {
+    let mut open: Vec<Reading> = Vec::new();
+    let mut last_open = None::<Instant>;
+    let mut ready = options.ready_file.is_none();
+    let mut peak_queue = 0;
+    let parent = crate::process::ParentWatch::new(options.exit_with_parent);
+    loop {
+        if last_open.is_none_or(|t| t.elapsed() > Duration::from_millis(100)) {
+            // One service at a time, polling in between: opening takes milliseconds, and a
+            // busy service must not overflow while the next one opens.
+            if !open_one(node, &options.services, &mut open) {
+                last_open = Some(Instant::now());
+            }
+            if !ready && options.ready_when.iter().all(|w| open.iter().any(|r| r.sub.spec() == w)) {
+                if let Some(path) = &options.ready_file {
+                    std::fs::write(path, b"recording\n")
+                        .map_err(|e| AgentError::BadArgument { argument: "--ready-file", reason: e.to_string() })?;
+                }
+                ready = true;
+            }
+        }
+        let taken = poll(&mut open, tx)?;
+        peak_queue = peak_queue.max(tx.len());
+        let over = (options.seconds > 0.0 && started.elapsed().as_secs_f64() >= options.seconds) || parent.gone();
+        // Wait only when nothing was waiting; a signal ends the loop after a last pass.
+        if over || (taken == 0 && node.wait(Duration::from_millis(1)).is_err()) {
+            while poll(&mut open, tx)? > 0 {}
+            return Ok(peak_queue);
+        }
+    }
+}
+
+/// Subscribes to the first wanted service that exists and is not read yet; false if none.
+fn open_one(node: &Node<Srv>, services: &[ServiceSpec], open: &mut Vec<Reading>) -> bool {
+    for (index, spec) in services.iter().enumerate() {
+        if open.iter().any(|r| r.index == index) {
+            continue;
+        }
+        // The largest queue the service allows: the recorder is the reader that must keep up.
+        if let Ok(sub) = raw::subscribe(node, spec, Some(usize::MAX)) {
+            open.push(Reading { sub, index, tracker: SequenceTracker::default() });
+            return true;
+        }
+    }
+    false
+}
+
+/// Takes every waiting message of every service into the queue; returns how many.
+fn poll(open: &mut [Reading], tx: &Sender<Item>) -> Result<u64, AgentError> {
+    let mut taken = 0;
+    for r in open.iter_mut() {
+        let (index, tracker) = (r.index, &mut r.tracker);
+        let mut items = Vec::new();
+        while r.sub.receive_with(&mut |v| {
+            if let Seen::AfterGap { missing } = tracker.see(&v.envelope) {
+                items.push(Item::Missed { service: index, count: missing });
+            }
+            let mut data = Vec::with_capacity(v.header.len() + v.records.len());
+            data.extend_from_slice(v.header);
+            data.extend_from_slice(v.records);
+            let log_time = crate::ipc::wire::now_unix_ns();
+            items.push(Item::Message { service: index, log_time, envelope: v.envelope, data });
+        })? {
+            taken += 1;
+            for item in items.drain(..) {
+                // The writer ended (a disk error): stop reading, the error comes from its join.
+                if tx.send(item).is_err() {
+                    return Ok(0);
+                }
+            }
+        }
+    }
+    Ok(taken)
+}
+
+/// The writer thread: every item to the recording; returns the files and counts.
+fn write_all(
+    mut writer: RecordingWriter,
+    services: &[ServiceSpec],
+    rx: Receiver<Item>,
+) -> Result<(Vec<PathBuf>, FileCounts), AgentError> {
+    let table = layouts();
+    for item in rx {
+        match item {
+            Item::Missed { service, count } => writer.count_missed(&services[service].name, count),
+            Item::Message { service, log_time, envelope, data } => {
+                let spec = &services[service];
+                writer.write_raw(spec, log_time, &envelope, &data)?;
+                if let Some(value) = json_view(&table, spec, &data) {
+                    writer.write_json(&spec.name, log_time, &envelope, &value)?;
+                }
+            }
+        }
+    }
+    Ok(writer.finish()?)
+}
+
+/// What a person looks at, decoded: every status, goal and plan result, and of the map's change
+/// feed the batches that bring new kernel sets (their targets).
+fn json_view(table: &[crate::ipc::wire::TypeLayout], spec: &ServiceSpec, data: &[u8]) -> Option<Value> {
+    let (header_size, record_size) = crate::recording::raw_sizes(spec);
+    let (header, records) = data.split_at(header_size.min(data.len()));
+    match spec.short.as_str() {
+        "changes" => {
+            let changes: Vec<MapChange> = crate::ipc::wire::values_from(records)?;
+            let targets: Vec<Value> = changes
+                .iter()
+                .filter(|c| c.kind == change::TARGET)
+                .map(|c| json!({ "set": c.set, "delta": c.value }))
+                .collect();
+            (!targets.is_empty())
+                .then(|| json!({ "header": decode(table, MapHeader::TYPE_NAME, header), "new_kernel_sets": targets }))
+        }
+        "results" => {
+            let record = spec.record?;
+            let steps: Vec<Value> =
+                records.chunks_exact(record_size.max(1)).map(|r| decode(table, record, r)).collect();
+            Some(json!({ "header": decode(table, spec.header, header), "steps": steps }))
+        }
+        "goals" | "requests" => Some(decode(table, spec.header, header)),
+        s if s.starts_with("status/") => Some(decode(table, spec.header, header)),
+        _ => None,
+    }
+}
