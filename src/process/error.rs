@@ -83,6 +83,8 @@ impl AgentError {
             | AgentError::UnknownRole(_)
             | AgentError::UnknownService { .. } => true,
             AgentError::Ipc(e) => matches!(e, IpcError::BadAgentName(_) | IpcError::Config { .. }),
+            // A recording that is not one (or not there) is the user's to fix.
+            AgentError::Recording(e) => matches!(e, crate::recording::RecordingError::Malformed { .. }),
             AgentError::Map(e) => matches!(
                 e,
                 MapError::ScenarioMismatch { .. } | MapError::SnapshotVersion { .. } | MapError::NotASnapshot { .. }

@@ -43,7 +43,8 @@ pub fn recording_files(path: &Path) -> Result<Vec<PathBuf>, RecordingError> {
         let dir = path.parent().map_or(PathBuf::from("."), Path::to_path_buf);
         (dir, path.file_stem().map_or("recording".into(), |s| s.to_string_lossy().into_owned()))
     };
-    let entries = std::fs::read_dir(&dir).map_err(|source| RecordingError::Io { path: dir.clone(), source })?;
+    let not_here = || RecordingError::Malformed { path: path.to_path_buf(), detail: "no recording here".into() };
+    let entries = std::fs::read_dir(&dir).map_err(|_| not_here())?;
     let mut files: Vec<PathBuf> = entries
         .flatten()
         .map(|e| e.path())
@@ -56,7 +57,7 @@ pub fn recording_files(path: &Path) -> Result<Vec<PathBuf>, RecordingError> {
         .collect();
     files.sort();
     if files.is_empty() {
-        return Err(RecordingError::Malformed { path: path.to_path_buf(), detail: "no recording here".into() });
+        return Err(not_here());
     }
     Ok(files)
 }
@@ -81,7 +82,8 @@ fn summary_of(path: &Path, bytes: &[u8]) -> Result<mcap::Summary, RecordingError
 }
 
 fn mcap_error(path: &Path, e: impl std::fmt::Display) -> RecordingError {
-    RecordingError::Mcap { path: path.to_path_buf(), detail: e.to_string() }
+    // What cannot be read is the input's fault: reported as malformed (a usage error).
+    RecordingError::Malformed { path: path.to_path_buf(), detail: format!("not a readable MCAP recording: {e}") }
 }
 
 impl Recording {

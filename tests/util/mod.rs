@@ -23,6 +23,8 @@ pub fn bin(name: &str) -> PathBuf {
         "sm-collect" => env!("CARGO_BIN_EXE_sm-collect"),
         "sm-tap" => env!("CARGO_BIN_EXE_sm-tap"),
         "sm-goal" => env!("CARGO_BIN_EXE_sm-goal"),
+        "sm-record" => env!("CARGO_BIN_EXE_sm-record"),
+        "sm-replay" => env!("CARGO_BIN_EXE_sm-replay"),
         "sm-batch" => env!("CARGO_BIN_EXE_sm-batch"),
         "sm-bench" => env!("CARGO_BIN_EXE_sm-bench"),
         other => panic!("no binary {other}"),
