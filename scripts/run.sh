@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
 # scripts/run.sh FILE --out DIR [--set KEY=VALUE]... [--agent NAME] [--record] [--rotate-mb N] [--no-build] [--quiet]
+# scripts/run.sh --replay RECORDING --out DIR [--set map.KEY=VALUE]... [--no-build] [--quiet]
 #
 # The whole method as the multi-process agent (docs/design.md#command-lines): builds if needed, starts sm-body,
 # sm-mapper and sm-planner (explore mode) under a per-run iceoryx2 prefix, waits for their ready
@@ -8,13 +9,15 @@
 # cleanly; if this script is killed, the children notice (--exit-with-parent) and exit by
 # themselves. Process logs and the mapper's snapshot go to DIR/agent/. With --record, sm-record
 # joins before the babbling starts and writes DIR/recording.mcap (numbered files with
-# --rotate-mb); its summary goes to DIR/agent/recorder.txt.
+# --rotate-mb); its summary goes to DIR/agent/recorder.txt. With --replay, sm-replay plays a
+# recording into a fresh mapper and collector instead (README, "Recording and replay").
 #
 # Exit status: that of sm-collect (0 success, 2 bad usage or configuration, 1 other failure).
 set -uo pipefail
 
 usage() {
     echo "usage: scripts/run.sh FILE --out DIR [--set KEY=VALUE]... [--agent NAME] [--record] [--rotate-mb N] [--no-build] [--quiet]" >&2
+    echo "       scripts/run.sh --replay RECORDING --out DIR [--set map.KEY=VALUE]... [--no-build] [--quiet]" >&2
     exit 2
 }
 
@@ -29,6 +32,7 @@ BUILD=1
 QUIET=()
 RECORD=0
 ROTATE=()
+REPLAY=""
 while [ $# -gt 0 ]; do
     case "$1" in
         --out) [ $# -ge 2 ] || usage; OUT="$2"; shift 2 ;;
@@ -38,6 +42,7 @@ while [ $# -gt 0 ]; do
         --agent) [ $# -ge 2 ] || usage; AGENT="$2"; shift 2 ;;
         --no-build) BUILD=0; shift ;;
         --record) RECORD=1; shift ;;
+        --replay) [ $# -ge 2 ] || usage; REPLAY="$2"; shift 2 ;;
         --rotate-mb) [ $# -ge 2 ] || usage; RECORD=1; ROTATE=(--rotate-mb "$2"); shift 2 ;;
         --quiet) QUIET=(--quiet); shift ;;
         -h|--help) usage ;;
@@ -45,17 +50,24 @@ while [ $# -gt 0 ]; do
         *) [ -z "$FILE" ] || usage; FILE="$1"; shift ;;
     esac
 done
-[ -n "$FILE" ] && [ -n "$OUT" ] || usage
-[ -f "$FILE" ] || { echo "run.sh: $FILE: no such file" >&2; exit 2; }
+[ -n "$OUT" ] || usage
+[ -n "$FILE" ] || [ -n "$REPLAY" ] || usage
+[ -z "$FILE" ] || [ -f "$FILE" ] || { echo "run.sh: $FILE: no such file" >&2; exit 2; }
 
 # SM_BIN_DIR: where the binaries are (tests point it at their own build); default target/release.
 BIN="${SM_BIN_DIR:-$ROOT/target/release}"
 if [ "$BUILD" = 1 ] && [ -z "${SM_BIN_DIR:-}" ]; then
     cargo build --release --quiet --bins || { echo "run.sh: build failed" >&2; exit 1; }
 fi
-for b in sm-body sm-mapper sm-planner sm-collect sm-tap sm-record; do
+for b in sm-body sm-mapper sm-planner sm-collect sm-tap sm-record sm-replay; do
     [ -x "$BIN/$b" ] || { echo "run.sh: $BIN/$b missing (build with cargo build --release)" >&2; exit 1; }
 done
+if [ -n "$REPLAY" ]; then
+    # A recording into a fresh mapper and collector (sm-replay starts and stops them).
+    CONFIG=()
+    [ -z "$FILE" ] || CONFIG=(--config "$FILE")
+    exec "$BIN/sm-replay" --recording "$REPLAY" --out "$OUT" "${CONFIG[@]}" "${SETS[@]}" "${QUIET[@]}"
+fi
 
 # Refuse a bad configuration or agent name before starting anything (the message names the key
 # and the file).

@@ -1,7 +1,7 @@
 //! Recording and replay with real processes: `scripts/run.sh --record` writes a rotated MCAP
 //! recording beside the run folder, `sm-replay` plays it into a fresh mapper and collector, and
 //! the map comes out byte for byte the same; another mapper setting runs on the same experience;
-//! bad input exits 2 and names what is wrong.
+//! `sm-export` and `sm-replay` answer bad input with exit 2 and name what is wrong.
 
 mod util;
 
@@ -87,7 +87,7 @@ fn a_replayed_recording_builds_the_same_map_byte_for_byte() {
 }
 
 #[test]
-fn replay_refuses_bad_input_with_exit_2() {
+fn replay_and_export_refuse_bad_input_with_exit_2() {
     let dir = tempfile::tempdir().unwrap();
     let agent = agent_name("replay-bad");
     let missing = replay(&dir.path().join("nothing.mcap"), &dir.path().join("a"), &agent, &[]);
@@ -105,4 +105,24 @@ fn replay_refuses_bad_input_with_exit_2() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("explore.steps"));
     assert_nothing_left(&agent);
+
+    let empty = dir.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let o = Command::new(bin("sm-export"))
+        .arg("--from")
+        .arg(&empty)
+        .arg("--out")
+        .arg(dir.path().join("x"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("neither a recording nor a run folder"));
+    let o = Command::new(bin("sm-export"))
+        .arg("--from")
+        .arg(&garbage)
+        .arg("--out")
+        .arg(dir.path().join("y"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
 }

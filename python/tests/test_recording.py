@@ -79,6 +79,26 @@ class RecordedRun(unittest.TestCase):
         self.assertEqual(contacts, self.metrics["processes"]["body"]["contacts"])
         self.assertEqual(babbled, 4 * 50_000)
 
+    def test_the_export_loads_with_numpy(self):
+        import numpy as np
+
+        arrays = Path(self.tmp.name) / "arrays"
+        bin_dir = Path(os.environ.get("SM_BIN_DIR", REPOSITORY / "target" / "release"))
+        subprocess.run([str(bin_dir / "sm-export"), "--from", str(self.out), "--out", str(arrays)], check=True, capture_output=True)
+        motor = np.load(arrays / "motor.npy")
+        sensation = np.load(arrays / "sensation.npy")
+        tips = np.load(arrays / "truth_tip_mm.npy")
+        contacts = self.metrics["processes"]["body"]["contacts"]
+        self.assertEqual(motor.shape, (contacts, 6))
+        self.assertEqual(sensation.shape, (contacts, 20))
+        self.assertTrue((sensation.max(axis=1) > 0).all())
+        # Every contact's fingertip lies in the sphere's skin: radius 50 mm, skin 3 mm.
+        radius = np.linalg.norm(tips[:, 0, :] - np.array([30.0, 50.0, 100.0]), axis=1)
+        self.assertTrue(((radius > 46.9) & (radius < 50.1)).all(), (radius.min(), radius.max()))
+        sizes = np.load(arrays / "map_size.npy")
+        self.assertEqual(len(sizes), self.metrics["kernel_sets"])
+        self.assertEqual(int(sizes.sum()), self.metrics["members"])
+
     def test_json_channels_parse(self):
         statuses = [json.loads(d) for t, e, _, d in self.messages if t == "json/sm/status/mapper"]
         self.assertTrue(statuses)

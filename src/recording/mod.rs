@@ -1,5 +1,5 @@
 //! Recordings of an agent's traffic as MCAP files: what `sm-record` writes, `sm-replay` plays back
-//! and `sm-export` turns into arrays.
+//! and `sm-export` turns into NumPy arrays (`export.rs`).
 //!
 //! A recording holds, per service of the agent (`ipc::raw::catalogue`):
 //!
@@ -19,9 +19,11 @@
 //! numbered files (`recording-0000.mcap`, `recording-0001.mcap`, ...), each complete and
 //! readable on its own.
 
+mod export;
 mod reader;
 mod writer;
 
+pub use export::{export, Exported};
 pub use reader::{recording_files, Recorded, Recording};
 pub use writer::{FileCounts, RecordingWriter, RotatePolicy};
 

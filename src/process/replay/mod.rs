@@ -204,7 +204,7 @@ pub fn replay(options: &ReplayOptions) -> Result<ReplayReport, AgentError> {
     let collect = children.collect.as_mut().and_then(|c| c.wait().ok());
     children.stop_mapper();
     player.publish_status(&mut rt, &peers, true, true);
-    drop((ports, rt));
+    drop((ports, peers, rt));
     let _ = service::remove_agent_leftovers(&Agent::new(&options.agent, options.iceoryx_config.as_deref())?);
     Ok(ReplayReport { counters: player.counters.clone(), collect, seconds: started.elapsed().as_secs_f64() })
 }

@@ -154,15 +154,19 @@ pub fn hz(agent: &Agent, which: &[String], seconds: f64, interval_s: f64) -> Res
     let node = agent.node("sm-tap-hz")?;
     let mut meter = Meter::new(wanted);
     let started = Instant::now();
-    let mut tick = Instant::now();
+    let (mut tick, mut opened) = (Instant::now(), Instant::now());
     meter.open_new(&node);
     while seconds <= 0.0 || started.elapsed().as_secs_f64() < seconds {
         meter.poll()?;
+        // Services appear as the agent's processes start: look for new ones twice a second.
+        if opened.elapsed() >= Duration::from_millis(500) {
+            meter.open_new(&node);
+            opened = Instant::now();
+        }
         let dt = tick.elapsed().as_secs_f64();
         if dt >= interval_s {
             crate::say!("{}\n", format_rows(&meter.take(), dt));
             tick = Instant::now();
-            meter.open_new(&node);
         }
         if node.wait(Duration::from_millis(2)).is_err() {
             break;
