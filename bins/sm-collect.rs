@@ -26,6 +26,10 @@ struct Args {
     /// No planned move.
     #[arg(long)]
     no_plan: bool,
+    /// While the agent explores, rewrite growth.csv and growth.png every this many seconds with
+    /// the map as it stands (0: only at the end).
+    #[arg(long, default_value_t = 0.0)]
+    live: f64,
     /// Threads for rho~ and the embedding (default: every core, or SM_THREADS).
     #[arg(long)]
     threads: Option<usize>,
@@ -47,6 +51,9 @@ fn main() -> ExitCode {
 
 fn run(args: &Args) -> anyhow::Result<()> {
     let (config, common) = args.common.load()?;
+    if !(args.live >= 0.0 && args.live.is_finite()) {
+        return Err(cli::bad_argument("--live", "must be >= 0 seconds").into());
+    }
     for (argument, seconds) in [("--plan-timeout", args.plan_timeout), ("--peer-timeout", args.peer_timeout)] {
         if !(seconds > 0.0 && seconds.is_finite()) {
             return Err(cli::bad_argument(argument, "must be > 0 seconds").into());
@@ -60,6 +67,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
         threads: args.threads.unwrap_or_else(sensorimotor::threads::default_threads),
         plan_timeout: Duration::from_secs_f64(args.plan_timeout),
         peer_timeout: Duration::from_secs_f64(args.peer_timeout),
+        live: (args.live > 0.0).then(|| Duration::from_secs_f64(args.live)),
     };
     let m = collect::run(&config, &options)?;
     let e = &m.embedding;

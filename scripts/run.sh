@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# scripts/run.sh FILE --out DIR [--set KEY=VALUE]... [--agent NAME] [--record] [--rotate-mb N] [--no-build] [--quiet]
+# scripts/run.sh FILE --out DIR [--set KEY=VALUE]... [--agent NAME] [--record] [--rotate-mb N] [--live S] [--no-build] [--quiet]
 # scripts/run.sh --replay RECORDING --out DIR [--set map.KEY=VALUE]... [--no-build] [--quiet]
 #
 # The whole method as the multi-process agent (docs/design.md#command-lines): builds if needed, starts sm-body,
@@ -10,13 +10,14 @@
 # themselves. Process logs and the mapper's snapshot go to DIR/agent/. With --record, sm-record
 # joins before the babbling starts and writes DIR/recording.mcap (numbered files with
 # --rotate-mb); its summary goes to DIR/agent/recorder.txt. With --replay, sm-replay plays a
-# recording into a fresh mapper and collector instead (README, "Recording and replay").
+# recording into a fresh mapper and collector instead (README, "Recording and replay"). With
+# --live S, growth.csv and growth.png are rewritten every S seconds while the agent explores.
 #
 # Exit status: that of sm-collect (0 success, 2 bad usage or configuration, 1 other failure).
 set -uo pipefail
 
 usage() {
-    echo "usage: scripts/run.sh FILE --out DIR [--set KEY=VALUE]... [--agent NAME] [--record] [--rotate-mb N] [--no-build] [--quiet]" >&2
+    echo "usage: scripts/run.sh FILE --out DIR [--set KEY=VALUE]... [--agent NAME] [--record] [--rotate-mb N] [--live S] [--no-build] [--quiet]" >&2
     echo "       scripts/run.sh --replay RECORDING --out DIR [--set map.KEY=VALUE]... [--no-build] [--quiet]" >&2
     exit 2
 }
@@ -33,6 +34,7 @@ QUIET=()
 RECORD=0
 ROTATE=()
 REPLAY=""
+LIVE=()
 while [ $# -gt 0 ]; do
     case "$1" in
         --out) [ $# -ge 2 ] || usage; OUT="$2"; shift 2 ;;
@@ -43,6 +45,7 @@ while [ $# -gt 0 ]; do
         --no-build) BUILD=0; shift ;;
         --record) RECORD=1; shift ;;
         --replay) [ $# -ge 2 ] || usage; REPLAY="$2"; shift 2 ;;
+        --live) [ $# -ge 2 ] || usage; LIVE=(--live "$2"); shift 2 ;;
         --rotate-mb) [ $# -ge 2 ] || usage; RECORD=1; ROTATE=(--rotate-mb "$2"); shift 2 ;;
         --quiet) QUIET=(--quiet); shift ;;
         -h|--help) usage ;;
@@ -161,7 +164,7 @@ if [ $READY -ne 1 ]; then
     exit 1
 fi
 
-"$BIN/sm-collect" "${COMMON[@]}" --out "$OUT" "${QUIET[@]}" 2> >(tee "$STATE/collect.log" >&2) &
+"$BIN/sm-collect" "${COMMON[@]}" --out "$OUT" "${QUIET[@]}" "${LIVE[@]}" 2> >(tee "$STATE/collect.log" >&2) &
 COLLECT=$!
 PIDS+=($COLLECT)
 # Supervision: a mapper that dies is restarted from its snapshot (the body replays what the

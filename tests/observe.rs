@@ -121,3 +121,50 @@ fn tap_echo_decodes_hz_measures_and_a_stopped_tap_holds_nothing_back() {
     procs.stop_all();
     assert_nothing_left(&procs.agent);
 }
+
+/// `run.sh --live`: while the agent explores, growth.csv gains rows between the milestones (the
+/// map as it stood); at the end it holds the milestones only.
+#[test]
+fn live_growth_files_follow_the_map_while_it_grows() {
+    let agent = agent_name("live");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let mut run = Command::new(repo("scripts/run.sh"))
+        .arg(repo("config/sphere-one-finger.toml"))
+        .arg("--out")
+        .arg(&out)
+        .args(["--agent", &agent, "--no-build", "--quiet", "--live", "0.1"])
+        .args(["--set", "explore.walks=4", "--set", "explore.steps=2500000", "--set", "map.targets=200"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("run.sh");
+    let milestones = [100_000u64, 1_000_000, 10_000_000];
+    let mut between = Vec::new();
+    while run.try_wait().expect("run.sh").is_none() {
+        if let Ok(text) = std::fs::read_to_string(out.join("growth.csv")) {
+            for row in text.lines().skip(1) {
+                let samples: u64 = row.split(',').next().and_then(|v| v.parse().ok()).unwrap_or(0);
+                if samples > 0 && !milestones.contains(&samples) && !between.contains(&samples) {
+                    between.push(samples);
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(run.wait().unwrap().success());
+    assert!(!between.is_empty(), "no live row seen");
+    assert!(between.iter().all(|&s| s < 10_000_000), "{between:?}");
+    let m = metrics(&out);
+    assert!(m["processes"]["collect"]["live_refreshes"].as_u64().unwrap() >= 1);
+    let rows: Vec<u64> = std::fs::read_to_string(out.join("growth.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|r| r.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    // The milestones that had a map: δ is fixed after 20 000 contacts (about 2.8 M samples), so
+    // 10^5 and 10^6 have none.
+    assert_eq!(rows, [10_000_000]);
+    assert_nothing_left(&agent);
+}

@@ -35,6 +35,7 @@ impl CollectState<'_> {
             result,
             mut timings,
             explore_done_at,
+            live_refreshes,
             ..
         } = self;
         let follower = &ports.follower;
@@ -112,7 +113,7 @@ impl CollectState<'_> {
                 "body": counters_json(body_status.as_ref()),
                 "mapper": counters_json(mapper_status.as_ref()),
                 "planner": counters_json(planner_status.as_ref()),
-                "collect": { "growth_points": growth.len(), "truth_batches": truth_tracker.received, "truth_gaps": truth_tracker.gaps, "map_snapshots": follower.counters.snapshots, "peak_memory_kib": crate::process::peak_memory_kib() },
+                "collect": { "growth_points": growth.len(), "live_refreshes": live_refreshes, "truth_batches": truth_tracker.received, "truth_gaps": truth_tracker.gaps, "map_snapshots": follower.counters.snapshots, "peak_memory_kib": crate::process::peak_memory_kib() },
             }),
         );
         extra.insert(

@@ -10,6 +10,7 @@
 //! (docs/design.md#the-run-folder, the same files as `sm-batch`) with, in `metrics.json`, `lost` and the counters of every process.
 
 mod evaluate;
+mod live;
 mod phase;
 mod plan_run;
 mod progress;
@@ -42,6 +43,9 @@ pub struct CollectOptions {
     pub plan_timeout: Duration,
     /// How long a process may stay silent (no status) before the run is given up.
     pub peer_timeout: Duration,
+    /// While the agent explores, rewrite `growth.csv` and `growth.png` this often with the map
+    /// as it stands (None: only at the end).
+    pub live: Option<Duration>,
 }
 
 impl Default for CollectOptions {
@@ -54,6 +58,7 @@ impl Default for CollectOptions {
             threads: 2,
             plan_timeout: Duration::from_secs(120),
             peer_timeout: Duration::from_secs(30),
+            live: None,
         }
     }
 }

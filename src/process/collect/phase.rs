@@ -51,6 +51,9 @@ impl CollectState<'_> {
     /// The mapper's records of its map at each growth milestone, pulled in order; once the
     /// exploration is ingested and the milestones are in, the final map is asked for.
     fn follow_growth(&mut self, ports: &mut Ports, mapper_status: Option<&Status>) {
+        if self.live_pending {
+            return; // a live snapshot is on its way (`live`)
+        }
         let follower = &mut ports.follower;
         let recorded = counter(mapper_status, "growth_recorded") as usize;
         let complete = counter(mapper_status, "exploration_complete") == 1 && counter(mapper_status, "pending") == 0;

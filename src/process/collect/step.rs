@@ -74,6 +74,10 @@ pub(super) struct CollectState<'a> {
     pub(super) timings: BTreeMap<String, f64>,
     pub(super) progress: Progress,
     pub(super) explore_done_at: Option<Instant>,
+    /// When the live growth files were last written, and how often they were.
+    pub(super) last_live: Option<Instant>,
+    pub(super) live_pending: bool,
+    pub(super) live_refreshes: u64,
 }
 
 impl<'a> CollectState<'a> {
@@ -96,6 +100,9 @@ impl<'a> CollectState<'a> {
             timings: BTreeMap::new(),
             progress: Progress::new(options.progress),
             explore_done_at: None,
+            last_live: None,
+            live_pending: false,
+            live_refreshes: 0,
         }
     }
 
@@ -113,9 +120,14 @@ impl<'a> CollectState<'a> {
         if !self.advance(rt, ports, mapper_status.as_ref(), planner_status.as_ref())? {
             return Ok(false);
         }
+        self.refresh_live(ports)?;
         rt.publish_status(
             state::RUNNING,
-            &[("growth_points", self.growth.len() as u64), ("truth_gaps", self.truth_tracker.gaps)],
+            &[
+                ("growth_points", self.growth.len() as u64),
+                ("truth_gaps", self.truth_tracker.gaps),
+                ("live_refreshes", self.live_refreshes),
+            ],
             Duration::from_millis(100),
             false,
         );
