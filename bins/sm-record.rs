@@ -25,7 +25,8 @@ struct Args {
     /// The recording (`recording.mcap`; with --rotate-mb, `recording-0000.mcap`, ... beside it).
     #[arg(long)]
     out: PathBuf,
-    /// The agent's scenario, attached to the recording (what sm-replay starts its mapper with).
+    /// The agent's scenario, attached to the recording (what sm-replay starts its mapper with);
+    /// with it the recorder also keeps a copy of the map and records a snapshot after a feed gap.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Overrides of the scenario, as for the agent: --set explore.steps=100000.
@@ -60,12 +61,19 @@ fn main() -> ExitCode {
 
 fn run(args: &Args) -> anyhow::Result<()> {
     sensorimotor::process::quiet_iceoryx();
-    let config_toml = match &args.config {
-        Some(path) => Some(Config::load(path, &args.sets)?.to_toml()),
+    let config = match &args.config {
+        Some(path) => Some(Config::load(path, &args.sets)?),
         None => None,
     };
+    let config_toml = config.as_ref().map(Config::to_toml);
     let services = if args.services.is_empty() {
-        record::default_services()
+        let mut services = record::default_services();
+        if config.is_some() {
+            // With the scenario the recorder recovers the map after a feed gap: the snapshot's
+            // parts belong in the recording.
+            services.extend(raw::find("snapshot"));
+        }
+        services
     } else {
         let known = || raw::catalogue().iter().map(|s| s.short.clone()).collect::<Vec<_>>().join(", ");
         let find =
@@ -90,6 +98,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
         ready_file: args.ready_file.clone(),
         ready_when,
         exit_with_parent: args.exit_with_parent,
+        follow: config,
     };
     let agent = Agent::new(&args.agent, args.iceoryx_config.as_deref()).map_err(AgentError::from)?;
     let report = record::record(&agent, &options)?;
@@ -100,6 +109,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             "files": report.files,
             "recorded": report.counts.recorded,
             "missed": report.counts.missed,
+            "recovered": report.counts.recovered,
             "bytes": report.counts.bytes,
             "seconds": report.seconds,
             "peak_queue": report.peak_queue,
@@ -120,7 +130,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
         );
         for (service, n) in &report.counts.recorded {
             let m = report.counts.missed.get(service).copied().unwrap_or(0);
-            sensorimotor::say!("{}\n", format_args!("  {service:<20} {n:>9} recorded {m:>6} missed"));
+            let r = match report.counts.recovered.get(service) {
+                Some(r) => format!(" (the map recovered by {r} snapshot(s), recorded)"),
+                None => String::new(),
+            };
+            sensorimotor::say!("{}\n", format_args!("  {service:<20} {n:>9} recorded {m:>6} missed{r}"));
         }
     }
     Ok(())

@@ -18,9 +18,11 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{bounded, Receiver, Sender};
 use serde_json::{json, Value};
 
+use crate::config::Config;
 use crate::ipc::raw::{self, RawSubscriber, ServiceSpec};
 use crate::ipc::service::{Agent, Srv};
-use crate::ipc::wire::{change, decode, layouts, Envelope, MapChange, MapHeader, WireValue};
+use crate::ipc::wire::{change, decode, layouts, Envelope, MapChange};
+use crate::process::replica::MapFollower;
 use crate::process::{peak_memory_kib, quiet_iceoryx, AgentError, Seen, SequenceTracker};
 use crate::recording::{FileCounts, RecordingWriter, RotatePolicy};
 use iceoryx2::prelude::*;
@@ -45,6 +47,10 @@ pub struct RecordOptions {
     pub ready_when: Vec<ServiceSpec>,
     /// Finish the recording when the launching process dies.
     pub exit_with_parent: bool,
+    /// The agent's scenario: with it, the recorder keeps its own copy of the map over the change
+    /// feed, and when the feed has a gap it asks the mapper for a snapshot, which it records (the
+    /// map recovered; the gap still counted as missed).
+    pub follow: Option<Config>,
 }
 
 /// The services recorded by default: the samples, the truth, the map's change feed, goals, plan
@@ -67,8 +73,21 @@ pub struct RecordReport {
 }
 
 enum Item {
-    Message { service: usize, log_time: u64, envelope: Envelope, data: Vec<u8> },
-    Missed { service: usize, count: u64 },
+    Message {
+        service: usize,
+        log_time: u64,
+        envelope: Envelope,
+        data: Vec<u8>,
+    },
+    Missed {
+        service: usize,
+        count: u64,
+    },
+    /// Snapshots asked for after gaps in a feed.
+    Recovered {
+        service: String,
+        count: u64,
+    },
 }
 
 /// Records until `options.seconds` have passed or SIGINT/SIGTERM, then drains what is waiting.
@@ -115,6 +134,7 @@ fn read_all(
     let mut ready = options.ready_file.is_none();
     let mut peak_queue = 0;
     let parent = crate::process::ParentWatch::new(options.exit_with_parent);
+    let mut copy: Option<MapCopy> = None;
     loop {
         if last_open.is_none_or(|t| t.elapsed() > Duration::from_millis(100)) {
             // One service at a time, polling in between: opening takes milliseconds, and a
@@ -129,6 +149,12 @@ fn read_all(
                 }
                 ready = true;
             }
+        }
+        if copy.is_none() && open.iter().any(|r| r.sub.spec().short == "changes") {
+            copy = options.follow.as_ref().and_then(|c| MapCopy::new(node, c));
+        }
+        if let Some(c) = copy.as_mut() {
+            c.poll(tx);
         }
         let taken = poll(&mut open, tx)?;
         peak_queue = peak_queue.max(tx.len());
@@ -194,6 +220,7 @@ fn write_all(
     for item in rx {
         match item {
             Item::Missed { service, count } => writer.count_missed(&services[service].name, count),
+            Item::Recovered { service, count } => writer.count_recovered(&service, count),
             Item::Message { service, log_time, envelope, data } => {
                 let spec = &services[service];
                 writer.write_raw(spec, log_time, &envelope, &data)?;
@@ -212,7 +239,7 @@ fn json_view(table: &[crate::ipc::wire::TypeLayout], spec: &ServiceSpec, data: &
     let (header_size, record_size) = crate::recording::raw_sizes(spec);
     let (header, records) = data.split_at(header_size.min(data.len()));
     match spec.short.as_str() {
-        "changes" => {
+        "changes" | "snapshot" => {
             let changes: Vec<MapChange> = crate::ipc::wire::values_from(records)?;
             let targets: Vec<Value> = changes
                 .iter()
@@ -220,7 +247,7 @@ fn json_view(table: &[crate::ipc::wire::TypeLayout], spec: &ServiceSpec, data: &
                 .map(|c| json!({ "set": c.set, "delta": c.value }))
                 .collect();
             (!targets.is_empty())
-                .then(|| json!({ "header": decode(table, MapHeader::TYPE_NAME, header), "new_kernel_sets": targets }))
+                .then(|| json!({ "header": decode(table, spec.header, header), "new_kernel_sets": targets }))
         }
         "results" => {
             let record = spec.record?;
@@ -231,5 +258,32 @@ fn json_view(table: &[crate::ipc::wire::TypeLayout], spec: &ServiceSpec, data: &
         "goals" | "requests" => Some(decode(table, spec.header, header)),
         s if s.starts_with("status/") => Some(decode(table, spec.header, header)),
         _ => None,
+    }
+}
+
+/// The recorder's copy of the map: a live follower of the feed that takes a snapshot after a gap.
+struct MapCopy {
+    follower: MapFollower,
+    resyncs: u64,
+}
+
+impl MapCopy {
+    fn new(node: &Node<Srv>, config: &Config) -> Option<MapCopy> {
+        let incarnation = crate::ipc::wire::new_incarnation();
+        MapFollower::new(node, config, "record", incarnation, true)
+            .ok()
+            .map(|follower| MapCopy { follower, resyncs: 0 })
+    }
+
+    fn poll(&mut self, tx: &Sender<Item>) {
+        self.follower.poll();
+        let resyncs = self.follower.counters.resyncs;
+        if resyncs > self.resyncs {
+            let _ = tx.send(Item::Recovered {
+                service: crate::ipc::service::names::MAP_CHANGES.into(),
+                count: resyncs - self.resyncs,
+            });
+            self.resyncs = resyncs;
+        }
     }
 }

@@ -15,7 +15,8 @@
 //!
 //! Each file also carries the scenario (`config.toml` attachment) when the recorder was given it,
 //! and at its end a metadata record [`COUNTS_METADATA`]: per service, messages recorded and missed
-//! (gaps in the senders' sequence numbers) in that file. Long recordings rotate by size into
+//! (gaps in the senders' sequence numbers) in that file, and per feed the snapshots taken to
+//! recover from its gaps. Long recordings rotate by size into
 //! numbered files (`recording-0000.mcap`, `recording-0001.mcap`, ...), each complete and
 //! readable on its own.
 
@@ -111,6 +112,7 @@ mod tests {
         let st = Status::default();
         w.write_raw(&status, 200, &st.envelope, bytes_of(std::slice::from_ref(&st))).unwrap();
         w.count_missed(&samples.name, 2);
+        w.count_recovered("sm/map/changes", 1);
         let (files, totals) = w.finish().unwrap();
         // A limit of one byte starts a new file after every message.
         assert_eq!(files.len(), 4);
@@ -139,6 +141,7 @@ mod tests {
         assert_eq!(read, written);
         assert_eq!(recording.counts().unwrap().recorded, totals.recorded);
         assert_eq!(recording.counts().unwrap().missed, totals.missed);
+        assert_eq!(recording.counts().unwrap().recovered.get("sm/map/changes"), Some(&1));
         assert_eq!(recording.config_toml().unwrap().as_deref(), Some("[explore]\nsteps = 5\n"));
         assert!(Recording::open(&dir.path().join("other.mcap")).is_err());
     }

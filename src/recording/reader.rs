@@ -153,7 +153,11 @@ impl Recording {
             let summary = summary_of(path, &bytes)?;
             for index in summary.metadata_indexes.iter().filter(|m| m.name == COUNTS_METADATA) {
                 let m = mcap::read::metadata(&bytes, index).map_err(|e| mcap_error(path, e))?;
-                for (key, into) in [("recorded", &mut total.recorded), ("missed", &mut total.missed)] {
+                for (key, into) in [
+                    ("recorded", &mut total.recorded),
+                    ("missed", &mut total.missed),
+                    ("recovered", &mut total.recovered),
+                ] {
                     let map: BTreeMap<String, u64> =
                         m.metadata.get(key).and_then(|v| serde_json::from_str(v).ok()).unwrap_or_default();
                     for (k, v) in map {

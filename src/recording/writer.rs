@@ -26,6 +26,9 @@ pub struct RotatePolicy {
 pub struct FileCounts {
     pub recorded: BTreeMap<String, u64>,
     pub missed: BTreeMap<String, u64>,
+    /// Per feed, the snapshots the recorder asked for after its gaps (the map recovered: the
+    /// snapshot's parts are in the recording; the missed batches stay counted as missed).
+    pub recovered: BTreeMap<String, u64>,
     pub bytes: u64,
 }
 
@@ -36,6 +39,9 @@ impl FileCounts {
         }
         for (k, v) in &other.missed {
             *self.missed.entry(k.clone()).or_default() += v;
+        }
+        for (k, v) in &other.recovered {
+            *self.recovered.entry(k.clone()).or_default() += v;
         }
         self.bytes += other.bytes;
     }
@@ -158,6 +164,7 @@ impl RecordingWriter {
         let mut metadata = BTreeMap::new();
         metadata.insert("recorded".to_string(), serde_json::to_string(&f.counts.recorded).unwrap_or_default());
         metadata.insert("missed".to_string(), serde_json::to_string(&f.counts.missed).unwrap_or_default());
+        metadata.insert("recovered".to_string(), serde_json::to_string(&f.counts.recovered).unwrap_or_default());
         let record = mcap::records::Metadata { name: COUNTS_METADATA.into(), metadata };
         f.mcap.write_metadata(&record).map_err(|e| mcap_error(&f.path, e))?;
         f.mcap.finish().map_err(|e| mcap_error(&f.path, e))?;
@@ -252,6 +259,13 @@ impl RecordingWriter {
     pub fn count_missed(&mut self, service: &str, n: u64) {
         if let Some(f) = self.file.as_mut() {
             *f.counts.missed.entry(service.to_string()).or_default() += n;
+        }
+    }
+
+    /// Counts `n` snapshots taken to recover from gaps in `service`.
+    pub fn count_recovered(&mut self, service: &str, n: u64) {
+        if let Some(f) = self.file.as_mut() {
+            *f.counts.recovered.entry(service.to_string()).or_default() += n;
         }
     }
 
