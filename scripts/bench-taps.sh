@@ -33,7 +33,10 @@ one() { # one CONDITION ROUND -> samples/s on stdout
         [ "$cond" = stopped ] && { sleep 0.2; kill -STOP "$tap"; }
     fi
     wait "$run"
-    if [ -n "$tap" ]; then kill -CONT "$tap" 2>/dev/null; kill -TERM "$tap" 2>/dev/null; wait "$tap" 2>/dev/null; fi
+    if [ -n "$tap" ]; then
+        kill -CONT "$tap" 2>/dev/null; kill -TERM "$tap" 2>/dev/null; wait "$tap" 2>/dev/null
+        "$BIN/sm-tap" --agent "$agent" cleanup >/dev/null 2>&1 # what the tap's node left
+    fi
     python3 -c "import json,sys; print(round(json.load(open(sys.argv[1]))['throughput']['end_to_end_samples_per_second']))" "$out/metrics.json"
     rm -rf "$out"
 }

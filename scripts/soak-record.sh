@@ -35,7 +35,7 @@ while [ $(( $(date +%s) - START )) -lt $(( MINUTES * 60 )) ]; do
     bytes=$(du -cb "$OUT"/recording-*.mcap 2>/dev/null | tail -1 | cut -f1)
     echo "$(( $(date +%s) - START )),${rss:-0},$files,${bytes:-0}" >>"$OUT/recorder-rss.csv"
 done
-kill -INT "$RUN"
+kill -TERM "$RUN"
 wait "$RUN"
 cat "$OUT/agent/recorder.txt"
 awk -F, 'NR == 2 {first = $2} NR > 1 {if ($2 > max) max = $2; last = $2} END {printf "recorder memory (KiB): first %d, largest %d, last %d\n", first, max, last}' "$OUT/recorder-rss.csv"

@@ -159,8 +159,11 @@ fn read_all(
         let taken = poll(&mut open, tx)?;
         peak_queue = peak_queue.max(tx.len());
         let over = (options.seconds > 0.0 && started.elapsed().as_secs_f64() >= options.seconds) || parent.gone();
-        // Wait only when nothing was waiting; a signal ends the loop after a last pass.
-        if over || (taken == 0 && node.wait(Duration::from_millis(1)).is_err()) {
+        // Wait only when nothing was waiting (but look for a signal on every turn: a stream that
+        // never pauses must not keep the recorder from stopping); a signal ends the loop after a
+        // last pass.
+        let wait = if taken == 0 { Duration::from_millis(1) } else { Duration::ZERO };
+        if over || node.wait(wait).is_err() {
             while poll(&mut open, tx)? > 0 {}
             return Ok(peak_queue);
         }
