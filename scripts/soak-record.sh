@@ -4,7 +4,7 @@
 # A long recording of never-ending babbling: the reference agent with 10^5 walks (far more than
 # MINUTES can run) and a capped map (map.member_cap=64, so the mapper's memory stays bounded),
 # recorded with rotation every ROTATE_MB (default 1000) into OUT/recording-NNNN.mcap, stopped
-# after MINUTES with SIGINT. Every 30 s it notes the recorder's resident memory in
+# after MINUTES with SIGTERM (a background job ignores SIGINT). Every 30 s it notes the recorder's resident memory in
 # OUT/recorder-rss.csv; at the end it prints the recorder's summary (recorded and missed per
 # service) and the memory's first, largest and last reading.
 set -uo pipefail

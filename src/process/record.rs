@@ -12,6 +12,7 @@
 //! acknowledgements (flow control, hundreds a second, each one replacing the last) and the
 //! snapshot traffic.
 
+use std::collections::HashMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -21,7 +22,7 @@ use serde_json::{json, Value};
 use crate::config::Config;
 use crate::ipc::raw::{self, RawSubscriber, ServiceSpec};
 use crate::ipc::service::{Agent, Srv};
-use crate::ipc::wire::{change, decode, layouts, Envelope, MapChange};
+use crate::ipc::wire::{bytes_of, change, decode, layouts, values_from, Envelope, MapChange, Status, WireValue};
 use crate::process::replica::MapFollower;
 use crate::process::{peak_memory_kib, quiet_iceoryx, AgentError, Seen, SequenceTracker};
 use crate::recording::{FileCounts, RecordingWriter, RotatePolicy};
@@ -120,6 +121,36 @@ struct Reading {
     sub: Box<dyn RawSubscriber>,
     index: usize,
     tracker: SequenceTracker,
+    /// When the recorder subscribed, ns since the epoch.
+    subscribed_ns: u64,
+}
+
+/// What the recorder knows of the senders, to count the messages a stream lost before its first
+/// one reached the recorder: a sender that started after the recorder subscribed began at
+/// sequence 0, so a first message numbered k means k missed.
+#[derive(Default)]
+struct Senders {
+    /// Incarnation → when its process started (from the status services).
+    started_ns: HashMap<u64, u64>,
+    /// First messages numbered above 0, not yet judged: (service, incarnation, sequence,
+    /// subscribed_ns).
+    leading: Vec<(usize, u64, u64, u64)>,
+}
+
+impl Senders {
+    /// Judges the first messages whose sender's start is known.
+    fn resolve(&mut self, items: &mut Vec<Item>) {
+        let started = &self.started_ns;
+        self.leading.retain(|&(service, incarnation, sequence, subscribed)| match started.get(&incarnation) {
+            Some(&t) => {
+                if t >= subscribed {
+                    items.push(Item::Missed { service, count: sequence });
+                }
+                false
+            }
+            None => true,
+        });
+    }
 }
 
 /// The reader thread's loop; returns the peak queue length.
@@ -135,11 +166,12 @@ fn read_all(
     let mut peak_queue = 0;
     let parent = crate::process::ParentWatch::new(options.exit_with_parent);
     let mut copy: Option<MapCopy> = None;
+    let mut senders = Senders::default();
     loop {
         if last_open.is_none_or(|t| t.elapsed() > Duration::from_millis(100)) {
             // One service at a time, polling in between: opening takes milliseconds, and a
             // busy service must not overflow while the next one opens.
-            if !open_one(node, &options.services, &mut open) {
+            if !open_one(node, &options.services, &mut open, options.follow.is_some()) {
                 last_open = Some(Instant::now());
             }
             if !ready && options.ready_when.iter().all(|w| open.iter().any(|r| r.sub.spec() == w)) {
@@ -151,12 +183,13 @@ fn read_all(
             }
         }
         if copy.is_none() && open.iter().any(|r| r.sub.spec().short == "changes") {
-            copy = options.follow.as_ref().and_then(|c| MapCopy::new(node, c));
+            let snapshot = options.services.iter().position(|s| s.short == "snapshot");
+            copy = options.follow.as_ref().and_then(|c| MapCopy::new(node, c, snapshot));
         }
         if let Some(c) = copy.as_mut() {
             c.poll(tx);
         }
-        let taken = poll(&mut open, tx)?;
+        let taken = poll(&mut open, &mut senders, tx)?;
         peak_queue = peak_queue.max(tx.len());
         let over = (options.seconds > 0.0 && started.elapsed().as_secs_f64() >= options.seconds) || parent.gone();
         // Wait only when nothing was waiting (but look for a signal on every turn: a stream that
@@ -164,21 +197,24 @@ fn read_all(
         // last pass.
         let wait = if taken == 0 { Duration::from_millis(1) } else { Duration::ZERO };
         if over || node.wait(wait).is_err() {
-            while poll(&mut open, tx)? > 0 {}
+            while poll(&mut open, &mut senders, tx)? > 0 {}
             return Ok(peak_queue);
         }
     }
 }
 
 /// Subscribes to the first wanted service that exists and is not read yet; false if none.
-fn open_one(node: &Node<Srv>, services: &[ServiceSpec], open: &mut Vec<Reading>) -> bool {
+fn open_one(node: &Node<Srv>, services: &[ServiceSpec], open: &mut Vec<Reading>, following: bool) -> bool {
     for (index, spec) in services.iter().enumerate() {
-        if open.iter().any(|r| r.index == index) {
+        // With a copy of the map, the snapshots recorded are the copy's own, whole (a reader of
+        // the snapshot service would see every requester's parts, and miss some in bursts).
+        if open.iter().any(|r| r.index == index) || (following && spec.short == "snapshot") {
             continue;
         }
         // The largest queue the service allows: the recorder is the reader that must keep up.
         if let Ok(sub) = raw::subscribe(node, spec, Some(usize::MAX)) {
-            open.push(Reading { sub, index, tracker: SequenceTracker::default() });
+            let subscribed_ns = crate::ipc::wire::now_unix_ns();
+            open.push(Reading { sub, index, tracker: SequenceTracker::default(), subscribed_ns });
             return true;
         }
     }
@@ -186,14 +222,24 @@ fn open_one(node: &Node<Srv>, services: &[ServiceSpec], open: &mut Vec<Reading>)
 }
 
 /// Takes every waiting message of every service into the queue; returns how many.
-fn poll(open: &mut [Reading], tx: &Sender<Item>) -> Result<u64, AgentError> {
+fn poll(open: &mut [Reading], senders: &mut Senders, tx: &Sender<Item>) -> Result<u64, AgentError> {
     let mut taken = 0;
+    let mut items = Vec::new();
     for r in open.iter_mut() {
-        let (index, tracker) = (r.index, &mut r.tracker);
-        let mut items = Vec::new();
+        let (index, tracker, subscribed) = (r.index, &mut r.tracker, r.subscribed_ns);
+        let is_status = r.sub.spec().header == Status::TYPE_NAME;
         while r.sub.receive_with(&mut |v| {
-            if let Seen::AfterGap { missing } = tracker.see(&v.envelope) {
-                items.push(Item::Missed { service: index, count: missing });
+            match tracker.see(&v.envelope) {
+                Seen::AfterGap { missing } => items.push(Item::Missed { service: index, count: missing }),
+                Seen::NewSender if v.envelope.sequence > 0 => {
+                    senders.leading.push((index, v.envelope.incarnation, v.envelope.sequence, subscribed))
+                }
+                _ => {}
+            }
+            if is_status {
+                if let Some(st) = values_from::<Status>(v.header) {
+                    senders.started_ns.insert(st[0].envelope.incarnation, st[0].started_unix_ns);
+                }
             }
             let mut data = Vec::with_capacity(v.header.len() + v.records.len());
             data.extend_from_slice(v.header);
@@ -202,6 +248,7 @@ fn poll(open: &mut [Reading], tx: &Sender<Item>) -> Result<u64, AgentError> {
             items.push(Item::Message { service: index, log_time, envelope: v.envelope, data });
         })? {
             taken += 1;
+            senders.resolve(&mut items);
             for item in items.drain(..) {
                 // The writer ended (a disk error): stop reading, the error comes from its join.
                 if tx.send(item).is_err() {
@@ -264,29 +311,41 @@ fn json_view(table: &[crate::ipc::wire::TypeLayout], spec: &ServiceSpec, data: &
     }
 }
 
-/// The recorder's copy of the map: a live follower of the feed that takes a snapshot after a gap.
+/// The recorder's copy of the map: a live follower of the feed that takes a snapshot after a gap;
+/// each snapshot it installs is recorded whole, part by part, on the snapshot channel.
 struct MapCopy {
     follower: MapFollower,
     resyncs: u64,
+    /// The snapshot service's place in the recorded services.
+    snapshot: Option<usize>,
 }
 
 impl MapCopy {
-    fn new(node: &Node<Srv>, config: &Config) -> Option<MapCopy> {
+    fn new(node: &Node<Srv>, config: &Config, snapshot: Option<usize>) -> Option<MapCopy> {
         let incarnation = crate::ipc::wire::new_incarnation();
-        MapFollower::new(node, config, "record", incarnation, true)
-            .ok()
-            .map(|follower| MapCopy { follower, resyncs: 0 })
+        let mut follower = MapFollower::new(node, config, "record", incarnation, true).ok()?;
+        follower.keep_installed();
+        Some(MapCopy { follower, resyncs: 0, snapshot })
     }
 
     fn poll(&mut self, tx: &Sender<Item>) {
         self.follower.poll();
         let resyncs = self.follower.counters.resyncs;
         if resyncs > self.resyncs {
-            let _ = tx.send(Item::Recovered {
-                service: crate::ipc::service::names::MAP_CHANGES.into(),
-                count: resyncs - self.resyncs,
-            });
+            let service = crate::ipc::service::names::MAP_CHANGES.to_string();
+            let _ = tx.send(Item::Recovered { service, count: resyncs - self.resyncs });
             self.resyncs = resyncs;
+        }
+        for (header, parts) in self.follower.take_installed() {
+            let Some(service) = self.snapshot else { continue };
+            for (part, records) in parts.iter().enumerate() {
+                let mut h = header;
+                h.part = part as u32;
+                let mut data = bytes_of(std::slice::from_ref(&h)).to_vec();
+                data.extend_from_slice(bytes_of(records));
+                let log_time = crate::ipc::wire::now_unix_ns();
+                let _ = tx.send(Item::Message { service, log_time, envelope: h.envelope, data });
+            }
         }
     }
 }

@@ -72,6 +72,9 @@ pub struct MapFollower {
     pub(super) request_sequence: u64,
     pub(super) next_request_id: u64,
     pub(super) snapshot_header: Option<SnapshotHeader>,
+    /// Keep the parts of each snapshot installed, for an owner that records them.
+    pub(super) keep_installed: bool,
+    pub(super) installed: Vec<(SnapshotHeader, Vec<Vec<MapChange>>)>,
     pub progress: MapProgress,
     pub counters: FollowerCounters,
 }
@@ -110,6 +113,8 @@ impl MapFollower {
             request_sequence: 0,
             next_request_id: incarnation.rotate_left(17),
             snapshot_header: None,
+            keep_installed: false,
+            installed: Vec::new(),
             progress: MapProgress::default(),
             counters: FollowerCounters::default(),
         })
@@ -181,6 +186,17 @@ impl MapFollower {
         if let Some(c) = complete {
             self.progress.exploration_complete = c;
         }
+    }
+
+    /// Keeps the parts of every snapshot installed from now on, for [`MapFollower::take_installed`].
+    pub fn keep_installed(&mut self) {
+        self.keep_installed = true;
+    }
+
+    /// The snapshots installed since the last call (with `keep_installed`): the header of their
+    /// first part and every part's records, in part order.
+    pub fn take_installed(&mut self) -> Vec<(SnapshotHeader, Vec<Vec<MapChange>>)> {
+        std::mem::take(&mut self.installed)
     }
 
     /// The header of the last installed snapshot.

@@ -127,6 +127,9 @@ impl MapFollower {
             return false;
         }
         self.counters.snapshots += 1;
+        if self.keep_installed {
+            self.installed.push((h, parts.into_iter().flatten().collect()));
+        }
         std::mem::swap(&mut self.replica, &mut self.fresh);
         if h.delta.is_finite() {
             self.replica.delta = h.delta;
