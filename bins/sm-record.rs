@@ -10,7 +10,7 @@ use sensorimotor::config::Config;
 use sensorimotor::ipc::raw;
 use sensorimotor::ipc::service::Agent;
 use sensorimotor::process::record::{self, RecordOptions};
-use sensorimotor::process::{cli, AgentError};
+use sensorimotor::process::{cli, tap, AgentError};
 use sensorimotor::recording::RotatePolicy;
 
 #[derive(Parser, Debug)]
@@ -75,10 +75,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
         }
         services
     } else {
-        let known = || raw::catalogue().iter().map(|s| s.short.clone()).collect::<Vec<_>>().join(", ");
-        let find =
-            |w: &String| raw::find(w).ok_or_else(|| AgentError::UnknownService { name: w.clone(), known: known() });
-        args.services.iter().map(find).collect::<Result<Vec<_>, _>>()?
+        tap::services(&args.services)?
     };
     let rotate = match args.rotate_mb {
         Some(mb) if mb > 0.0 && mb.is_finite() => RotatePolicy { max_file_bytes: Some((mb * 1e6) as u64) },

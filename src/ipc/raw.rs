@@ -54,6 +54,17 @@ pub fn find(which: &str) -> Option<ServiceSpec> {
     catalogue().into_iter().find(|s| s.short == bare || s.name == which || s.name.trim_start_matches("sm/") == bare)
 }
 
+/// The catalogue entries of `names` (each as [`find`] takes it), or the first unknown name and
+/// the list of known short names.
+pub fn find_all(names: &[String]) -> Result<Vec<ServiceSpec>, (String, String)> {
+    names.iter().map(|w| find(w).ok_or_else(|| (w.clone(), known_names()))).collect()
+}
+
+/// The short names of every service, comma-separated (for messages).
+pub fn known_names() -> String {
+    catalogue().iter().map(|s| s.short.clone()).collect::<Vec<_>>().join(", ")
+}
+
 /// One received message, borrowed from shared memory for the length of a callback.
 #[derive(Debug, Clone, Copy)]
 pub struct View<'a> {
@@ -113,11 +124,6 @@ impl<T: WireValue + std::fmt::Debug + ZeroCopySend> RawSubscriber for Single<T> 
         f(View { envelope: envelope_of(header), header, records: &[], count: 0 });
         Ok(true)
     }
-}
-
-fn envelope_of(header: &[u8]) -> Envelope {
-    let size = std::mem::size_of::<Envelope>();
-    header.get(..size).and_then(values_from::<Envelope>).and_then(|v| v.first().copied()).unwrap_or_default()
 }
 
 fn port_error(spec: &ServiceSpec, e: impl std::fmt::Display) -> IpcError {

@@ -274,7 +274,7 @@ fn write_all(
             Item::Message { service, log_time, envelope, data } => {
                 let spec = &services[service];
                 writer.write_raw(spec, log_time, &envelope, &data)?;
-                if let Some(value) = json_view(&table, spec, &data) {
+                if let Some(value) = json_view(table, spec, &data) {
                     writer.write_json(&spec.name, log_time, &envelope, &value)?;
                 }
             }

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use super::*;
 use crate::ipc::raw;
-use crate::ipc::wire::{values_from, Envelope};
+use crate::ipc::wire::{envelope_of, Envelope};
 
 /// One recorded raw message.
 #[derive(Debug, Clone)]
@@ -23,8 +23,7 @@ pub struct Recorded<'a> {
 
 impl Recorded<'_> {
     pub fn envelope(&self) -> Envelope {
-        let size = std::mem::size_of::<Envelope>();
-        self.header.get(..size).and_then(values_from::<Envelope>).map_or(Envelope::default(), |v| v[0])
+        envelope_of(self.header)
     }
 }
 

@@ -60,11 +60,17 @@ pub fn values_from<T: WireValue>(bytes: &[u8]) -> Option<Vec<T>> {
     Some(values)
 }
 
+/// The envelope a header (or single payload) starts with; the default if the bytes are too few.
+pub fn envelope_of(header: &[u8]) -> Envelope {
+    let size = std::mem::size_of::<Envelope>();
+    header.get(..size).and_then(values_from::<Envelope>).and_then(|v| v.first().copied()).unwrap_or_default()
+}
+
 /// One value as JSON: an object of its fields, arrays for arrays, nested objects for nested wire
 /// types, and byte arrays (a counter's name) as text up to the first NUL.
 pub fn to_json<T: WireValue>(value: &T) -> Value {
     let table = layouts();
-    decode(&table, T::TYPE_NAME, bytes_of(std::slice::from_ref(value)))
+    decode(table, T::TYPE_NAME, bytes_of(std::slice::from_ref(value)))
 }
 
 /// A slice message as JSON: `{"header": ..., "records": [...]}`.
@@ -72,9 +78,9 @@ pub fn message_json<H: WireValue, T: WireValue>(header: &H, records: &[T]) -> Va
     let table = layouts();
     let records: Vec<Value> = bytes_of(records)
         .chunks_exact(std::mem::size_of::<T>().max(1))
-        .map(|bytes| decode(&table, T::TYPE_NAME, bytes))
+        .map(|bytes| decode(table, T::TYPE_NAME, bytes))
         .collect();
-    json!({ "header": decode(&table, H::TYPE_NAME, bytes_of(std::slice::from_ref(header))), "records": records })
+    json!({ "header": decode(table, H::TYPE_NAME, bytes_of(std::slice::from_ref(header))), "records": records })
 }
 
 /// The value of type `type_name` in `bytes` (its size), through the layout table.

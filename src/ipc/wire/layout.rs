@@ -137,8 +137,13 @@ pub fn constants() -> std::collections::BTreeMap<String, u64> {
     out
 }
 
-/// Every wire type, the envelope first.
-pub fn layouts() -> Vec<TypeLayout> {
+/// Every wire type, the envelope first (built once: decoders read it per message).
+pub fn layouts() -> &'static [TypeLayout] {
+    static TABLE: std::sync::OnceLock<Vec<TypeLayout>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(table)
+}
+
+fn table() -> Vec<TypeLayout> {
     vec![
         layout!(Envelope, [protocol, kind, fingerprint, incarnation, sequence, sent_unix_ns]),
         layout!(MotorCommand, [q]),
@@ -230,7 +235,7 @@ mod tests {
         names.sort();
         names.dedup();
         assert_eq!(names.len(), all.len(), "type names are unique");
-        for t in &all {
+        for t in all {
             assert!(t.type_name.starts_with("sm::"), "{}", t.type_name);
             // Fields in order, back to back, filling the type: no padding anywhere (the
             // `_reserved` fields fill it), so every byte of a wire value is a field's and the

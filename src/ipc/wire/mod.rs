@@ -31,7 +31,7 @@ mod status;
 mod truth;
 
 pub use commands::*;
-pub use decode::{bytes_of, decode, message_json, to_json, values_from, WireValue};
+pub use decode::{bytes_of, decode, envelope_of, message_json, to_json, values_from, WireValue};
 pub use flow::*;
 pub use layout::{constants, layouts, FieldLayout, FieldType, TypeLayout};
 pub use map::*;

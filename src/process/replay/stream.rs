@@ -186,11 +186,7 @@ impl Player {
         };
         let mut header = header[0];
         header.envelope = rt.envelope(Kind::Samples, self.next_sequence);
-        let sent = ports.samples.loan_slice_uninit(records.len()).is_ok_and(|mut sample| {
-            *sample.user_header_mut() = header;
-            sample.write_from_slice(&records).send().is_ok()
-        });
-        if !sent {
+        if !service::send_slice(&ports.samples, header, &records) {
             self.counters.failed_sends += 1;
         }
         self.unacked.push_back((self.next_sequence, header.executed));
@@ -211,12 +207,8 @@ impl Player {
         let mut header = header[0];
         header.envelope = rt.envelope(Kind::Truth, self.truth_sequence);
         self.truth_sequence += 1;
-        let sent = ports.truth.loan_slice_uninit(records.len()).is_ok_and(|mut sample| {
-            *sample.user_header_mut() = header;
-            sample.write_from_slice(&records).send().is_ok()
-        });
         self.counters.truth_batches += 1;
-        if !sent {
+        if !service::send_slice(&ports.truth, header, &records) {
             self.counters.failed_sends += 1;
         }
     }

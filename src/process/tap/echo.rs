@@ -26,8 +26,7 @@ pub struct EchoLimits {
 /// Prints `which` decoded until a limit is reached or the tap is interrupted.
 pub fn echo(agent: &Agent, which: &str, limits: EchoLimits) -> Result<(), AgentError> {
     quiet_iceoryx();
-    let spec =
-        raw::find(which).ok_or_else(|| AgentError::UnknownService { name: which.into(), known: super::hz::known() })?;
+    let spec = super::hz::services(std::slice::from_ref(&which.to_string()))?.remove(0);
     let node = agent.node("sm-tap-echo")?;
     let mut sub = raw::subscribe(&node, &spec, None)?;
     let table = layouts();
@@ -48,13 +47,13 @@ pub fn echo(agent: &Agent, which: &str, limits: EchoLimits) -> Result<(), AgentE
                         .records
                         .chunks_exact(v.records.len() / v.count)
                         .take(limits.records)
-                        .map(|r| decode(&table, t, r))
+                        .map(|r| decode(table, t, r))
                         .collect(),
                     _ => Vec::new(),
                 };
                 let line = json!({
                     "service": spec.name,
-                    "header": decode(&table, spec.header, v.header),
+                    "header": decode(table, spec.header, v.header),
                     "count": v.count,
                     "records": records,
                 });

@@ -143,14 +143,7 @@ pub fn format_rows(rows: &[HzRow], seconds: f64) -> String {
 /// `seconds` (0: until interrupted).
 pub fn hz(agent: &Agent, which: &[String], seconds: f64, interval_s: f64) -> Result<(), AgentError> {
     quiet_iceoryx();
-    let wanted = if which.is_empty() {
-        raw::catalogue()
-    } else {
-        which
-            .iter()
-            .map(|w| raw::find(w).ok_or_else(|| AgentError::UnknownService { name: w.clone(), known: known() }))
-            .collect::<Result<Vec<_>, _>>()?
-    };
+    let wanted = if which.is_empty() { raw::catalogue() } else { services(which)? };
     let node = agent.node("sm-tap-hz")?;
     let mut meter = Meter::new(wanted);
     let started = Instant::now();
@@ -175,8 +168,9 @@ pub fn hz(agent: &Agent, which: &[String], seconds: f64, interval_s: f64) -> Res
     Ok(())
 }
 
-pub(super) fn known() -> String {
-    raw::catalogue().iter().map(|s| s.short.clone()).collect::<Vec<_>>().join(", ")
+/// The catalogue entries of `names`; an unknown name is a usage error naming the known ones.
+pub fn services(names: &[String]) -> Result<Vec<ServiceSpec>, AgentError> {
+    raw::find_all(names).map_err(|(name, known)| AgentError::UnknownService { name, known })
 }
 
 #[cfg(test)]

@@ -20,7 +20,7 @@ mod hz;
 mod watch;
 
 pub use echo::{echo, EchoLimits};
-pub use hz::{format_rows, hz, HzRow, Meter};
+pub use hz::{format_rows, hz, services, HzRow, Meter};
 pub use watch::{watch, WATCHABLE};
 
 /// A listing of the agent: services then nodes.
