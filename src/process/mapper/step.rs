@@ -11,6 +11,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
 use super::disk::{save, Sidecar};
+use super::feed::FeedOut;
 use super::receive::{Pending, Receiving};
 use super::serve::{build_snapshot, Served};
 use super::{MapperCounters, MapperOptions};
@@ -59,6 +60,8 @@ pub(super) struct MapperState {
     pub(super) exploration_complete_ns: u64,
     /// Next map-change batch sequence.
     pub(super) feed_sequence: u64,
+    /// Feed batches numbered but not yet published (the pace).
+    pub(super) feed: FeedOut,
     pub(super) last_save: Instant,
     /// The next batch to ingest as of the last snapshot on disk.
     pub(super) saved_at: u64,
@@ -96,6 +99,7 @@ impl MapperState {
             exploration_complete: sidecar.exploration_complete,
             exploration_complete_ns: 0,
             feed_sequence: 0,
+            feed: FeedOut::new(),
             last_save: Instant::now(),
             saved_at: mapper.next_sequence(),
             served: Vec::new(),
@@ -116,7 +120,8 @@ impl MapperState {
 
     /// One loop turn; true if there was work (a turn without work has waited a little for a batch).
     pub(super) fn step(&mut self, rt: &mut Runtime, peers: &mut Peers, ports: &Ports) -> Result<bool, AgentError> {
-        // 1. Snapshot requests.
+        // 1. The feed's queue, then snapshot requests.
+        self.pump_feed(rt, ports);
         let busy = self.serve_requests(rt, ports);
         // 2. Ingest.
         let busy = self.ingest(rt, ports, busy);
@@ -249,7 +254,7 @@ impl MapperState {
         let received_next = get(&shared.next_expected);
         let durable = if self.snapshot.is_none() { received_next } else { get(&shared.durable) };
         rt.publish_status(
-            if self.rx.pending.is_empty() && self.exploration_complete {
+            if self.rx.pending.is_empty() && self.exploration_complete && self.feed.queued() == 0 {
                 state::DONE
             } else if busy {
                 state::RUNNING
@@ -264,6 +269,7 @@ impl MapperState {
                 ("ingested_next", mapper.next_sequence()),
                 ("durable", durable),
                 ("pending", self.rx.pending.len() as u64),
+                ("feed_queued", self.feed.queued() as u64),
                 ("contacts", s.contacts),
                 ("kernel_sets", mapper.len() as u64),
                 ("members", mapper.members() as u64),
