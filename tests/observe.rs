@@ -123,7 +123,8 @@ fn tap_echo_decodes_hz_measures_and_a_stopped_tap_holds_nothing_back() {
 }
 
 /// `run.sh --live`: while the agent explores, growth.csv gains rows between the milestones (the
-/// map as it stood); at the end it holds the milestones only.
+/// map as it stood) and representation.png shows that map, always a whole PNG; at the end
+/// growth.csv holds the milestones only and no partial figure is left.
 #[test]
 fn live_growth_files_follow_the_map_while_it_grows() {
     let agent = agent_name("live");
@@ -141,7 +142,16 @@ fn live_growth_files_follow_the_map_while_it_grows() {
         .expect("run.sh");
     let milestones = [100_000u64, 1_000_000, 10_000_000];
     let mut between = Vec::new();
+    let mut live_pictures = 0;
     while run.try_wait().expect("run.sh").is_none() {
+        // Before the final tables (kernel_sets.csv is written before the final figures).
+        if !out.join("kernel_sets.csv").exists() {
+            if let Ok(png) = std::fs::read(out.join("representation.png")) {
+                assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "a figure read half written");
+                assert_eq!(&png[png.len() - 8..], b"IEND\xaeB`\x82", "a figure read half written");
+                live_pictures += 1;
+            }
+        }
         if let Ok(text) = std::fs::read_to_string(out.join("growth.csv")) {
             for row in text.lines().skip(1) {
                 let samples: u64 = row.split(',').next().and_then(|v| v.parse().ok()).unwrap_or(0);
@@ -154,6 +164,13 @@ fn live_growth_files_follow_the_map_while_it_grows() {
     }
     assert!(run.wait().unwrap().success());
     assert!(!between.is_empty(), "no live row seen");
+    assert!(live_pictures > 0, "no live representation.png seen");
+    let partial: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains("partial"))
+        .collect();
+    assert!(partial.is_empty(), "{partial:?}");
     assert!(between.iter().all(|&s| s < 10_000_000), "{between:?}");
     let m = metrics(&out);
     assert!(m["processes"]["collect"]["live_refreshes"].as_u64().unwrap() >= 1);

@@ -93,53 +93,7 @@ pub fn evaluate_rho_tilde(
     let cca_rho = embed::cca(rho_tilde, n, dim, &mds, config.embed.cca_epochs, config.seed);
     timer_out.insert("cca_rho_tilde".into(), t.elapsed().as_secs_f64());
     let t = Instant::now();
-    let k = 10;
-    let measure = |points: &[f64]| -> (EmbeddingQuality, Vec<f64>, Vec<f64>) {
-        let d = embed::distance_matrix(points, n, dim);
-        let trust = eval::trustworthiness(&truth_distances, &d, n, k);
-        let cont = eval::continuity(&truth_distances, &d, n, k);
-        // Align in the truth's dimension (pad with zeros if the embedding has fewer).
-        if dim > truth_dim {
-            return (
-                EmbeddingQuality {
-                    trustworthiness: trust,
-                    continuity: cont,
-                    residual_rms_over_size: f64::NAN,
-                    mirrored: false,
-                },
-                vec![f64::NAN; n * truth_dim],
-                truth.clone(),
-            );
-        }
-        let padded: Vec<f64> =
-            (0..n).flat_map(|i| (0..truth_dim).map(move |c| if c < dim { points[i * dim + c] } else { 0.0 })).collect();
-        let (alignment, matched_truth) = if tips == 1 {
-            (eval::align_similarity(&padded, &truth, n, truth_dim, true), truth.clone())
-        } else {
-            let (a, swapped) = eval::align_unordered_pairs(&padded, &truth, n, true);
-            let matched: Vec<f64> = (0..n)
-                .flat_map(|i| {
-                    let row = &truth[i * 6..i * 6 + 6];
-                    if swapped[i] {
-                        [row[3], row[4], row[5], row[0], row[1], row[2]]
-                    } else {
-                        [row[0], row[1], row[2], row[3], row[4], row[5]]
-                    }
-                })
-                .collect();
-            (a, matched)
-        };
-        (
-            EmbeddingQuality {
-                trustworthiness: trust,
-                continuity: cont,
-                residual_rms_over_size: alignment.residual_rms / config.body.size_mm,
-                mirrored: alignment.mirrored,
-            },
-            alignment.aligned,
-            matched_truth,
-        )
-    };
+    let measure = |points: &[f64]| measure_embedding(config, tips, points, &truth, &truth_distances);
     // The best by T + C; on a tie the earlier (MDS, then CCA of its coordinates).
     let mut candidates = vec![("mds", measure(&mds)), ("cca", measure(&cca)), ("cca-rho~", measure(&cca_rho))];
     let score = |q: &EmbeddingQuality| q.trustworthiness + q.continuity;
@@ -166,6 +120,67 @@ pub fn evaluate_rho_tilde(
     let intrinsic_dimension_truth = eval::correlation_dimension(&truth_distances, n, 0.01, 0.1);
     timer_out.insert("evaluate".into(), t.elapsed().as_secs_f64());
     Evaluation { metrics, aligned, truth: matched_truth, intrinsic_dimension, intrinsic_dimension_truth }
+}
+
+/// An embedding (n × `embed.dim`) measured against the truth (n × 3 · `tips`) and its distances:
+/// trustworthiness and continuity at k = 10, and aligned over the truth (similarity, mirror
+/// allowed; two tips: each pair's order matched). Gives the quality, the aligned embedding and
+/// the truth in the order matched.
+pub fn measure_embedding(
+    config: &Config,
+    tips: usize,
+    points: &[f64],
+    truth: &[f64],
+    truth_distances: &[f64],
+) -> (EmbeddingQuality, Vec<f64>, Vec<f64>) {
+    let truth_dim = 3 * tips;
+    let n = truth.len() / truth_dim.max(1);
+    let dim = config.embed.dim;
+    let k = 10;
+    let d = embed::distance_matrix(points, n, dim);
+    let trust = eval::trustworthiness(truth_distances, &d, n, k);
+    let cont = eval::continuity(truth_distances, &d, n, k);
+    // Align in the truth's dimension (pad with zeros if the embedding has fewer).
+    if dim > truth_dim {
+        return (
+            EmbeddingQuality {
+                trustworthiness: trust,
+                continuity: cont,
+                residual_rms_over_size: f64::NAN,
+                mirrored: false,
+            },
+            vec![f64::NAN; n * truth_dim],
+            truth.to_vec(),
+        );
+    }
+    let padded: Vec<f64> =
+        (0..n).flat_map(|i| (0..truth_dim).map(move |c| if c < dim { points[i * dim + c] } else { 0.0 })).collect();
+    let (alignment, matched_truth) = if tips == 1 {
+        (eval::align_similarity(&padded, truth, n, truth_dim, true), truth.to_vec())
+    } else {
+        let (a, swapped) = eval::align_unordered_pairs(&padded, truth, n, true);
+        let matched: Vec<f64> = (0..n)
+            .flat_map(|i| {
+                let row = &truth[i * 6..i * 6 + 6];
+                if swapped[i] {
+                    [row[3], row[4], row[5], row[0], row[1], row[2]]
+                } else {
+                    [row[0], row[1], row[2], row[3], row[4], row[5]]
+                }
+            })
+            .collect();
+        (a, matched)
+    };
+    (
+        EmbeddingQuality {
+            trustworthiness: trust,
+            continuity: cont,
+            residual_rms_over_size: alignment.residual_rms / config.body.size_mm,
+            mirrored: alignment.mirrored,
+        },
+        alignment.aligned,
+        matched_truth,
+    )
 }
 
 /// The evaluation's choice of task: the two targets whose fingertips lie farthest apart (two

@@ -40,31 +40,55 @@ pub fn growth_point(
     contacts: usize,
     threads: usize,
 ) -> GrowthPoint {
+    growth_point_with_mds(config, body, map, rho, samples, contacts, threads).0
+}
+
+/// The MDS embedding a growth point was measured on, with the truth it was measured against.
+pub struct GrowthMds {
+    /// n × `embed.dim`.
+    pub points: Vec<f64>,
+    /// n × 3 · tips, and its n × n distances.
+    pub truth: Vec<f64>,
+    pub truth_distances: Vec<f64>,
+}
+
+/// [`growth_point`], and the embedding it measured (None below 26 kernel sets, where it measures
+/// nothing).
+pub fn growth_point_with_mds(
+    config: &Config,
+    body: &Body,
+    map: &KernelMap,
+    rho: &metric::SquareMatrix,
+    samples: u64,
+    contacts: usize,
+    threads: usize,
+) -> (GrowthPoint, Option<GrowthMds>) {
     let n = map.len();
     let rho_edges = (0..n).map(|i| (i + 1..n).filter(|&j| rho.get(i, j).is_finite()).count()).sum();
-    let (trust, cont) = if n > 25 {
-        let rho_tilde = metric::shortest_paths(rho, threads).to_f64();
-        let mds = embed::classical_mds(&rho_tilde, n, config.embed.dim);
-        let truth = target_truth(body, map);
-        let truth_d = if body.fingertip_count() == 1 {
-            embed::distance_matrix(&truth, n, 3)
-        } else {
-            embed::unordered_pair_distance_matrix(&truth, n)
-        };
-        let d = embed::distance_matrix(&mds, n, config.embed.dim);
-        (eval::trustworthiness(&truth_d, &d, n, 10), eval::continuity(&truth_d, &d, n, 10))
-    } else {
-        (f64::NAN, f64::NAN)
-    };
-    GrowthPoint {
+    let mut point = GrowthPoint {
         samples,
         contacts,
         kernel_sets: n,
         members: map.members.len(),
         rho_edges,
-        trustworthiness: trust,
-        continuity: cont,
+        trustworthiness: f64::NAN,
+        continuity: f64::NAN,
+    };
+    if n <= 25 {
+        return (point, None);
     }
+    let rho_tilde = metric::shortest_paths(rho, threads).to_f64();
+    let points = embed::classical_mds(&rho_tilde, n, config.embed.dim);
+    let truth = target_truth(body, map);
+    let truth_distances = if body.fingertip_count() == 1 {
+        embed::distance_matrix(&truth, n, 3)
+    } else {
+        embed::unordered_pair_distance_matrix(&truth, n)
+    };
+    let d = embed::distance_matrix(&points, n, config.embed.dim);
+    point.trustworthiness = eval::trustworthiness(&truth_distances, &d, n, 10);
+    point.continuity = eval::continuity(&truth_distances, &d, n, 10);
+    (point, Some(GrowthMds { points, truth, truth_distances }))
 }
 
 /// Members per set entering rho at the intermediate growth points of a batch run.

@@ -29,11 +29,15 @@ pub mod growth;
 pub mod run_folder;
 
 pub use evaluate::{
-    evaluate, evaluate_rho_tilde, farthest_targets, target_truth, Evaluation, CCA_INPUT_DIMS_PER_OUTPUT,
+    evaluate, evaluate_rho_tilde, farthest_targets, measure_embedding, target_truth, Evaluation,
+    CCA_INPUT_DIMS_PER_OUTPUT,
 };
 pub use execute::{largest_step_mm, plan_and_execute, plan_and_execute_with, planning_map, BodyWorld, PlanRun};
-pub use growth::{build_batch, explore_online, growth_point, BuiltMap, GrowthPoint, GROWTH_RHO_MEMBERS};
-pub use run_folder::{map_metrics, write_figures, write_growth, write_tables};
+pub use growth::{
+    build_batch, explore_online, growth_point, growth_point_with_mds, BuiltMap, GrowthMds, GrowthPoint,
+    GROWTH_RHO_MEMBERS,
+};
+pub use run_folder::{map_metrics, write_figures, write_growth, write_representation, write_tables};
 
 /// Which mapper builds the kernel sets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

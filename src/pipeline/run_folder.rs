@@ -136,6 +136,35 @@ fn outline(config: &Config) -> figures::BodyOutline {
     }
 }
 
+/// representation.png alone (Fig. 5 / 6): `aligned` (the embedding aligned over the truth) laid
+/// over `truth` (n × 3 · tips, in the order matched).
+pub fn write_representation(
+    config: &Config,
+    body: &Body,
+    out: &Path,
+    truth: &[f64],
+    aligned: &[f64],
+    title: &str,
+) -> Result<(), PipelineError> {
+    let outline = outline(config);
+    let (t, a) = (truth, aligned);
+    let path = out.join("representation.png");
+    if body.fingertip_count() == 1 {
+        let n = t.len() / 3;
+        let truth: Vec<[f64; 3]> = (0..n).map(|i| [t[3 * i], t[3 * i + 1], t[3 * i + 2]]).collect();
+        let embedded: Vec<[f64; 3]> = (0..n).map(|i| [a[3 * i], a[3 * i + 1], a[3 * i + 2]]).collect();
+        figures::representation_one_tip(&path, title, &truth, &embedded, &outline)?;
+    } else {
+        let n = t.len() / 6;
+        let pair =
+            |v: &[f64], i: usize| [[v[6 * i], v[6 * i + 1], v[6 * i + 2]], [v[6 * i + 3], v[6 * i + 4], v[6 * i + 5]]];
+        let truth: Vec<[[f64; 3]; 2]> = (0..n).map(|i| pair(t, i)).collect();
+        let embedded: Vec<[[f64; 3]; 2]> = (0..n).map(|i| pair(a, i)).collect();
+        figures::representation_two_tips(&path, title, &truth, &embedded, &outline)?;
+    }
+    Ok(())
+}
+
 /// representation.png (Fig. 5 / 6) and plan.png (Fig. 8).
 pub fn write_figures(
     config: &Config,
@@ -158,19 +187,8 @@ pub fn write_figures(
         e.continuity,
         e.residual_rms_over_size
     );
+    write_representation(config, body, out, &evaluation.truth, &evaluation.aligned, &title)?;
     let t = &evaluation.truth;
-    let a = &evaluation.aligned;
-    if body.fingertip_count() == 1 {
-        let truth: Vec<[f64; 3]> = (0..n).map(|i| [t[3 * i], t[3 * i + 1], t[3 * i + 2]]).collect();
-        let embedded: Vec<[f64; 3]> = (0..n).map(|i| [a[3 * i], a[3 * i + 1], a[3 * i + 2]]).collect();
-        figures::representation_one_tip(&out.join("representation.png"), &title, &truth, &embedded, &outline)?;
-    } else {
-        let pair =
-            |v: &[f64], i: usize| [[v[6 * i], v[6 * i + 1], v[6 * i + 2]], [v[6 * i + 3], v[6 * i + 4], v[6 * i + 5]]];
-        let truth: Vec<[[f64; 3]; 2]> = (0..n).map(|i| pair(t, i)).collect();
-        let embedded: Vec<[[f64; 3]; 2]> = (0..n).map(|i| pair(a, i)).collect();
-        figures::representation_two_tips(&out.join("representation.png"), &title, &truth, &embedded, &outline)?;
-    }
     if let Some(p) = plan_run {
         let m = &p.metrics;
         let title = format!(

@@ -1,7 +1,9 @@
 //! The run folder while the agent explores: every `--live` interval, the collector asks the
 //! mapper for its map as it stands and rewrites `growth.csv` and `growth.png` with the milestones
-//! so far and one more row, that map, so a researcher watches the map take shape. The files at
-//! the end hold the milestones only, as without `--live`.
+//! so far and one more row, that map, and `representation.png` with that map's MDS embedding, so
+//! a researcher watches the map take shape. At the end `growth.*` hold the milestones only, as
+//! without `--live`, and `representation.png` the final evaluation's embedding. (`plan.png`
+//! needs a planned move, which comes after the exploration: it is written once, at the end.)
 
 use std::time::Instant;
 
@@ -26,7 +28,7 @@ impl CollectState<'_> {
             if map.len() < 2 {
                 return Ok(());
             }
-            let now = pipeline::growth_point(
+            let (now, mds) = pipeline::growth_point_with_mds(
                 self.config,
                 &self.body,
                 &map,
@@ -36,8 +38,18 @@ impl CollectState<'_> {
                 self.options.threads,
             );
             let mut rows: Vec<_> = self.growth.iter().filter(|g| g.samples < h.samples).cloned().collect();
-            rows.push(now);
+            rows.push(now.clone());
             pipeline::write_growth(self.config, &self.options.out, &rows)?;
+            if let Some(mds) = mds {
+                let tips = self.body.fingertip_count();
+                let (q, aligned, truth) =
+                    pipeline::measure_embedding(self.config, tips, &mds.points, &mds.truth, &mds.truth_distances);
+                let title = format!(
+                    "{}: live at {} samples, {} kernel sets, MDS embedding, trustworthiness {:.3}, continuity {:.3}",
+                    self.config.name, now.samples, now.kernel_sets, q.trustworthiness, q.continuity
+                );
+                pipeline::write_representation(self.config, &self.body, &self.options.out, &truth, &aligned, &title)?;
+            }
             self.live_refreshes += 1;
             return Ok(());
         }

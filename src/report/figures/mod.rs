@@ -73,20 +73,29 @@ fn ensure_font() {
     });
 }
 
-/// Draws a whole figure: white background, `title` on top, `draw` for the rest, then saves it.
+/// Draws a whole figure: white background, `title` on top, `draw` for the rest, then saves it
+/// under a temporary name and renames it, so that a viewer watching the file (figures refreshed
+/// while the agent runs) never reads half a picture.
 fn render(path: &Path, size: (u32, u32), title: &str, draw: impl FnOnce(&Area) -> Res) -> Result<(), FigureError> {
     ensure_font();
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let partial = path.with_file_name(format!(".{name}.partial.png"));
     let run = || -> Res {
-        let root = BitMapBackend::new(path, size).into_drawing_area();
+        let root = BitMapBackend::new(&partial, size).into_drawing_area();
         root.fill(&WHITE)?;
         // 30 px, smaller when a long title would not fit the width (about 0.55 em a character).
         let px = (30.0f64).min(size.0 as f64 / (0.55 * title.chars().count().max(1) as f64)).max(12.0);
         let rest = root.margin(12, 0, 0, 0).titled(title, (FONT, px))?;
         draw(&rest)?;
         root.present()?;
+        drop(root);
+        std::fs::rename(&partial, path)?;
         Ok(())
     };
-    run().map_err(|e| FigureError { path: path.to_path_buf(), message: e.to_string() })
+    run().map_err(|e| {
+        let _ = std::fs::remove_file(&partial);
+        FigureError { path: path.to_path_buf(), message: e.to_string() }
+    })
 }
 
 fn text(size: u32, h: HPos, v: VPos) -> TextStyle<'static> {
