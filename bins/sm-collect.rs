@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
+use sensorimotor::process::ledger::Ledger;
 use sensorimotor::process::{cli, collect};
 
 #[derive(Parser, Debug)]
@@ -91,6 +92,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
             e.method, e.dim, e.trustworthiness, e.continuity, e.residual_rms_over_size
         )
     );
+    if let Some(l) = m.extra.get("ledger").and_then(|v| serde_json::from_value::<Ledger>(v.clone()).ok()) {
+        sensorimotor::say!("{}\n", format_args!("  {}", l.summary()));
+    }
     if let Some(p) = &m.plan {
         println!(
             "  plan ({}): {} -> {} over {} kernel sets, {} commands, {:.1}% in contact, largest step {:.1} mm, final distance {:.4} -> {}",

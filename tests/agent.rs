@@ -180,7 +180,8 @@ fn another_scenario_is_refused() {
         ("body", "malformed_commands"),
         ("body", "refused_acks"),
         ("mapper", "refused_batches"),
-        ("mapper", "malformed_batches"),
+        ("mapper", "foreign_envelope"),
+        ("mapper", "foreign_publisher"),
         ("mapper", "stream_gaps"),
         ("planner", "refused_samples"),
     ] {

@@ -2,6 +2,7 @@
 //! where types cross a process boundary) and the services, their names, QoS and per-agent prefix
 //! ([`service`]).
 
+pub mod publishers;
 pub mod raw;
 pub mod service;
 pub mod wire;

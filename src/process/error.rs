@@ -69,6 +69,9 @@ pub enum AgentError {
     NoResult { request_id: u64, timeout: Duration },
     #[error("no map was collected")]
     NoMap,
+    /// The sample stream's ledger does not balance (metrics.json, written, says how).
+    #[error("the {0}: a batch was counted on one side and not the other (see metrics.json's ledger)")]
+    LedgerUnbalanced(String),
 }
 
 impl AgentError {

@@ -32,6 +32,8 @@ pub mod cli;
 pub mod collect;
 mod error;
 pub mod goal;
+pub mod hostile;
+pub mod ledger;
 mod log;
 pub mod mapper;
 pub mod plan_index;

@@ -26,6 +26,7 @@ pub fn bin(name: &str) -> PathBuf {
         "sm-record" => env!("CARGO_BIN_EXE_sm-record"),
         "sm-replay" => env!("CARGO_BIN_EXE_sm-replay"),
         "sm-export" => env!("CARGO_BIN_EXE_sm-export"),
+        "sm-hostile" => env!("CARGO_BIN_EXE_sm-hostile"),
         "sm-batch" => env!("CARGO_BIN_EXE_sm-batch"),
         "sm-bench" => env!("CARGO_BIN_EXE_sm-bench"),
         other => panic!("no binary {other}"),

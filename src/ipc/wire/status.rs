@@ -114,6 +114,7 @@ impl Status {
     }
 
     pub fn set_counters(&mut self, counters: &[(&str, u64)]) {
+        debug_assert!(counters.len() <= MAX_COUNTERS, "{} counters, a status holds {MAX_COUNTERS}", counters.len());
         let n = counters.len().min(MAX_COUNTERS);
         for (slot, (name, value)) in self.counters.iter_mut().zip(counters) {
             *slot = Counter::new(name, *value);

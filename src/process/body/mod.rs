@@ -47,6 +47,9 @@ pub struct BodyCounters {
     pub contacts: u64,
     pub command_batches: u64,
     pub sample_batches: u64,
+    /// Sample batches made (one per command batch executed), counted apart from the stream's
+    /// sequence numbers, which a mapper's position can move.
+    pub batches_created: u64,
     pub replayed_batches: u64,
     pub refused_commands: u64,
     /// Malformed batches, and single commands with a non-finite angle (not executed).

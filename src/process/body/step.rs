@@ -200,6 +200,7 @@ impl BodyState {
         };
         self.retained_contacts += b.index.len();
         self.produced += 1;
+        self.counters.batches_created += 1;
         self.fresh = false;
         if publish_samples(&ports.samples, &b, self.fields) {
             self.send_cursor += 1;
@@ -265,6 +266,9 @@ impl BodyState {
                 ("command_batches", c.command_batches),
                 ("sample_batches", self.produced),
                 ("samples_unacked", self.unacked_samples()),
+                ("batches_created", c.batches_created),
+                ("batches_unacked", self.produced.saturating_sub(self.link.next_expected)),
+                ("stream_start", self.stream_start),
                 ("mapper_next_expected", self.link.next_expected),
                 ("mapper_durable", self.link.durable),
                 ("retained_batches", self.retained.len() as u64),

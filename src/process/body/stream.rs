@@ -47,6 +47,8 @@ pub(super) struct BodyState {
     pub(super) sent_high: u64,
     /// Nothing produced yet: adopt the mapper's position (continuity across body restarts).
     pub(super) fresh: bool,
+    /// The stream position this body started at (the batches of bodies before it).
+    pub(super) stream_start: u64,
     pub(super) link: MapperLink,
     pub(super) commands: SequenceTracker,
     pub(super) counters: BodyCounters,
@@ -72,6 +74,7 @@ impl BodyState {
             send_cursor: 0,
             sent_high: 0,
             fresh: true,
+            stream_start: 0,
             link: MapperLink::default(),
             commands: SequenceTracker::default(),
             counters: BodyCounters::default(),
@@ -112,6 +115,7 @@ impl BodyState {
             let s = ack.next_expected;
             if self.fresh {
                 self.produced = s;
+                self.stream_start = s;
                 self.send_cursor = s;
                 self.sent_high = s;
                 agent_log!(

@@ -15,6 +15,7 @@ use crate::ipc::service::Role;
 use crate::ipc::wire::{plan_status, state, Status};
 use crate::metric::{self, Metric};
 use crate::pipeline;
+use crate::process::ledger::Ledger;
 use crate::process::{AgentError, Peers, Runtime};
 use crate::report::{self, Metrics};
 
@@ -82,6 +83,7 @@ impl CollectState<'_> {
             timings.insert("plan_execute".into(), h.execute_ns as f64 / 1e9);
         }
         let lost = counter(body_status.as_ref(), "samples_unacked");
+        let ledger = Ledger::from_statuses(body_status.as_ref(), mapper_status.as_ref());
         let calibration = counter(mapper_status.as_ref(), "calibration_contacts");
         let delta_rule = match config.map.delta {
             Delta::Fixed(_) => "config".to_string(),
@@ -91,6 +93,7 @@ impl CollectState<'_> {
         extra.insert("runtime".into(), json!("agent"));
         extra.insert("agent".into(), json!(rt.agent.name));
         extra.insert("lost".into(), json!(lost));
+        extra.insert("ledger".into(), json!(ledger));
         extra.insert(
             "loss".into(),
             json!({
@@ -102,7 +105,7 @@ impl CollectState<'_> {
                 "truth_batch_gaps_at_collect": truth_tracker.gaps,
                 "refused": {
                     "commands_at_body": counter(body_status.as_ref(), "refused_commands") + counter(body_status.as_ref(), "malformed_commands"),
-                    "samples_at_mapper": counter(mapper_status.as_ref(), "refused_batches") + counter(mapper_status.as_ref(), "malformed_batches"),
+                    "samples_at_mapper": counter(mapper_status.as_ref(), "refused_batches") + counter(mapper_status.as_ref(), "foreign_envelope") + counter(mapper_status.as_ref(), "foreign_publisher"),
                     "goals_at_planner": counter(planner_status.as_ref(), "refused_goals"),
                 },
             }),
@@ -169,6 +172,9 @@ impl CollectState<'_> {
         }
         metrics.timings_s = timings;
         report::write_json(&options.out.join("metrics.json"), &metrics)?;
+        if !ledger.balanced {
+            return Err(AgentError::LedgerUnbalanced(ledger.summary()));
+        }
         rt.publish_status(state::DONE, &[("growth_points", growth.len() as u64)], Duration::ZERO, true);
         Ok(metrics)
     }

@@ -7,6 +7,7 @@ use super::MapperCounters;
 use crate::agent_log;
 use crate::config::Config;
 use crate::map::online::OnlineMapper;
+use crate::process::ledger::StreamLedger;
 use crate::process::{AgentError, INFO};
 
 /// The stream position saved next to the snapshot (the snapshot itself holds the map).
@@ -15,6 +16,9 @@ pub(super) struct Sidecar {
     pub(super) next_sequence: u64,
     pub(super) samples_ingested: u64,
     pub(super) exploration_complete: bool,
+    /// The stream's positions settled up to `next_sequence`, by outcome.
+    #[serde(default)]
+    pub(super) ledger: StreamLedger,
 }
 
 /// The mapper to start from: the snapshot's if there is one (`load` refuses another scenario's),
@@ -62,10 +66,11 @@ pub(super) fn save(
     path: &Path,
     samples_ingested: u64,
     exploration_complete: bool,
+    ledger: StreamLedger,
     c: &mut MapperCounters,
 ) -> Result<(), AgentError> {
     mapper.save(path)?;
-    let sidecar = Sidecar { next_sequence: mapper.next_sequence(), samples_ingested, exploration_complete };
+    let sidecar = Sidecar { next_sequence: mapper.next_sequence(), samples_ingested, exploration_complete, ledger };
     let text = serde_json::to_string(&sidecar).unwrap_or_default();
     crate::report::write_atomic(&sidecar_path(path), text.as_bytes())?;
     c.snapshots_saved += 1;

@@ -14,6 +14,7 @@
 //! - δ = "auto" is fixed after `map.calibration_contacts` contacts, or when the last babbling batch
 //!   (walk L-1, step V) has been ingested, as in `sm-batch --mapper online`.
 
+mod check;
 mod disk;
 mod feed;
 mod receive;
@@ -29,6 +30,7 @@ use crate::ipc::service::Role;
 use crate::process::startup;
 use crate::process::{AgentError, CommonOptions, DEBUG};
 
+pub use check::{check_batch, Refusal, MAX_EXECUTED};
 pub use feed::encode_events;
 
 /// Options of `sm-mapper`.

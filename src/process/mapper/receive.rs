@@ -1,6 +1,8 @@
 //! The mapper's receiving thread: takes every sample batch within the credit it grants the body
-//! (`SampleAck`: next expected batch, window, durable point), checks each batch (protocol,
-//! scenario, widths, finite values) and queues it, bounded, for the ingesting thread.
+//! (`SampleAck`: next expected batch, window, durable point), keeps to one body's stream (the
+//! publisher it follows; another is taken for a restarted body only once that one is gone),
+//! checks each batch (protocol, scenario, then [`check_batch`]) and queues it, bounded, for the
+//! ingesting thread.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -9,8 +11,10 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender};
 
+use super::check::{check_batch, Refusal};
 use super::MapperOptions;
 use crate::agent_log;
+use crate::ipc::publishers::publisher_alive;
 use crate::ipc::service::{self, flow, names, qos, Role, Wakers};
 use crate::ipc::wire::{self, Kind, SampleAck, SampleHeader, SampleRecord};
 use crate::motor::JOINTS;
@@ -23,6 +27,8 @@ pub(super) struct Pending {
     pub(super) walk: u64,
     pub(super) first_step: u64,
     pub(super) executed: u64,
+    /// Refused by the check: kept as an empty batch at its place in the stream.
+    pub(super) refused: Option<Refusal>,
     pub(super) motor: Vec<[f32; JOINTS]>,
     pub(super) sensation: Vec<f32>,
 }
@@ -39,8 +45,11 @@ pub(super) struct RxShared {
     pub(super) contacts_received: AtomicU64,
     pub(super) stream_gaps: AtomicU64,
     pub(super) duplicate_batches: AtomicU64,
+    /// Not of the body's stream: a wrong envelope (protocol, kind, scenario), another publisher.
+    pub(super) foreign_envelope: AtomicU64,
+    pub(super) foreign_publisher: AtomicU64,
+    /// Of the body's stream, refused by the check.
     pub(super) refused_batches: AtomicU64,
-    pub(super) malformed_batches: AtomicU64,
     pub(super) failed_sends: AtomicU64,
     pub(super) latency_p50_ns: AtomicU64,
     pub(super) latency_p99_ns: AtomicU64,
@@ -118,9 +127,9 @@ pub(super) fn receive_samples(
         let acks = service::single_publisher(&ack_factory, names::SAMPLE_ACK)?;
         let wake_body = Wakers::new(&node, &[Role::Body])?;
         let inbox = service::inbox(&node, Role::Mapper)?;
-        Ok((node, samples, acks, wake_body, inbox))
+        Ok((node, samples_factory, samples, acks, wake_body, inbox))
     })();
-    let (node, samples, acks, wake_body, inbox) = match opened {
+    let (node, samples_factory, samples, acks, wake_body, inbox) = match opened {
         Ok(p) => {
             let _ = ready.send(Ok(()));
             p
@@ -135,6 +144,9 @@ pub(super) fn receive_samples(
     let fields = setup.fields;
     let mut received_next = setup.start;
     let mut body_incarnation = 0u64;
+    let mut stream_publisher = None;
+    let mut foreign_warned = false;
+    let mut alive_checked: Option<(Instant, bool)> = None;
     let mut ack_sequence = 0u64;
     let mut last_ack: Option<(Instant, u64, u64, u64)> = None;
     let mut latency = Latencies::default();
@@ -155,13 +167,38 @@ pub(super) fn receive_samples(
             busy = true;
             let h = *sample.user_header();
             if let Err(e) = h.envelope.check(Kind::Samples, setup.fingerprint) {
-                shared.refused_batches.fetch_add(1, Ordering::Relaxed);
+                shared.foreign_envelope.fetch_add(1, Ordering::Relaxed);
                 if !refused_warned {
                     refused_warned = true;
                     agent_log!(WARN, "mapper", "refused a sample batch: {e}");
                 }
                 continue;
             }
+            // One body's stream: a second publisher is a stranger while the first lives.
+            let publisher = sample.header().publisher_id();
+            if stream_publisher.is_some_and(|p| p != publisher) {
+                let current = stream_publisher.unwrap_or(publisher);
+                // Looked up at most every 100 ms: a flood of strangers costs a comparison each.
+                if alive_checked.is_none_or(|(t, _): (Instant, bool)| t.elapsed() > Duration::from_millis(100)) {
+                    alive_checked = Some((Instant::now(), publisher_alive(&samples_factory, &setup.agent, current)));
+                }
+                if alive_checked.is_some_and(|(_, alive)| alive) {
+                    shared.foreign_publisher.fetch_add(1, Ordering::Relaxed);
+                    if !foreign_warned {
+                        foreign_warned = true;
+                        agent_log!(
+                            WARN,
+                            "mapper",
+                            "refused sample batches from a second publisher while the body's lives"
+                        );
+                    }
+                    continue;
+                }
+            }
+            if stream_publisher != Some(publisher) {
+                alive_checked = None;
+            }
+            stream_publisher = Some(publisher);
             let seq = h.envelope.sequence;
             if body_incarnation != h.envelope.incarnation {
                 if body_incarnation != 0 {
@@ -185,23 +222,24 @@ pub(super) fn receive_samples(
             received_next = seq + 1;
             latency.add(wire::now_unix_ns().saturating_sub(h.envelope.sent_unix_ns));
             let payload = sample.payload();
-            let valid = h.fields as usize == fields
-                && h.contacts == payload.len() as u64
-                && payload.iter().all(|r| {
-                    (r.index as u64) < h.executed
-                        && r.motor.iter().all(|v| v.is_finite())
-                        && r.sensation[..fields].iter().all(|v| v.is_finite())
-                });
+            let refused = check_batch(&h, payload, fields).err();
             let mut p = Pending {
                 sequence: seq,
                 origin: h.origin,
                 walk: h.walk,
                 first_step: h.first_step,
-                executed: h.executed,
+                executed: if refused.is_none() { h.executed } else { 0 },
+                refused,
                 motor: Vec::new(),
                 sensation: Vec::new(),
             };
-            if valid {
+            if let Some(reason) = refused {
+                // Refused, but the stream position is kept: an empty batch stands in for it.
+                let n = shared.refused_batches.fetch_add(1, Ordering::Relaxed) + 1;
+                if n <= 5 || n.is_power_of_two() {
+                    agent_log!(WARN, "mapper", "refused sample batch {seq} ({}: {} records, header says {} contacts of {} samples, {} fields; {n} refused so far)", reason.name(), payload.len(), h.contacts, h.executed, h.fields);
+                }
+            } else {
                 shared.batches_received.fetch_add(1, Ordering::Relaxed);
                 shared.samples_received.fetch_add(h.executed, Ordering::Relaxed);
                 shared.contacts_received.fetch_add(h.contacts, Ordering::Relaxed);
@@ -211,10 +249,6 @@ pub(super) fn receive_samples(
                     p.motor.push(r.motor);
                     p.sensation.extend_from_slice(&r.sensation[..fields]);
                 }
-            } else {
-                // Refused, but the stream position is kept: an empty batch stands in for it.
-                shared.malformed_batches.fetch_add(1, Ordering::Relaxed);
-                agent_log!(WARN, "mapper", "refused malformed sample batch {seq} ({} records, header says {} contacts of {} samples, {} fields)", payload.len(), h.contacts, h.executed, h.fields);
             }
             if tx.send(p).is_err() {
                 return;

@@ -10,6 +10,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
+use super::check::Refusal;
 use super::disk::{save, Sidecar};
 use super::feed::FeedOut;
 use super::receive::{Pending, Receiving};
@@ -20,6 +21,7 @@ use crate::config::Config;
 use crate::ipc::service::{self, flow, names, qos, IpcError, Role, Srv, Wakers};
 use crate::ipc::wire::{self, state, MapChange, MapHeader, Origin, SnapshotHeader, SnapshotRequest};
 use crate::map::online::OnlineMapper;
+use crate::process::ledger::StreamLedger;
 use crate::process::{peak_memory_kib, AgentError, Peers, Runtime, Stop, INFO, WARN};
 
 /// Contacts ingested before rho is brought up to date (see [`MapperState::ingest`]).
@@ -52,6 +54,8 @@ impl Ports {
 pub(super) struct MapperState {
     pub(super) mapper: OnlineMapper,
     pub(super) counters: MapperCounters,
+    /// The stream's positions settled, by outcome (saved with the snapshot).
+    pub(super) ledger: StreamLedger,
     pub(super) rx: Receiving,
     /// Resumed from a snapshot on disk.
     pub(super) restored: bool,
@@ -94,6 +98,7 @@ impl MapperState {
     ) -> MapperState {
         MapperState {
             counters: MapperCounters { samples_ingested: sidecar.samples_ingested, ..Default::default() },
+            ledger: sidecar.ledger,
             rx,
             restored,
             exploration_complete: sidecar.exploration_complete,
@@ -154,8 +159,18 @@ impl MapperState {
             busy = true;
             // The agent's perception of the body's sensations (`map.sensation_exponent`).
             crate::map::perceive(&mut p.sensation, self.sensation_exponent);
-            if let Err(e) = self.mapper.ingest_batch_deferred(p.sequence, &p.motor, &p.sensation) {
-                agent_log!(WARN, "mapper", "batch {}: {e}", p.sequence);
+            // The ledger, where the batch settles: positions skipped never arrived.
+            self.ledger.lost += p.sequence.saturating_sub(self.mapper.next_sequence());
+            match self.mapper.ingest_batch_deferred(p.sequence, &p.motor, &p.sensation) {
+                Ok(true) => match p.refused {
+                    Some(reason) => self.ledger.refuse(reason),
+                    None => self.ledger.ingested += 1,
+                },
+                Ok(false) => {} // already settled (the receiving thread passes none)
+                Err(e) => {
+                    agent_log!(WARN, "mapper", "batch {}: {e}", p.sequence);
+                    self.ledger.refuse(Refusal::Malformed);
+                }
             }
             self.counters.batches_ingested += 1;
             self.counters.samples_ingested += p.executed;
@@ -237,6 +252,7 @@ impl MapperState {
                     path,
                     self.counters.samples_ingested,
                     self.exploration_complete,
+                    self.ledger,
                     &mut self.counters,
                 )?;
                 self.saved_at = self.mapper.next_sequence();
@@ -281,8 +297,10 @@ impl MapperState {
                 ("rho_updates", s.rho_updates),
                 ("stream_gaps", get(&shared.stream_gaps)),
                 ("duplicate_batches", get(&shared.duplicate_batches)),
-                ("refused_batches", get(&shared.refused_batches) + c.refused_requests),
-                ("malformed_batches", get(&shared.malformed_batches)),
+                ("refused_batches", get(&shared.refused_batches)),
+                ("refused_requests", c.refused_requests),
+                ("foreign_envelope", get(&shared.foreign_envelope)),
+                ("foreign_publisher", get(&shared.foreign_publisher)),
                 ("feed_batches", c.feed_batches),
                 ("feed_records", c.feed_records),
                 ("snapshots_served", c.snapshots_served),
@@ -294,6 +312,11 @@ impl MapperState {
                 ("growth_recorded", self.growth_recorded as u64),
                 ("restored", self.restored as u64),
                 ("peak_memory_kib", peak_memory_kib()),
+                self.ledger.counters()[0],
+                self.ledger.counters()[1],
+                self.ledger.counters()[2],
+                self.ledger.counters()[3],
+                self.ledger.counters()[4],
             ],
             Duration::from_millis(100),
             false,
@@ -303,7 +326,7 @@ impl MapperState {
     /// Stops the receiving thread, saves the state, publishes the last status (stopping) and logs
     /// the stop; gives the counters.
     pub(super) fn shutdown(self, rt: &mut Runtime, stop: Stop) -> Result<MapperCounters, AgentError> {
-        let MapperState { mapper, counters: mut c, rx, exploration_complete, snapshot, .. } = self;
+        let MapperState { mapper, counters: mut c, ledger, rx, exploration_complete, snapshot, .. } = self;
         rx.shared.stop.store(true, Ordering::Relaxed);
         let _ = rx.thread.join();
         // The saved state covers what was ingested; received batches still pending are replayed by the
@@ -318,7 +341,7 @@ impl MapperState {
             );
         }
         if let Some(path) = &snapshot {
-            save(&mapper, path, c.samples_ingested, exploration_complete, &mut c)?;
+            save(&mapper, path, c.samples_ingested, exploration_complete, ledger, &mut c)?;
         }
         rt.publish_status(
             state::STOPPING,

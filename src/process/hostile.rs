@@ -1,0 +1,130 @@
+//! A hostile publisher of sample batches, for tests and soaks: it joins an agent's sample stream
+//! and sends what a broken or malicious sender would (non-finite values, angles off the torus,
+//! wrong lengths, sequence gaps, duplicates, reordering, forged and huge sequence numbers, a wrong
+//! scenario fingerprint or protocol version, floods), each batch built by [`Defect::batch`]. The
+//! receivers must refuse each one, count it by reason and keep running; the map must not change.
+
+use std::time::{Duration, Instant};
+
+use crate::config::Config;
+use crate::ipc::service::{self, names, qos, Agent, IpcError};
+use crate::ipc::wire::{Envelope, Kind, SampleHeader, SampleRecord, PROTOCOL_VERSION};
+use crate::rng::WalkRng;
+
+/// What is wrong with a hostile batch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Defect {
+    /// Nothing: a batch as the body makes it (at the sequence number given).
+    None,
+    NanAngle,
+    InfiniteSensation,
+    AngleOffTorus,
+    SensationAboveOne,
+    /// The header's sensation width is not the scenario's.
+    WrongFields,
+    /// The header's contact count is not the records'.
+    WrongContacts,
+    /// A sequence number far beyond the stream (the sender means to move it).
+    HugeSequence,
+    WrongFingerprint,
+    WrongProtocol,
+}
+
+impl Defect {
+    /// The defects a flood mixes.
+    pub const MIX: [Defect; 9] = [
+        Defect::NanAngle,
+        Defect::InfiniteSensation,
+        Defect::AngleOffTorus,
+        Defect::SensationAboveOne,
+        Defect::WrongFields,
+        Defect::WrongContacts,
+        Defect::HugeSequence,
+        Defect::WrongFingerprint,
+        Defect::WrongProtocol,
+    ];
+
+    /// A batch of four contacts (of 16 samples) at `sequence`, spoiled as this defect says.
+    pub fn batch(self, config: &Config, incarnation: u64, sequence: u64) -> (SampleHeader, Vec<SampleRecord>) {
+        let fields = config.fields();
+        let fingerprint = if self == Defect::WrongFingerprint { !config.fingerprint() } else { config.fingerprint() };
+        let sequence = if self == Defect::HugeSequence { u64::MAX / 2 + sequence } else { sequence };
+        let mut envelope = Envelope::new(Kind::Samples, fingerprint, incarnation, sequence);
+        if self == Defect::WrongProtocol {
+            envelope.protocol = PROTOCOL_VERSION + 1;
+        }
+        let mut records: Vec<SampleRecord> = (0..4u32)
+            .map(|i| {
+                let mut r = SampleRecord {
+                    index: 4 * i,
+                    motor: [0.1 * i as f32, 0.5, -0.5, 1.0, -1.0, 2.0],
+                    ..Default::default()
+                };
+                r.sensation[..fields].iter_mut().for_each(|s| *s = 0.25);
+                r
+            })
+            .collect();
+        match self {
+            Defect::NanAngle => records[1].motor[2] = f32::NAN,
+            Defect::InfiniteSensation => records[2].sensation[0] = f32::INFINITY,
+            Defect::AngleOffTorus => records[0].motor[0] = 7.0,
+            Defect::SensationAboveOne => records[3].sensation[fields - 1] = 2.0,
+            _ => {}
+        }
+        let header = SampleHeader {
+            envelope,
+            fields: if self == Defect::WrongFields { fields as u32 + 1 } else { fields as u32 },
+            executed: 16,
+            contacts: if self == Defect::WrongContacts { 5 } else { 4 },
+            ..Default::default()
+        };
+        (header, records)
+    }
+}
+
+/// Sends each (defect, sequence) of `script` once, in order, as one publisher of a new
+/// incarnation; gives the batches sent.
+pub fn send_script(agent: &Agent, config: &Config, script: &[(Defect, u64)]) -> Result<u64, IpcError> {
+    let node = agent.node("sm-hostile")?;
+    let factory = service::open_slices::<SampleRecord, SampleHeader>(&node, names::SAMPLES, qos::SAMPLES)?;
+    let publisher = service::slice_publisher(&factory, names::SAMPLES, 512, 2)?;
+    let incarnation = crate::ipc::wire::new_incarnation();
+    let mut sent = 0;
+    for &(defect, sequence) in script {
+        let (h, records) = defect.batch(config, incarnation, sequence);
+        if service::send_slice(&publisher, h, &records) {
+            sent += 1;
+        }
+        // Paced below the receivers' queues, so that every batch is seen and judged.
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    Ok(sent)
+}
+
+/// A flood for `seconds` (0: no end) at `rate_hz` batches a second: seeded random defects and
+/// sequence numbers (duplicates, gaps and reordering among them); stops early on SIGINT or
+/// SIGTERM. Gives the batches sent.
+pub fn flood(agent: &Agent, config: &Config, seconds: f64, rate_hz: f64, seed: u64) -> Result<u64, IpcError> {
+    let node = agent.node("sm-hostile")?;
+    let factory = service::open_slices::<SampleRecord, SampleHeader>(&node, names::SAMPLES, qos::SAMPLES)?;
+    let publisher = service::slice_publisher(&factory, names::SAMPLES, 512, 2)?;
+    let incarnation = crate::ipc::wire::new_incarnation();
+    let mut rng = WalkRng::seed_from_u64(seed);
+    let start = Instant::now();
+    let period = Duration::from_secs_f64(1.0 / rate_hz.max(1e-3));
+    let mut sent = 0u64;
+    while seconds <= 0.0 || start.elapsed().as_secs_f64() < seconds {
+        // Valid-looking batches too: a stranger's well-formed batch must not enter the stream.
+        let pick = (rng.next_u64() % (Defect::MIX.len() as u64 + 1)) as usize;
+        let defect = Defect::MIX.get(pick).copied().unwrap_or(Defect::None);
+        let sequence = rng.next_u64() % 1024;
+        let (h, records) = defect.batch(config, incarnation, sequence);
+        if service::send_slice(&publisher, h, &records) {
+            sent += 1;
+        }
+        if node.wait(period).is_err() {
+            break; // a termination signal
+        }
+    }
+    Ok(sent)
+}

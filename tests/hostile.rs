@@ -1,0 +1,130 @@
+//! Hostile input on the sample stream, against the real processes: a mapper following a broken
+//! sender refuses each bad batch for its reason and keeps the ledger; a stranger flooding a
+//! running agent is refused as foreign, the map is the clean run's and the ledger balances.
+
+mod util;
+
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use sensorimotor::config::Config;
+use sensorimotor::ipc::service::Role;
+use sensorimotor::process::hostile::{send_script, Defect};
+use util::*;
+
+/// The mapper alone, fed by a sender whose stream is the one it follows: every kind of bad batch
+/// refused and counted by reason, gaps counted as lost, duplicates and reordered batches as
+/// duplicates, foreign envelopes apart; the ledger's positions add up; the mapper keeps running.
+#[test]
+fn a_broken_sender_is_refused_batch_by_batch_and_counted_by_reason() {
+    let mut p = Procs::new("hostile-stream");
+    let args = common_args(&p.agent, SMALL);
+    p.spawn("sm-mapper", &args, "mapper");
+    wait_ready(&p, &[Role::Mapper]);
+    let config =
+        Config::load(&repo("config/sphere-one-finger.toml"), &SMALL.iter().map(|s| s.to_string()).collect::<Vec<_>>())
+            .unwrap();
+    let script = [
+        (Defect::None, 0),
+        (Defect::None, 1),
+        (Defect::NanAngle, 2),
+        (Defect::InfiniteSensation, 3),
+        (Defect::AngleOffTorus, 4),
+        (Defect::SensationAboveOne, 5),
+        (Defect::WrongFields, 6),
+        (Defect::WrongContacts, 7),
+        (Defect::None, 1),  // a duplicate
+        (Defect::None, 10), // 8 and 9 never arrive
+        (Defect::None, 9),  // too late: reordered, taken as a duplicate
+        (Defect::WrongFingerprint, 11),
+        (Defect::WrongProtocol, 11),
+        (Defect::None, 11),
+    ];
+    let sent = send_script(&iceoryx(&p.agent), &config, &script).unwrap();
+    assert_eq!(sent, script.len() as u64);
+    let st =
+        wait_until(&p, "the script judged", Duration::from_secs(20), |s| counter(s, "mapper", "ingested_next") == 12);
+    let c = |name| counter(&st, "mapper", name);
+    assert_eq!(
+        [
+            c("ledger_ingested"),
+            c("refused_non_finite"),
+            c("refused_out_of_range"),
+            c("refused_malformed"),
+            c("ledger_lost"),
+        ],
+        [4, 2, 2, 2, 2],
+        "{st:?}\n{}",
+        p.logs()
+    );
+    assert_eq!(c("duplicate_batches"), 2, "{st:?}");
+    assert_eq!(c("foreign_envelope"), 2, "{st:?}");
+    // Refused batches bring no samples: 4 batches of 16.
+    assert_eq!(c("samples_ingested"), 64, "{st:?}");
+    assert!(p.alive("mapper"), "{}", p.logs());
+    for (role, status) in p.stop_all() {
+        assert!(status.is_some_and(|s| s.success()), "{role}: {status:?}");
+    }
+    assert_nothing_left(&p.agent);
+}
+
+/// 4·10^6 samples: about a second of babbling for the flood to meet.
+const LONGER: &[&str] = &["explore.walks=40", "explore.steps=100000", "map.targets=200"];
+
+/// run.sh with a stranger flooding the sample stream all along: its batches are refused as
+/// foreign (another publisher, a wrong envelope), the map is byte for byte the clean run's, and
+/// the ledger balances with nothing refused or lost of the body's own batches.
+#[test]
+fn a_stranger_flooding_the_stream_changes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let bin_dir = bin("sm-body").parent().unwrap().to_path_buf();
+    let launch = |agent: &str, out: &str| {
+        let mut cmd = Command::new(repo("scripts/run.sh"));
+        cmd.arg(repo("config/sphere-one-finger.toml")).arg("--out").arg(dir.path().join(out)).args([
+            "--agent",
+            agent,
+            "--no-build",
+            "--quiet",
+        ]);
+        for s in LONGER {
+            cmd.args(["--set", s]);
+        }
+        cmd.env("SM_BIN_DIR", &bin_dir).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().expect("run.sh")
+    };
+    let clean_agent = agent_name("hostile-clean");
+    let clean = launch(&clean_agent, "clean").wait_with_output().unwrap();
+    assert!(clean.status.success(), "{}", String::from_utf8_lossy(&clean.stderr));
+
+    let agent = agent_name("hostile-flood");
+    let run = launch(&agent, "flooded");
+    // The stranger joins once the mapper follows the body's stream (a publisher there before
+    // the body's first batch would be taken for the body: see docs/choices.md).
+    let until = std::time::Instant::now() + Duration::from_secs(20);
+    while std::time::Instant::now() < until && counter(&statuses(&agent), "mapper", "batches_received") == 0 {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let mut flood = Command::new(bin("sm-hostile"))
+        .args(["--agent", &agent, "--config"])
+        .arg(repo("config/sphere-one-finger.toml"))
+        .args(LONGER.iter().flat_map(|s| ["--set", s]))
+        .args(["--rate-hz", "2000", "--seed", "7"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = run.wait_with_output().unwrap();
+    signal(flood.id(), "TERM");
+    let flood_status = wait_for(&mut flood, Duration::from_secs(10));
+    assert!(flood_status.is_some_and(|s| s.success()), "{flood_status:?}");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+
+    let m = metrics(&dir.path().join("flooded"));
+    let l = &m["ledger"];
+    assert_eq!(l["balanced"], true, "{l}");
+    assert_eq!((l["refused_total"].as_u64(), l["lost"].as_u64()), (Some(0), Some(0)), "{l}");
+    assert_eq!(l["produced"], l["ingested"], "{l}");
+    let foreign = l["foreign"]["other_publisher"].as_u64().unwrap() + l["foreign"]["envelope"].as_u64().unwrap();
+    assert!(foreign > 50, "the flood was not seen: {l}");
+    assert_eq!(map_columns(&dir.path().join("flooded")), map_columns(&dir.path().join("clean")));
+    assert_nothing_left(&agent);
+    assert_nothing_left(&clean_agent);
+}
