@@ -145,8 +145,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
             }
             Command::Cleanup => {
                 let left = service::remove_agent_leftovers(&agent)?;
-                for f in left {
+                for f in &left {
                     sensorimotor::say!("{}\n", format_args!("left: {}", f.display()));
+                }
+                if !left.is_empty() {
+                    return Err(AgentError::LeftBehind { agent: args.agent.clone(), files: left.len() });
                 }
             }
             Command::Check { .. } | Command::Layout => {}

@@ -13,7 +13,10 @@
 # recording into a fresh mapper and collector instead (README, "Recording and replay"). With
 # --live S, growth.csv and growth.png are rewritten every S seconds while the agent explores.
 #
-# Exit status: that of sm-collect (0 success, 2 bad usage or configuration, 1 other failure).
+# Relative paths (FILE, --out, --replay) are the caller's, from the directory it runs in.
+#
+# Exit status: that of sm-collect (0 success, 2 bad usage or configuration, 1 other failure);
+# 130 after SIGINT, 143 after SIGTERM.
 set -uo pipefail
 
 usage() {
@@ -23,7 +26,6 @@ usage() {
 }
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-cd "$ROOT" || exit 1
 
 FILE=""
 OUT=""
@@ -55,6 +57,12 @@ while [ $# -gt 0 ]; do
 done
 [ -n "$OUT" ] || usage
 [ -n "$FILE" ] || [ -n "$REPLAY" ] || usage
+# The caller's relative paths, before moving to the repository.
+absolute() { case "$1" in /*) printf '%s' "$1" ;; *) printf '%s' "$PWD/$1" ;; esac; }
+OUT="$(absolute "$OUT")"
+[ -z "$FILE" ] || FILE="$(absolute "$FILE")"
+[ -z "$REPLAY" ] || REPLAY="$(absolute "$REPLAY")"
+cd "$ROOT" || exit 1
 [ -z "$FILE" ] || [ -f "$FILE" ] || { echo "run.sh: $FILE: no such file" >&2; exit 2; }
 
 # SM_BIN_DIR: where the binaries are (tests point it at their own build); default target/release.
@@ -101,13 +109,15 @@ stop_children() {
     "$BIN/sm-tap" --agent "$AGENT" cleanup >/dev/null 2>&1 || true
 }
 on_signal() {
+    local code="$1"
     echo "" >&2
     echo "run.sh: stopping agent $AGENT" >&2
     if [ -n "${RECORDER:-}" ]; then kill -TERM "$RECORDER" 2>/dev/null; wait "$RECORDER" 2>/dev/null; fi
     stop_children
-    exit 130
+    exit "$code"
 }
-trap on_signal INT TERM
+trap 'on_signal 130' INT
+trap 'on_signal 143' TERM
 
 start_mapper() {
     "$BIN/sm-mapper" "${COMMON[@]}" --growth --snapshot "$STATE/mapper.snapshot" 2>>"$STATE/mapper.log" &

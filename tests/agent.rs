@@ -225,12 +225,12 @@ fn launcher_signals_stop_the_agent() {
             std::thread::sleep(Duration::from_millis(50));
         }
     };
-    // SIGTERM: a clean stop, exit status 130.
+    // SIGTERM: a clean stop, exit status 143 (128 + 15).
     let mut run = launch("term", &long);
     babbling(&agent);
     signal(run.id(), "TERM");
     let status = wait_for(&mut run, Duration::from_secs(20));
-    assert_eq!(status.and_then(|s| s.code()), Some(130), "{status:?}");
+    assert_eq!(status.and_then(|s| s.code()), Some(143), "{status:?}");
     assert_nothing_left(&agent);
     // SIGKILL: the children notice and exit by themselves.
     let mut run = launch("kill", &long);
@@ -284,4 +284,55 @@ fn the_planner_remembers_what_the_body_answered() {
         assert!(status.is_some_and(|s| s.success()), "{role}: {status:?}");
     }
     assert_nothing_left(&p.agent);
+}
+
+/// run.sh takes relative paths from the directory it is run in, not from the repository.
+#[test]
+fn run_script_resolves_relative_paths_from_the_callers_directory() {
+    let agent = agent_name("relative");
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(repo("config/sphere-one-finger.toml"), dir.path().join("scenario.toml")).unwrap();
+    let mut cmd = Command::new(repo("scripts/run.sh"));
+    cmd.current_dir(dir.path()).args([
+        "scenario.toml",
+        "--out",
+        "runs/here",
+        "--agent",
+        &agent,
+        "--no-build",
+        "--quiet",
+    ]);
+    for s in SMALL {
+        cmd.args(["--set", s]);
+    }
+    let o = cmd.env("SM_BIN_DIR", bin("sm-body").parent().unwrap()).output().expect("run.sh");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(dir.path().join("runs/here/metrics.json").exists());
+    assert!(!repo("runs/here").exists(), "written under the repository");
+    assert_nothing_left(&agent);
+}
+
+/// `sm-tap cleanup` removes every file of an agent none of whose processes is alive, and exits
+/// non-zero (naming the live process) while one is.
+#[test]
+fn cleanup_removes_everything_or_says_why_not() {
+    let agent = agent_name("leftover");
+    let a = iceoryx(&agent);
+    // A live node of the agent: nothing may be removed while it runs.
+    let node = a.node("sm-test-holder").unwrap();
+    let held = Command::new(bin("sm-tap")).args(["--agent", &agent, "cleanup"]).output().unwrap();
+    assert_eq!(held.status.code(), Some(1), "{}", String::from_utf8_lossy(&held.stdout));
+    assert!(
+        String::from_utf8_lossy(&held.stderr).contains("sm-test-holder"),
+        "{}",
+        String::from_utf8_lossy(&held.stderr)
+    );
+    drop(node);
+    // A file of the agent's prefix that no node owns (as a process killed mid-creation leaves).
+    let stray = std::path::Path::new("/dev/shm").join(format!("{}stray", a.prefix()));
+    std::fs::write(&stray, b"x").unwrap();
+    let o = Command::new(bin("sm-tap")).args(["--agent", &agent, "cleanup"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!stray.exists(), "a stray file of the agent is left");
+    assert_nothing_left(&agent);
 }

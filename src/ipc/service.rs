@@ -272,10 +272,10 @@ pub fn remove_agent_leftovers(agent: &Agent) -> Result<Vec<PathBuf>, IpcError> {
         });
     }
     cleanup_dead(agent);
+    // No process of the agent is alive: whatever still carries its prefix (a port or service
+    // of a process killed mid-creation, management files) belongs to nobody.
     for f in files_of(agent) {
-        if f.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.ends_with(".global_mgmt")) {
-            let _ = std::fs::remove_file(&f);
-        }
+        let _ = std::fs::remove_file(&f);
     }
     Ok(files_of(agent))
 }

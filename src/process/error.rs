@@ -69,6 +69,9 @@ pub enum AgentError {
     NoResult { request_id: u64, timeout: Duration },
     #[error("no map was collected")]
     NoMap,
+    /// `sm-tap cleanup` could not remove everything of an agent.
+    #[error("{files} files of agent {agent:?} are left (listed above)")]
+    LeftBehind { agent: String, files: usize },
     /// The sample stream's ledger does not balance (metrics.json, written, says how).
     #[error("the {0}: a batch was counted on one side and not the other (see metrics.json's ledger)")]
     LedgerUnbalanced(String),
