@@ -136,6 +136,12 @@ fn killed_mapper_resumes_from_its_snapshot() {
     p.children.retain(|(l, _)| l != "collect");
     let m = metrics(&out);
     assert_eq!(m["lost"], 0, "{m}");
+    // The ledger across the restart: the new mapper's counts resumed from the snapshot's sidecar.
+    let l = &m["ledger"];
+    assert_eq!(l["balanced"], true, "{l}");
+    assert_eq!((l["lost"].as_u64(), l["refused_total"].as_u64()), (Some(0), Some(0)), "{l}");
+    assert_eq!(l["produced"], l["ingested"], "{l}");
+    assert_eq!(l["recovered"]["mapper_restarts"], 1, "{l}");
     let batch = batch_reference(p.dir.path(), SMALL);
     assert_eq!(map_columns(&out), map_columns(&batch));
     for (role, status) in p.stop_all() {
