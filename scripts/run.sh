@@ -85,10 +85,27 @@ fi
 "$BIN/sm-tap" --agent "$AGENT" check --config "$FILE" "${SETS[@]}" >/dev/null || exit 2
 COMMON=(--config "$FILE" "${SETS[@]}" --agent "$AGENT" --exit-with-parent)
 
+# One launch per agent name: a lock taken before anything starts, held by this script and (the
+# descriptor inherited) by its children until the agent's last process is gone.
+LOCK_DIR="${TMPDIR:-/tmp}/sensorimotor-agents"
+mkdir -p "$LOCK_DIR" || exit 1
+LOCK="$LOCK_DIR/$AGENT.lock"
+exec 9>>"$LOCK" || exit 1
+if ! flock -n 9; then
+    echo "run.sh: agent $AGENT is already launched (launcher pid $(cat "$LOCK" 2>/dev/null || echo unknown)); use another --agent" >&2
+    exit 2
+fi
+echo $$ > "$LOCK"
+
 # What crashed runs left behind goes first: earlier launches whose launcher is gone, and this
-# agent's own leftovers (refused while one of its processes is alive).
+# agent's own leftovers. A live process of this agent that no launch started (one started by
+# hand) refuses the launch: its processes would be taken for ours.
 "$BIN/sm-tap" sweep >/dev/null 2>&1 || true
-"$BIN/sm-tap" --agent "$AGENT" cleanup >/dev/null 2>&1 || true
+if ! LEFT="$("$BIN/sm-tap" --agent "$AGENT" cleanup 2>&1 >/dev/null)"; then
+    case "$LEFT" in
+        *"is alive"*) echo "run.sh: agent $AGENT already has a live process (${LEFT#*: }); stop it or use another --agent" >&2; exit 2 ;;
+    esac
+fi
 
 mkdir -p "$OUT/agent" || exit 1
 STATE="$OUT/agent"

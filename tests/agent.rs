@@ -342,3 +342,109 @@ fn cleanup_removes_everything_or_says_why_not() {
     assert!(!stray.exists(), "a stray file of the agent is left");
     assert_nothing_left(&agent);
 }
+
+/// One launch per agent name: a second run.sh with the same `--agent` is refused at once (exit 2,
+/// naming the first launch), and so is a launch into an agent whose process was started by hand;
+/// the first launch is unharmed.
+#[test]
+fn one_agent_name_one_launch() {
+    let dir = tempfile::tempdir().unwrap();
+    let bin_dir = bin("sm-body").parent().unwrap().to_path_buf();
+    let launch = |agent: &str, out: &str, sets: &[&str]| {
+        let mut cmd = Command::new(repo("scripts/run.sh"));
+        cmd.arg(repo("config/sphere-one-finger.toml")).arg("--out").arg(dir.path().join(out)).args([
+            "--agent",
+            agent,
+            "--no-build",
+            "--quiet",
+        ]);
+        for s in sets {
+            cmd.args(["--set", s]);
+        }
+        cmd.env("SM_BIN_DIR", &bin_dir).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped());
+        cmd
+    };
+    let agent = agent_name("one-launch");
+    let first = launch(&agent, "first", &["explore.walks=40", "explore.steps=100000", "map.targets=200"])
+        .spawn()
+        .expect("run.sh");
+    let until = Instant::now() + Duration::from_secs(30);
+    while counter(&statuses(&agent), "body", "samples") == 0 {
+        assert!(Instant::now() < until, "the first launch never started babbling");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let t = Instant::now();
+    let second = launch(&agent, "second", SMALL).output().unwrap();
+    let stderr = String::from_utf8_lossy(&second.stderr);
+    assert_eq!(second.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("already launched") && stderr.contains(&first.id().to_string()), "{stderr}");
+    assert!(t.elapsed() < Duration::from_secs(10), "refused only after {:?}", t.elapsed());
+    assert!(!dir.path().join("second/metrics.json").exists());
+    let first = first.wait_with_output().unwrap();
+    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    assert_eq!(metrics(&dir.path().join("first"))["ledger"]["balanced"], true);
+    assert_nothing_left(&agent);
+
+    // A body started by hand under the name: the launch is refused, naming it.
+    let mut p = Procs::new("by-hand");
+    p.spawn("sm-body", &common_args(&p.agent, SMALL), "body");
+    wait_ready(&p, &[Role::Body]);
+    let o = launch(&p.agent, "by-hand", SMALL).output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("live process") && stderr.contains("body"), "{stderr}");
+    assert!(p.alive("body"), "{}", p.logs());
+    for (role, status) in p.stop_all() {
+        assert!(status.is_some_and(|s| s.success()), "{role}: {status:?}");
+    }
+    assert_nothing_left(&p.agent);
+}
+
+/// A snapshot damaged on disk is detected (its checksum), reported, and the one before it used:
+/// the body still holds every batch after that one, so the map and the ledger come out whole.
+#[test]
+fn a_damaged_snapshot_falls_back_to_the_one_before() {
+    let mut p = Procs::new("damaged-snapshot");
+    let args = common_args(&p.agent, SMALL);
+    let snapshot = p.path("mapper.snapshot");
+    let mut mapper_args = args.clone();
+    mapper_args.extend(["--snapshot".into(), snapshot.display().to_string()]);
+    mapper_args.extend(["--snapshot-every".into(), "0.05".into(), "--pending-batches".into(), "4".into()]);
+    let mut planner_args = args.clone();
+    planner_args.extend(["--batch-steps".into(), "2048".into(), "--babble-interval-ms".into(), "5".into()]);
+    p.spawn("sm-body", &args, "body");
+    p.spawn("sm-mapper", &mapper_args, "mapper");
+    p.spawn("sm-planner", &planner_args, "planner");
+    wait_ready(&p, &[Role::Body, Role::Mapper, Role::Planner]);
+    wait_until(&p, "two snapshots on disk", Duration::from_secs(30), |s| {
+        counter(s, "mapper", "snapshots_saved") >= 3 && counter(s, "mapper", "samples_ingested") >= 20_000
+    });
+    p.child("mapper").kill().unwrap();
+    p.child("mapper").wait().unwrap();
+    assert!(counter(&statuses(&p.agent), "body", "samples") < 200_000, "the exploration finished before the kill");
+    let mut bytes = std::fs::read(&snapshot).unwrap();
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0x40;
+    std::fs::write(&snapshot, &bytes).unwrap();
+    p.children.retain(|(l, _)| l != "mapper");
+    p.spawn("sm-mapper", &mapper_args, "mapper2");
+    let done = wait_until(&p, "the end of the exploration", Duration::from_secs(60), |s| {
+        counter(s, "mapper", "exploration_complete") == 1 && counter(s, "mapper", "pending") == 0
+    });
+    assert_eq!(counter(&done, "mapper", "restored_previous"), 1, "{}", p.logs());
+    assert!(p.log("mapper2").contains("resuming from the snapshot before it"), "{}", p.log("mapper2"));
+    let out = p.path("run");
+    let mut collect_args = args.clone();
+    collect_args.extend(["--out".into(), out.display().to_string(), "--quiet".into()]);
+    p.spawn("sm-collect", &collect_args, "collect");
+    let status = wait_for(p.child("collect"), Duration::from_secs(60));
+    assert!(status.is_some_and(|s| s.success()), "{}", p.logs());
+    p.children.retain(|(l, _)| l != "collect");
+    let l = metrics(&out)["ledger"].clone();
+    assert_eq!((l["balanced"].as_bool(), l["lost"].as_u64()), (Some(true), Some(0)), "{l}");
+    assert_eq!(map_columns(&out), map_columns(&batch_reference(p.dir.path(), SMALL)));
+    for (role, status) in p.stop_all() {
+        assert!(status.is_some_and(|s| s.success()), "{role}: {status:?}");
+    }
+    assert_nothing_left(&p.agent);
+}

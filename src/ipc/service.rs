@@ -268,7 +268,11 @@ pub fn remove_agent_leftovers(agent: &Agent) -> Result<Vec<PathBuf>, IpcError> {
     if let Some(alive) = nodes.iter().find(|n| n.alive) {
         return Err(IpcError::Io {
             name: agent.prefix(),
-            detail: format!("node {} (pid {:?}) is alive", alive.name, alive.pid),
+            detail: format!(
+                "node {} (pid {}) is alive",
+                alive.name,
+                alive.pid.map_or_else(|| "unknown".to_string(), |p| p.to_string())
+            ),
         });
     }
     cleanup_dead(agent);

@@ -50,7 +50,7 @@ use crate::motor::JOINTS;
 
 pub use events::MapEvent;
 pub use rho_tilde::{TildeCounts, TILDE_INCREMENTAL_EDGES};
-pub use snapshot::SNAPSHOT_VERSION;
+pub use snapshot::{previous_path, SNAPSHOT_VERSION};
 
 use plain::PLAIN_PAIRS_PER_THREAD;
 use projected::ProjectedTargets;

@@ -1,6 +1,7 @@
 //! The versioned snapshot of an [`OnlineMapper`]: its whole state in one file, written
-//! atomically (temporary file, fsync, rename) so that a restarted mapper resumes where it
-//! stopped, and refused when it is of another version or scenario, truncated or corrupt.
+//! atomically (temporary file, fsync, rename) with the one before kept beside it
+//! ([`previous_path`]), so that a restarted mapper resumes where it stopped; refused when it is
+//! of another version or scenario, truncated or corrupt (a CRC-32 of the whole file ends it).
 //!
 //! The layout (little endian, `crate::codec`): the magic `SMMAPSNP`, [`SNAPSHOT_VERSION`] (u32),
 //! the scenario's fingerprint, the fields, δ (NaN while "auto" is not fixed), the next sequence
@@ -8,7 +9,7 @@
 //! the calibration buffer (a count, then each contact's motor configuration, sensation and
 //! sample index); the sets (a count, then each target's sensation and motor configuration, its
 //! contacts seen, and its members); then for each set its row of rho and of the closest pairs'
-//! slots over the current sets.
+//! slots over the current sets; last, the CRC-32 (u32) of every byte before it.
 
 use std::io::{Read, Write};
 use std::path::Path;
@@ -22,11 +23,20 @@ use super::{MapError, OnlineMapper, OnlineStats};
 /// Snapshot file format version; bump on any layout change. Version 2: the count of rho updates
 /// is no longer saved (it depends on how the batches were grouped into flushes, which follows
 /// their arrival times; the map does not), so the same experience saves the same bytes.
-pub const SNAPSHOT_VERSION: u32 = 2;
+/// Version 3: the file ends with its CRC-32.
+pub const SNAPSHOT_VERSION: u32 = 3;
 const SNAPSHOT_MAGIC: &[u8; 8] = b"SMMAPSNP";
 
+/// Where [`OnlineMapper::save`] keeps the snapshot it replaces: `NAME.prev` beside `NAME`.
+pub fn previous_path(path: &Path) -> std::path::PathBuf {
+    let mut name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+    name.push(".prev");
+    path.with_file_name(name)
+}
+
 impl OnlineMapper {
-    /// Writes the whole state to `path` atomically (temporary file, fsync, rename).
+    /// Writes the whole state to `path` atomically (temporary file, fsync, rename), the snapshot
+    /// it replaces kept as [`previous_path`].
     pub fn save(&self, path: &Path) -> Result<(), MapError> {
         debug_assert!(self.touched.is_empty(), "save after flush_pending: pending members are not in rho");
         let io = |source| MapError::Io { path: path.to_path_buf(), source };
@@ -78,12 +88,17 @@ impl OnlineMapper {
                 w.u32(self.closest[i * self.rho.n + j]);
             }
         }
-        let bytes = w.into_bytes();
+        let mut bytes = w.into_bytes();
+        let crc = crc32fast::hash(&bytes);
+        bytes.extend_from_slice(&crc.to_le_bytes());
         let tmp = path.with_extension("snapshot.tmp");
         {
             let mut f = std::fs::File::create(&tmp).map_err(io)?;
             f.write_all(&bytes).map_err(io)?;
             f.sync_all().map_err(io)?;
+        }
+        if path.exists() {
+            std::fs::rename(path, previous_path(path)).map_err(io)?;
         }
         std::fs::rename(&tmp, path).map_err(io)?;
         if let Some(dir) = path.parent() {
@@ -113,6 +128,15 @@ impl OnlineMapper {
                 expected: SNAPSHOT_VERSION,
             });
         }
+        // The checksum over everything before it, then the rest read without it.
+        let Some(body_len) = bytes.len().checked_sub(4).filter(|&n| n >= 12) else { return Err(corrupt()) };
+        let stored =
+            u32::from_le_bytes([bytes[body_len], bytes[body_len + 1], bytes[body_len + 2], bytes[body_len + 3]]);
+        if crc32fast::hash(&bytes[..body_len]) != stored {
+            return Err(corrupt());
+        }
+        let mut r = Reader::new(&bytes[..body_len]);
+        r.take(12);
         let fingerprint = r.u64().ok_or_else(corrupt)?;
         if fingerprint != config.fingerprint() {
             return Err(MapError::ScenarioMismatch {
@@ -244,12 +268,13 @@ mod tests {
                 resumed.save(&a).unwrap();
                 whole.save(&b).unwrap();
                 assert_eq!(resumed.stats().members, whole.stats().members);
-                // The snapshots agree past the counters (the batch counts differ by the restart).
+                // The snapshots agree past the counters and before the checksum (the batch counts
+                // differ by the restart).
                 let (sa, sb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
                 let counters = 8 + 4 + 8 + 8 + 8 + 8 + 8 + 10 * 8;
                 assert_eq!(sa.len(), sb.len());
                 assert!(
-                    sa[counters..] == sb[counters..],
+                    sa[counters..sa.len() - 4] == sb[counters..sb.len() - 4],
                     "{sets:?}: snapshots differ past the counters (index from {index_from})"
                 );
             }
@@ -277,5 +302,36 @@ mod tests {
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() - 3]).unwrap();
         assert!(OnlineMapper::load(&path, &config).is_err());
+    }
+
+    #[test]
+    fn a_flipped_bit_anywhere_is_found_and_the_previous_snapshot_is_kept() {
+        let config = scenario(&["explore.walks=2", "explore.steps=20000", "map.targets=40", "map.delta=0.2"]);
+        let mut m = OnlineMapper::new(&config).unwrap();
+        let c: Contacts = contacts(&config);
+        let half = c.len() / 2;
+        m.ingest_batch(0, &c.motor[..half], &c.sensation[..half * m.fields]).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("map.snapshot");
+        m.save(&path).unwrap();
+        let first = std::fs::read(&path).unwrap();
+        assert!(!previous_path(&path).exists());
+        m.ingest_batch(1, &c.motor[half..], &c.sensation[half * m.fields..]).unwrap();
+        m.save(&path).unwrap();
+        assert_eq!(std::fs::read(previous_path(&path)).unwrap(), first, "the snapshot replaced is kept");
+        let good = std::fs::read(&path).unwrap();
+        // Past the magic and the version (which have their own errors), every byte matters.
+        for at in (12..good.len()).step_by(good.len() / 97 + 1) {
+            let mut bad = good.clone();
+            bad[at] ^= 0x10;
+            std::fs::write(&path, &bad).unwrap();
+            let err = OnlineMapper::load(&path, &config).err();
+            assert!(
+                matches!(err, Some(MapError::Corrupt { .. }) | Some(MapError::ScenarioMismatch { .. })),
+                "byte {at}: {err:?}"
+            );
+        }
+        std::fs::write(&path, &good).unwrap();
+        assert_eq!(OnlineMapper::load(&path, &config).unwrap().next_sequence(), 2);
     }
 }

@@ -6,9 +6,9 @@ use std::path::{Path, PathBuf};
 use super::MapperCounters;
 use crate::agent_log;
 use crate::config::Config;
-use crate::map::online::OnlineMapper;
+use crate::map::online::{previous_path, MapError, OnlineMapper};
 use crate::process::ledger::StreamLedger;
-use crate::process::{AgentError, INFO};
+use crate::process::{AgentError, INFO, WARN};
 
 /// The stream position saved next to the snapshot (the snapshot itself holds the map).
 #[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
@@ -22,37 +22,64 @@ pub(super) struct Sidecar {
 }
 
 /// The mapper to start from: the snapshot's if there is one (`load` refuses another scenario's),
-/// with the sidecar's stream position if it matches the snapshot; else a new mapper. Also tells
-/// whether it was resumed.
-pub(super) fn resume(config: &Config, snapshot: Option<&Path>) -> Result<(OnlineMapper, Sidecar, bool), AgentError> {
-    let mut sidecar = Sidecar::default();
-    let mut restored = false;
-    let mapper = match snapshot {
-        Some(path) if path.exists() => {
-            let m = OnlineMapper::load(path, config)?;
-            if let Some(s) =
-                std::fs::read_to_string(sidecar_path(path)).ok().and_then(|t| serde_json::from_str::<Sidecar>(&t).ok())
-            {
-                if s.next_sequence == m.next_sequence() {
-                    sidecar = s;
-                }
+/// or the one before it if that one is corrupt, truncated or missing (a crash between the two
+/// renames of a save), with the sidecar (current or previous) whose stream position matches it;
+/// else a new mapper. Also tells whether it was resumed, and whether from the previous snapshot.
+pub(super) fn resume(config: &Config, snapshot: Option<&Path>) -> Result<(OnlineMapper, Sidecar, Resumed), AgentError> {
+    let Some(path) = snapshot else { return Ok((OnlineMapper::new(config)?, Sidecar::default(), Resumed::New)) };
+    let previous = previous_path(path);
+    let (m, resumed) = match (path.exists(), OnlineMapper::load(path, config)) {
+        (true, Ok(m)) => (m, Resumed::Latest),
+        (exists, loaded) => {
+            // Another scenario or version is the user's to sort out, not a damaged file.
+            if let Err(e @ (MapError::ScenarioMismatch { .. } | MapError::SnapshotVersion { .. })) = loaded {
+                return Err(e.into());
             }
-            sidecar.next_sequence = m.next_sequence();
-            restored = true;
+            if !previous.exists() {
+                if exists {
+                    return Err(loaded.err().map_or(AgentError::NoMap, AgentError::from));
+                }
+                return Ok((OnlineMapper::new(config)?, Sidecar::default(), Resumed::New));
+            }
+            let m = OnlineMapper::load(&previous, config)?;
             agent_log!(
-                INFO,
+                WARN,
                 "mapper",
-                "resumed from {}: {} kernel sets, {} members, next sample batch {}",
+                "{}: {}; resuming from the snapshot before it",
                 path.display(),
-                m.len(),
-                m.members(),
-                m.next_sequence()
+                loaded.err().map_or_else(|| "missing".to_string(), |e| e.to_string())
             );
-            m
+            (m, Resumed::Previous)
         }
-        _ => OnlineMapper::new(config)?,
     };
-    Ok((mapper, sidecar, restored))
+    let mut sidecar = [sidecar_path(path), previous_path(&sidecar_path(path))]
+        .iter()
+        .filter_map(|p| std::fs::read_to_string(p).ok().and_then(|t| serde_json::from_str::<Sidecar>(&t).ok()))
+        .find(|s| s.next_sequence == m.next_sequence())
+        .unwrap_or_else(|| {
+            agent_log!(WARN, "mapper", "no stream record matches the snapshot: its ledger starts again");
+            Sidecar::default()
+        });
+    sidecar.next_sequence = m.next_sequence();
+    agent_log!(
+        INFO,
+        "mapper",
+        "resumed from {}: {} kernel sets, {} members, next sample batch {}",
+        if resumed == Resumed::Previous { previous.display() } else { path.display() },
+        m.len(),
+        m.members(),
+        m.next_sequence()
+    );
+    Ok((m, sidecar, resumed))
+}
+
+/// Where a mapper started from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Resumed {
+    New,
+    Latest,
+    /// The latest snapshot was damaged or missing: the one before it.
+    Previous,
 }
 
 pub(super) fn sidecar_path(snapshot: &Path) -> PathBuf {
@@ -72,7 +99,11 @@ pub(super) fn save(
     mapper.save(path)?;
     let sidecar = Sidecar { next_sequence: mapper.next_sequence(), samples_ingested, exploration_complete, ledger };
     let text = serde_json::to_string(&sidecar).unwrap_or_default();
-    crate::report::write_atomic(&sidecar_path(path), text.as_bytes())?;
+    let side = sidecar_path(path);
+    if side.exists() {
+        let _ = std::fs::rename(&side, previous_path(&side));
+    }
+    crate::report::write_atomic(&side, text.as_bytes())?;
     c.snapshots_saved += 1;
     Ok(())
 }

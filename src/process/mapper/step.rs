@@ -11,7 +11,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
 use super::check::Refusal;
-use super::disk::{save, Sidecar};
+use super::disk::{save, Resumed, Sidecar};
 use super::feed::FeedOut;
 use super::receive::{Pending, Receiving};
 use super::serve::{build_snapshot, Served};
@@ -59,6 +59,8 @@ pub(super) struct MapperState {
     pub(super) rx: Receiving,
     /// Resumed from a snapshot on disk.
     pub(super) restored: bool,
+    /// ... from the snapshot before the latest (that one damaged or missing).
+    pub(super) restored_previous: bool,
     pub(super) exploration_complete: bool,
     /// Wall clock (ns since the epoch) when the exploration's last batch was ingested.
     pub(super) exploration_complete_ns: u64,
@@ -67,7 +69,7 @@ pub(super) struct MapperState {
     /// Feed batches numbered but not yet published (the pace).
     pub(super) feed: FeedOut,
     pub(super) last_save: Instant,
-    /// The next batch to ingest as of the last snapshot on disk.
+    /// The next batch to ingest as of the last snapshot on disk (the one before it is kept too).
     pub(super) saved_at: u64,
     pub(super) served: Vec<Served>,
     pub(super) records: Vec<MapChange>,
@@ -93,14 +95,15 @@ impl MapperState {
         options: &MapperOptions,
         mapper: OnlineMapper,
         sidecar: &Sidecar,
-        restored: bool,
+        resumed: Resumed,
         rx: Receiving,
     ) -> MapperState {
         MapperState {
             counters: MapperCounters { samples_ingested: sidecar.samples_ingested, ..Default::default() },
             ledger: sidecar.ledger,
             rx,
-            restored,
+            restored: resumed != Resumed::New,
+            restored_previous: resumed == Resumed::Previous,
             exploration_complete: sidecar.exploration_complete,
             exploration_complete_ns: 0,
             feed_sequence: 0,
@@ -255,8 +258,11 @@ impl MapperState {
                     self.ledger,
                     &mut self.counters,
                 )?;
+                // Durable is the older of the two snapshots kept: should the latest be found
+                // damaged, the body still holds every batch after the one before it.
+                let before = self.saved_at;
                 self.saved_at = self.mapper.next_sequence();
-                self.rx.shared.durable.store(self.saved_at, Ordering::Relaxed);
+                self.rx.shared.durable.store(before, Ordering::Relaxed);
                 self.last_save = Instant::now();
             }
         }
@@ -311,6 +317,7 @@ impl MapperState {
                 ("mapped_unix_ns", self.exploration_complete_ns),
                 ("growth_recorded", self.growth_recorded as u64),
                 ("restored", self.restored as u64),
+                ("restored_previous", self.restored_previous as u64),
                 ("peak_memory_kib", peak_memory_kib()),
                 self.ledger.counters()[0],
                 self.ledger.counters()[1],
