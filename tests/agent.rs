@@ -70,30 +70,42 @@ fn run_script_writes_the_run_folder_and_leaves_nothing() {
     assert_nothing_left(&agent);
 }
 
+/// Body, mapper (a snapshot every 50 ms, a small queue so that the body feels the mapper's
+/// absence at once) and planner (small batches, paced) of the small scenario, ready; gives the
+/// common arguments and the mapper's.
+fn start_with_snapshots(p: &mut Procs) -> (Vec<String>, Vec<String>) {
+    let args = common_args(&p.agent, SMALL);
+    let mut mapper_args = args.clone();
+    mapper_args.extend(["--snapshot".into(), p.path("mapper.snapshot").display().to_string()]);
+    mapper_args.extend(["--snapshot-every".into(), "0.05".into(), "--pending-batches".into(), "4".into()]);
+    let mut planner_args = args.clone();
+    planner_args.extend(["--batch-steps".into(), "2048".into(), "--babble-interval-ms".into(), "5".into()]);
+    p.spawn("sm-body", &args, "body");
+    p.spawn("sm-mapper", &mapper_args, "mapper");
+    p.spawn("sm-planner", &planner_args, "planner");
+    wait_ready(p, &[Role::Body, Role::Mapper, Role::Planner]);
+    (args, mapper_args)
+}
+
+/// `sm-collect` of the agent into the test's `run` folder; it must succeed.
+fn collect_run(p: &mut Procs, args: &[String]) -> std::path::PathBuf {
+    let out = p.path("run");
+    let mut collect_args = args.to_vec();
+    collect_args.extend(["--out".into(), out.display().to_string(), "--quiet".into()]);
+    p.spawn("sm-collect", &collect_args, "collect");
+    let status = wait_for(p.child("collect"), Duration::from_secs(60));
+    assert!(status.is_some_and(|s| s.success()), "{}", p.logs());
+    p.children.retain(|(l, _)| l != "collect");
+    out
+}
+
 /// The mapper is SIGKILLed mid-run: the body and the planner neither hang nor crash (they wait,
 /// still publishing their status), a restarted mapper resumes from its snapshot, the body replays
 /// what the snapshot lacked, and the final map is the uninterrupted one.
 #[test]
 fn killed_mapper_resumes_from_its_snapshot() {
     let mut p = Procs::new("killed-mapper");
-    let args = common_args(&p.agent, SMALL);
-    let snapshot = p.path("mapper.snapshot").display().to_string();
-    let mut mapper_args = args.clone();
-    // A small queue so that the body feels the mapper's absence at once.
-    mapper_args.extend([
-        "--snapshot".into(),
-        snapshot,
-        "--snapshot-every".into(),
-        "0.05".into(),
-        "--pending-batches".into(),
-        "4".into(),
-    ]);
-    let mut planner_args = args.clone();
-    planner_args.extend(["--batch-steps".into(), "2048".into(), "--babble-interval-ms".into(), "5".into()]);
-    p.spawn("sm-body", &args, "body");
-    p.spawn("sm-mapper", &mapper_args, "mapper");
-    p.spawn("sm-planner", &planner_args, "planner");
-    wait_ready(&p, &[Role::Body, Role::Mapper, Role::Planner]);
+    let (args, mapper_args) = start_with_snapshots(&mut p);
     wait_until(&p, "a first snapshot on disk", Duration::from_secs(30), |s| {
         counter(s, "mapper", "snapshots_saved") >= 1 && counter(s, "mapper", "samples_ingested") >= 20_000
     });
@@ -127,13 +139,7 @@ fn killed_mapper_resumes_from_its_snapshot() {
     assert_eq!(counter(&done, "body", "given_up_batches"), 0);
     assert_eq!(counter(&done, "mapper", "stream_gaps"), 0);
     // The run folder of the resumed run has the uninterrupted map, and lost = 0.
-    let out = p.path("run");
-    let mut collect_args = args.clone();
-    collect_args.extend(["--out".into(), out.display().to_string(), "--quiet".into()]);
-    p.spawn("sm-collect", &collect_args, "collect");
-    let status = wait_for(p.child("collect"), Duration::from_secs(60));
-    assert!(status.is_some_and(|s| s.success()), "{}", p.logs());
-    p.children.retain(|(l, _)| l != "collect");
+    let out = collect_run(&mut p, &args);
     let m = metrics(&out);
     assert_eq!(m["lost"], 0, "{m}");
     // The ledger across the restart: the new mapper's counts resumed from the snapshot's sidecar.
@@ -205,24 +211,9 @@ fn another_scenario_is_refused() {
 fn launcher_signals_stop_the_agent() {
     let agent = agent_name("launcher");
     let dir = tempfile::tempdir().unwrap();
-    let bin_dir = bin("sm-body").parent().unwrap().to_path_buf();
     let long = ["explore.walks=50", "explore.steps=1000000", "map.targets=200"];
     let launch = |out: &str, sets: &[&str]| {
-        let mut cmd = Command::new(repo("scripts/run.sh"));
-        cmd.arg(repo("config/sphere-one-finger.toml")).arg("--out").arg(dir.path().join(out)).args([
-            "--agent",
-            &agent,
-            "--no-build",
-            "--quiet",
-        ]);
-        for s in sets {
-            cmd.args(["--set", s]);
-        }
-        cmd.env("SM_BIN_DIR", &bin_dir)
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .expect("run.sh")
+        run_script(&agent, &dir.path().join(out), sets).stderr(std::process::Stdio::null()).spawn().expect("run.sh")
     };
     let babbling = |agent: &str| {
         let until = Instant::now() + Duration::from_secs(30);
@@ -349,19 +340,9 @@ fn cleanup_removes_everything_or_says_why_not() {
 #[test]
 fn one_agent_name_one_launch() {
     let dir = tempfile::tempdir().unwrap();
-    let bin_dir = bin("sm-body").parent().unwrap().to_path_buf();
     let launch = |agent: &str, out: &str, sets: &[&str]| {
-        let mut cmd = Command::new(repo("scripts/run.sh"));
-        cmd.arg(repo("config/sphere-one-finger.toml")).arg("--out").arg(dir.path().join(out)).args([
-            "--agent",
-            agent,
-            "--no-build",
-            "--quiet",
-        ]);
-        for s in sets {
-            cmd.args(["--set", s]);
-        }
-        cmd.env("SM_BIN_DIR", &bin_dir).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped());
+        let mut cmd = run_script(agent, &dir.path().join(out), sets);
+        cmd.stderr(std::process::Stdio::piped());
         cmd
     };
     let agent = agent_name("one-launch");
@@ -405,17 +386,8 @@ fn one_agent_name_one_launch() {
 #[test]
 fn a_damaged_snapshot_falls_back_to_the_one_before() {
     let mut p = Procs::new("damaged-snapshot");
-    let args = common_args(&p.agent, SMALL);
+    let (args, mapper_args) = start_with_snapshots(&mut p);
     let snapshot = p.path("mapper.snapshot");
-    let mut mapper_args = args.clone();
-    mapper_args.extend(["--snapshot".into(), snapshot.display().to_string()]);
-    mapper_args.extend(["--snapshot-every".into(), "0.05".into(), "--pending-batches".into(), "4".into()]);
-    let mut planner_args = args.clone();
-    planner_args.extend(["--batch-steps".into(), "2048".into(), "--babble-interval-ms".into(), "5".into()]);
-    p.spawn("sm-body", &args, "body");
-    p.spawn("sm-mapper", &mapper_args, "mapper");
-    p.spawn("sm-planner", &planner_args, "planner");
-    wait_ready(&p, &[Role::Body, Role::Mapper, Role::Planner]);
     wait_until(&p, "two snapshots on disk", Duration::from_secs(30), |s| {
         counter(s, "mapper", "snapshots_saved") >= 3 && counter(s, "mapper", "samples_ingested") >= 20_000
     });
@@ -433,13 +405,7 @@ fn a_damaged_snapshot_falls_back_to_the_one_before() {
     });
     assert_eq!(counter(&done, "mapper", "restored_previous"), 1, "{}", p.logs());
     assert!(p.log("mapper2").contains("resuming from the snapshot before it"), "{}", p.log("mapper2"));
-    let out = p.path("run");
-    let mut collect_args = args.clone();
-    collect_args.extend(["--out".into(), out.display().to_string(), "--quiet".into()]);
-    p.spawn("sm-collect", &collect_args, "collect");
-    let status = wait_for(p.child("collect"), Duration::from_secs(60));
-    assert!(status.is_some_and(|s| s.success()), "{}", p.logs());
-    p.children.retain(|(l, _)| l != "collect");
+    let out = collect_run(&mut p, &args);
     let l = metrics(&out)["ledger"].clone();
     assert_eq!((l["balanced"].as_bool(), l["lost"].as_u64()), (Some(true), Some(0)), "{l}");
     assert_eq!(map_columns(&out), map_columns(&batch_reference(p.dir.path(), SMALL)));

@@ -77,19 +77,8 @@ const LONGER: &[&str] = &["explore.walks=40", "explore.steps=100000", "map.targe
 #[test]
 fn a_stranger_flooding_the_stream_changes_nothing() {
     let dir = tempfile::tempdir().unwrap();
-    let bin_dir = bin("sm-body").parent().unwrap().to_path_buf();
     let launch = |agent: &str, out: &str| {
-        let mut cmd = Command::new(repo("scripts/run.sh"));
-        cmd.arg(repo("config/sphere-one-finger.toml")).arg("--out").arg(dir.path().join(out)).args([
-            "--agent",
-            agent,
-            "--no-build",
-            "--quiet",
-        ]);
-        for s in LONGER {
-            cmd.args(["--set", s]);
-        }
-        cmd.env("SM_BIN_DIR", &bin_dir).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().expect("run.sh")
+        run_script(agent, &dir.path().join(out), LONGER).stderr(Stdio::piped()).spawn().expect("run.sh")
     };
     let clean_agent = agent_name("hostile-clean");
     let clean = launch(&clean_agent, "clean").wait_with_output().unwrap();

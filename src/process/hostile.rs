@@ -7,7 +7,10 @@
 use std::time::{Duration, Instant};
 
 use crate::config::Config;
-use crate::ipc::service::{self, names, qos, Agent, IpcError};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::prelude::*;
+
+use crate::ipc::service::{self, names, qos, Agent, IpcError, Srv};
 use crate::ipc::wire::{Envelope, Kind, SampleHeader, SampleRecord, PROTOCOL_VERSION};
 use crate::rng::WalkRng;
 
@@ -82,19 +85,35 @@ impl Defect {
     }
 }
 
+/// A publisher of the agent's sample service, of an incarnation of its own.
+struct Stranger {
+    node: Node<Srv>,
+    publisher: Publisher<Srv, [SampleRecord], SampleHeader>,
+    incarnation: u64,
+}
+
+impl Stranger {
+    fn join(agent: &Agent) -> Result<Stranger, IpcError> {
+        let node = agent.node("sm-hostile")?;
+        let factory = service::open_slices::<SampleRecord, SampleHeader>(&node, names::SAMPLES, qos::SAMPLES)?;
+        let publisher = service::slice_publisher(&factory, names::SAMPLES, 512, 2)?;
+        Ok(Stranger { node, publisher, incarnation: crate::ipc::wire::new_incarnation() })
+    }
+
+    /// One batch with `defect` at `sequence`; true if it went out.
+    fn send(&self, config: &Config, defect: Defect, sequence: u64) -> bool {
+        let (h, records) = defect.batch(config, self.incarnation, sequence);
+        service::send_slice(&self.publisher, h, &records)
+    }
+}
+
 /// Sends each (defect, sequence) of `script` once, in order, as one publisher of a new
 /// incarnation; gives the batches sent.
 pub fn send_script(agent: &Agent, config: &Config, script: &[(Defect, u64)]) -> Result<u64, IpcError> {
-    let node = agent.node("sm-hostile")?;
-    let factory = service::open_slices::<SampleRecord, SampleHeader>(&node, names::SAMPLES, qos::SAMPLES)?;
-    let publisher = service::slice_publisher(&factory, names::SAMPLES, 512, 2)?;
-    let incarnation = crate::ipc::wire::new_incarnation();
+    let stranger = Stranger::join(agent)?;
     let mut sent = 0;
     for &(defect, sequence) in script {
-        let (h, records) = defect.batch(config, incarnation, sequence);
-        if service::send_slice(&publisher, h, &records) {
-            sent += 1;
-        }
+        sent += stranger.send(config, defect, sequence) as u64;
         // Paced below the receivers' queues, so that every batch is seen and judged.
         std::thread::sleep(Duration::from_millis(2));
     }
@@ -105,10 +124,7 @@ pub fn send_script(agent: &Agent, config: &Config, script: &[(Defect, u64)]) -> 
 /// sequence numbers (duplicates, gaps and reordering among them); stops early on SIGINT or
 /// SIGTERM. Gives the batches sent.
 pub fn flood(agent: &Agent, config: &Config, seconds: f64, rate_hz: f64, seed: u64) -> Result<u64, IpcError> {
-    let node = agent.node("sm-hostile")?;
-    let factory = service::open_slices::<SampleRecord, SampleHeader>(&node, names::SAMPLES, qos::SAMPLES)?;
-    let publisher = service::slice_publisher(&factory, names::SAMPLES, 512, 2)?;
-    let incarnation = crate::ipc::wire::new_incarnation();
+    let stranger = Stranger::join(agent)?;
     let mut rng = WalkRng::seed_from_u64(seed);
     let start = Instant::now();
     let period = Duration::from_secs_f64(1.0 / rate_hz.max(1e-3));
@@ -118,11 +134,8 @@ pub fn flood(agent: &Agent, config: &Config, seconds: f64, rate_hz: f64, seed: u
         let pick = (rng.next_u64() % (Defect::MIX.len() as u64 + 1)) as usize;
         let defect = Defect::MIX.get(pick).copied().unwrap_or(Defect::None);
         let sequence = rng.next_u64() % 1024;
-        let (h, records) = defect.batch(config, incarnation, sequence);
-        if service::send_slice(&publisher, h, &records) {
-            sent += 1;
-        }
-        if node.wait(period).is_err() {
+        sent += stranger.send(config, defect, sequence) as u64;
+        if stranger.node.wait(period).is_err() {
             break; // a termination signal
         }
     }

@@ -28,11 +28,24 @@ pub struct StreamLedger {
 
 impl StreamLedger {
     pub fn refuse(&mut self, reason: Refusal) {
-        *match reason {
+        *self.refused_slot(reason) += 1;
+    }
+
+    /// Batches refused for `reason`.
+    pub fn refused_for(&self, reason: Refusal) -> u64 {
+        match reason {
+            Refusal::Malformed => self.malformed,
+            Refusal::NonFinite => self.non_finite,
+            Refusal::OutOfRange => self.out_of_range,
+        }
+    }
+
+    fn refused_slot(&mut self, reason: Refusal) -> &mut u64 {
+        match reason {
             Refusal::Malformed => &mut self.malformed,
             Refusal::NonFinite => &mut self.non_finite,
             Refusal::OutOfRange => &mut self.out_of_range,
-        } += 1;
+        }
     }
 
     pub fn refused(&self) -> u64 {
@@ -130,17 +143,7 @@ impl Ledger {
         let produced = before + b("batches_created");
         let unacked = b("batches_unacked");
         let lost = stream.lost + unacked;
-        let refused = Refusal::ALL
-            .iter()
-            .map(|r| {
-                let n = match r {
-                    Refusal::Malformed => stream.malformed,
-                    Refusal::NonFinite => stream.non_finite,
-                    Refusal::OutOfRange => stream.out_of_range,
-                };
-                (r.name().to_string(), n)
-            })
-            .collect();
+        let refused = Refusal::ALL.iter().map(|&r| (r.name().to_string(), stream.refused_for(r))).collect();
         Ledger {
             unit: "sample batches".into(),
             produced,

@@ -41,6 +41,23 @@ pub fn agent_name(test: &str) -> String {
     format!("t-{}-{}", test.replace('_', "-"), std::process::id())
 }
 
+/// `scripts/run.sh` on the one-tip sphere with `sets`, into `out`, under `agent`, on this test
+/// build's binaries, quietly (stdout to /dev/null; stderr left to the caller).
+pub fn run_script(agent: &str, out: &Path, sets: &[&str]) -> Command {
+    let mut cmd = Command::new(repo("scripts/run.sh"));
+    cmd.arg(repo("config/sphere-one-finger.toml")).arg("--out").arg(out).args([
+        "--agent",
+        agent,
+        "--no-build",
+        "--quiet",
+    ]);
+    for s in sets {
+        cmd.args(["--set", s]);
+    }
+    cmd.env("SM_BIN_DIR", bin("sm-body").parent().unwrap()).stdout(Stdio::null());
+    cmd
+}
+
 /// `--config ... --set ... --agent ... --iceoryx-config ... --exit-with-parent`.
 pub fn common_args(agent: &str, sets: &[&str]) -> Vec<String> {
     let mut a = vec!["--config".to_string(), repo("config/sphere-one-finger.toml").display().to_string()];

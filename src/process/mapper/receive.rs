@@ -176,8 +176,7 @@ pub(super) fn receive_samples(
             }
             // One body's stream: a second publisher is a stranger while the first lives.
             let publisher = sample.header().publisher_id();
-            if stream_publisher.is_some_and(|p| p != publisher) {
-                let current = stream_publisher.unwrap_or(publisher);
+            if let Some(current) = stream_publisher.filter(|p| *p != publisher) {
                 // Looked up at most every 100 ms: a flood of strangers costs a comparison each.
                 if alive_checked.is_none_or(|(t, _): (Instant, bool)| t.elapsed() > Duration::from_millis(100)) {
                     alive_checked = Some((Instant::now(), publisher_alive(&samples_factory, &setup.agent, current)));

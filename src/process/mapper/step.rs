@@ -275,6 +275,7 @@ impl MapperState {
         let get = |a: &AtomicU64| a.load(Ordering::Relaxed);
         let received_next = get(&shared.next_expected);
         let durable = if self.snapshot.is_none() { received_next } else { get(&shared.durable) };
+        let [l0, l1, l2, l3, l4] = self.ledger.counters();
         rt.publish_status(
             if self.rx.pending.is_empty() && self.exploration_complete && self.feed.queued() == 0 {
                 state::DONE
@@ -319,11 +320,11 @@ impl MapperState {
                 ("restored", self.restored as u64),
                 ("restored_previous", self.restored_previous as u64),
                 ("peak_memory_kib", peak_memory_kib()),
-                self.ledger.counters()[0],
-                self.ledger.counters()[1],
-                self.ledger.counters()[2],
-                self.ledger.counters()[3],
-                self.ledger.counters()[4],
+                l0,
+                l1,
+                l2,
+                l3,
+                l4,
             ],
             Duration::from_millis(100),
             false,
