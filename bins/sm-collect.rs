@@ -41,6 +41,13 @@ struct Args {
     /// by run.sh comes back well within it).
     #[arg(long, default_value_t = 30.0)]
     peer_timeout: f64,
+    /// Seconds a role may have no live process before the run is given up.
+    #[arg(long, default_value_t = 10.0)]
+    gone_after: f64,
+    /// When stopped by a signal, read the reason from this file (the launcher writes it) into the
+    /// failed run's metrics.json.
+    #[arg(long)]
+    reason_file: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -55,7 +62,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
     if !(args.live >= 0.0 && args.live.is_finite()) {
         return Err(cli::bad_argument("--live", "must be >= 0 seconds").into());
     }
-    for (argument, seconds) in [("--plan-timeout", args.plan_timeout), ("--peer-timeout", args.peer_timeout)] {
+    for (argument, seconds) in [
+        ("--plan-timeout", args.plan_timeout),
+        ("--peer-timeout", args.peer_timeout),
+        ("--gone-after", args.gone_after),
+    ] {
         if !(seconds > 0.0 && seconds.is_finite()) {
             return Err(cli::bad_argument(argument, "must be > 0 seconds").into());
         }
@@ -68,6 +79,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
         threads: args.threads.unwrap_or_else(sensorimotor::threads::default_threads),
         plan_timeout: Duration::from_secs_f64(args.plan_timeout),
         peer_timeout: Duration::from_secs_f64(args.peer_timeout),
+        gone_after: Duration::from_secs_f64(args.gone_after),
+        reason_file: args.reason_file.clone(),
         live: (args.live > 0.0).then(|| Duration::from_secs_f64(args.live)),
     };
     let m = collect::run(&config, &options)?;

@@ -109,7 +109,7 @@ fi
 
 mkdir -p "$OUT/agent" || exit 1
 STATE="$OUT/agent"
-rm -f "$STATE/mapper.snapshot" "$STATE/mapper.snapshot.stream.json"
+rm -f "$STATE"/mapper.snapshot* "$STATE/gave-up"
 
 PIDS=()
 stop_children() {
@@ -136,14 +136,27 @@ on_signal() {
 trap 'on_signal 130' INT
 trap 'on_signal 143' TERM
 
-start_mapper() {
-    "$BIN/sm-mapper" "${COMMON[@]}" --growth --snapshot "$STATE/mapper.snapshot" 2>>"$STATE/mapper.log" &
-    MAPPER=$!
+# The agent's processes, by role: started (and restarted) by start_role, their PIDs in PID_OF.
+declare -A PID_OF STARTED_MS FAST_FAILS NEXT_START_MS RESTARTS
+now_ms() { local t="${EPOCHREALTIME/./}"; echo $((t / 1000)); }
+start_role() {
+    local role="$1"
+    case "$role" in
+        body) "$BIN/sm-body" "${COMMON[@]}" 2>>"$STATE/body.log" & ;;
+        mapper) "$BIN/sm-mapper" "${COMMON[@]}" --growth --snapshot "$STATE/mapper.snapshot" 2>>"$STATE/mapper.log" & ;;
+        planner) "$BIN/sm-planner" "${COMMON[@]}" 2>>"$STATE/planner.log" & ;;
+    esac
+    PID_OF[$role]=$!
+    STARTED_MS[$role]=$(now_ms)
+    NEXT_START_MS[$role]=0
+    PIDS=()
+    local r
+    for r in body mapper planner; do [ -n "${PID_OF[$r]:-}" ] && PIDS+=("${PID_OF[$r]}"); done
+    [ -n "${COLLECT:-}" ] && PIDS+=("$COLLECT")
 }
-"$BIN/sm-body" "${COMMON[@]}" 2>"$STATE/body.log" &
-BODY=$!
-start_mapper
-PIDS=($BODY $MAPPER)
+rm -f "$STATE/body.log" "$STATE/mapper.log" "$STATE/planner.log" "$STATE/launcher.txt"
+start_role body
+start_role mapper
 RECORDER=""
 if [ "$RECORD" = 1 ]; then
     # The recorder reads the body's samples before the planner starts babbling, so the recording
@@ -160,9 +173,7 @@ if [ "$RECORD" = 1 ]; then
     done
     [ -f "$STATE/recorder.ready" ] || { echo "run.sh: the recorder did not start; see $STATE/recorder.log" >&2; stop_children; kill "$RECORDER" 2>/dev/null; exit 1; }
 fi
-"$BIN/sm-planner" "${COMMON[@]}" 2>"$STATE/planner.log" &
-PLANNER=$!
-PIDS=($BODY $MAPPER $PLANNER)
+start_role planner
 
 # The ready handshake: every process reports "ready" on its status service (checked in short
 # rounds, so that a child that died at start is noticed at once).
@@ -191,21 +202,61 @@ if [ $READY -ne 1 ]; then
     exit 1
 fi
 
-"$BIN/sm-collect" "${COMMON[@]}" --out "$OUT" "${QUIET[@]}" "${LIVE[@]}" 2> >(tee "$STATE/collect.log" >&2) &
+"$BIN/sm-collect" "${COMMON[@]}" --out "$OUT" --reason-file "$STATE/gave-up" "${QUIET[@]}" "${LIVE[@]}" 2> >(tee "$STATE/collect.log" >&2) &
 COLLECT=$!
 PIDS+=($COLLECT)
-# Supervision: a mapper that dies is restarted from its snapshot (the body replays what the
-# snapshot lacks); a body or planner that dies ends the run (sm-collect notices and fails).
-RESTARTS=0
-while kill -0 "$COLLECT" 2>/dev/null; do
-    if ! kill -0 "$MAPPER" 2>/dev/null && [ $RESTARTS -lt 3 ]; then
-        wait "$MAPPER" 2>/dev/null
-        RESTARTS=$((RESTARTS + 1))
-        echo "run.sh: the mapper exited; restarting it from its snapshot ($RESTARTS)" >&2
-        start_mapper
-        PIDS=($BODY $MAPPER $PLANNER $COLLECT)
+# Supervision, by PID: a process of the agent that exits is restarted (the mapper from its
+# snapshot, the body replayed to from the mapper's position, the planner babbling on from where
+# the body and the map are), at once the first time and after a doubling pause (0.1 s to 5 s)
+# while it keeps failing within 5 s of its start. One that exits 2 (bad usage or configuration)
+# or fails MAX_FAST_FAILS times in a row is given up: the run is stopped, and sm-collect writes
+# the run folder as a failed run with the reason. Every exit and restart is logged in
+# agent/launcher.txt.
+MAX_FAST_FAILS="${SM_MAX_FAST_FAILS:-5}"
+GAVE_UP=""
+supervise_role() {
+    local role="$1" pid="${PID_OF[$1]}" code now up pause
+    if [ "${NEXT_START_MS[$role]}" != 0 ]; then
+        [ "$(now_ms)" -ge "${NEXT_START_MS[$role]}" ] || return 0
+        RESTARTS[$role]=$(( ${RESTARTS[$role]:-0} + 1 ))
+        echo "run.sh: restarting the $role (restart ${RESTARTS[$role]})" >&2
+        echo "$(date -u +%FT%T.%3NZ) restart $role ${RESTARTS[$role]}" >>"$STATE/launcher.txt"
+        start_role "$role"
+        return 0
     fi
-    sleep 0.2
+    kill -0 "$pid" 2>/dev/null && return 0
+    wait "$pid" 2>/dev/null
+    code=$?
+    now=$(now_ms)
+    up=$(( now - STARTED_MS[$role] ))
+    echo "$(date -u +%FT%T.%3NZ) exit $role $code after ${up} ms" >>"$STATE/launcher.txt"
+    if [ "$code" -eq 2 ]; then
+        GAVE_UP="the $role exited 2 (bad usage or configuration); see $STATE/$role.log"
+        return 1
+    fi
+    if [ "$up" -lt 5000 ]; then FAST_FAILS[$role]=$(( ${FAST_FAILS[$role]:-0} + 1 )); else FAST_FAILS[$role]=0; fi
+    if [ "${FAST_FAILS[$role]}" -ge "$MAX_FAST_FAILS" ]; then
+        GAVE_UP="giving up on the $role: it failed ${FAST_FAILS[$role]} times in a row within 5 s of its start; see $STATE/$role.log"
+        return 1
+    fi
+    pause=0
+    [ "${FAST_FAILS[$role]}" -gt 1 ] && pause=$(( 100 << (FAST_FAILS[$role] - 2) ))
+    [ "$pause" -gt 5000 ] && pause=5000
+    echo "run.sh: the $role exited ($code); restarting it$( [ $pause -gt 0 ] && echo " in $pause ms")" >&2
+    NEXT_START_MS[$role]=$(( now + pause ))
+    [ "$pause" -gt 0 ] || supervise_role "$role"
+}
+while kill -0 "$COLLECT" 2>/dev/null; do
+    for role in body mapper planner; do
+        if ! supervise_role "$role"; then
+            echo "run.sh: $GAVE_UP" >&2
+            echo "$(date -u +%FT%T.%3NZ) gave-up $GAVE_UP" >>"$STATE/launcher.txt"
+            printf '%s\n' "$GAVE_UP" >"$STATE/gave-up"
+            kill -TERM "$COLLECT" 2>/dev/null
+            break 2
+        fi
+    done
+    sleep 0.1
 done
 wait "$COLLECT"
 STATUS=$?
@@ -215,8 +266,9 @@ if [ -n "$RECORDER" ]; then
     wait "$RECORDER"
     [ "${QUIET[*]}" = "--quiet" ] || cat "$STATE/recorder.txt" >&2
 fi
-PIDS=($BODY $MAPPER $PLANNER)
+PIDS=("${PID_OF[body]}" "${PID_OF[mapper]}" "${PID_OF[planner]}")
 stop_children
+[ -z "$GAVE_UP" ] || STATUS=1
 if [ $STATUS -ne 0 ]; then
     echo "run.sh: sm-collect failed ($STATUS); logs in $STATE/" >&2
     tail -n 5 "$STATE"/body.log "$STATE"/mapper.log "$STATE"/planner.log >&2

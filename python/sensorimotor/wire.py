@@ -14,10 +14,10 @@ JOINTS = 6
 MAX_FIELDS = 64
 """The most receptive fields a body may have; a sensation uses the first `fields` values."""
 
-MAX_COUNTERS = 40
+MAX_COUNTERS = 64
 COUNTER_NAME = 24
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 
 
 class Kind:

@@ -50,6 +50,23 @@ impl Babbler {
         }
     }
 
+    /// Moves to sample `position` of the exploration (walk × steps + step), as if every batch
+    /// before it had been issued: a planner that restarts goes on where the body is.
+    pub fn start_at(&mut self, position: u64) {
+        let position = position.min(self.spec.samples());
+        self.walk = position / self.spec.steps.max(1);
+        self.step = position % self.spec.steps.max(1);
+        self.issued = position;
+        self.walker = None;
+        if self.step > 0 && !self.done() {
+            let mut w = Walk::new(self.seed, self.walk, &self.spec);
+            for _ in 0..self.step {
+                w.next();
+            }
+            self.walker = Some(w);
+        }
+    }
+
     pub fn done(&self) -> bool {
         self.walk >= self.spec.walks
     }
@@ -105,10 +122,19 @@ pub struct BabbleThread {
 }
 
 impl BabbleThread {
-    pub fn spawn(config: &Config, batch_steps: usize, breaks: &[u64], ahead: usize) -> std::io::Result<BabbleThread> {
+    /// The exploration from sample `from` on (0: from the start).
+    pub fn spawn(
+        config: &Config,
+        batch_steps: usize,
+        breaks: &[u64],
+        ahead: usize,
+        from: u64,
+    ) -> std::io::Result<BabbleThread> {
         let (tx, ready) = crossbeam_channel::bounded(ahead.max(1));
         let (recycle, reuse) = crossbeam_channel::bounded::<Vec<crate::ipc::wire::MotorCommand>>(ahead.max(1) + 2);
         let mut b = Babbler::new(config, batch_steps, breaks);
+        b.start_at(from);
+        let issued = b.issued;
         let handle = std::thread::Builder::new().name("babble".into()).spawn(move || {
             while let Some(info) = b.begin() {
                 let mut v = reuse.try_recv().unwrap_or_else(|_| Vec::with_capacity(info.count));
@@ -125,7 +151,7 @@ impl BabbleThread {
             recycle,
             handle: Some(handle),
             finished: false,
-            issued: 0,
+            issued,
             walks: config.explore.walks,
             total: config.explore.samples(),
         })
@@ -231,7 +257,7 @@ mod tests {
         config.explore.walks = 3;
         config.explore.steps = 5000;
         let mut plain = Babbler::new(&config, 700, &[2000]);
-        let mut t = BabbleThread::spawn(&config, 700, &[2000], 2).unwrap();
+        let mut t = BabbleThread::spawn(&config, 700, &[2000], 2, 0).unwrap();
         while let Some(info) = plain.begin() {
             let expected: Vec<Motor> = (0..info.count).map(|_| plain.next_q()).collect();
             plain.end(&info);
@@ -243,5 +269,34 @@ mod tests {
         }
         assert!(t.done());
         assert!(t.next_timeout(std::time::Duration::from_millis(200)).is_none());
+    }
+
+    /// Started at a batch boundary, the babbling issues exactly the batches that followed it.
+    #[test]
+    fn a_babbler_started_part_way_goes_on_with_the_same_batches() {
+        let mut config = Config::default();
+        config.explore.walks = 3;
+        config.explore.steps = 1000;
+        let mut whole = Babbler::new(&config, 300, &[1500]);
+        let mut all = Vec::new();
+        while let Some(info) = whole.begin() {
+            let qs: Vec<Motor> = (0..info.count).map(|_| whole.next_q()).collect();
+            whole.end(&info);
+            all.push((info, qs));
+        }
+        for cut in [0, 3, 5, 6, 11, 12] {
+            let position: u64 = all[..cut].iter().map(|(i, _)| i.count as u64).sum();
+            let mut rest = Babbler::new(&config, 300, &[1500]);
+            rest.start_at(position);
+            assert_eq!(rest.issued, position);
+            let mut got = Vec::new();
+            while let Some(info) = rest.begin() {
+                let qs: Vec<Motor> = (0..info.count).map(|_| rest.next_q()).collect();
+                rest.end(&info);
+                got.push((info, qs));
+            }
+            assert_eq!(got, all[cut..].to_vec(), "started at sample {position}");
+            assert!(rest.done());
+        }
     }
 }

@@ -51,6 +51,9 @@ pub enum AgentError {
     /// A peer process stopped publishing its status.
     #[error("the {role} has not reported for {silent_for:?}: it is not running (see its log)")]
     PeerSilent { role: &'static str, silent_for: Duration },
+    /// No process of a role has been alive for a while (its node is gone, none restarted).
+    #[error("the {role} is gone: no process of it has been alive for {gone_for:.1?} (see its log)")]
+    PeerGone { role: &'static str, gone_for: Duration },
     #[error("no {role} is running in agent {agent:?}")]
     NotRunning { role: &'static str, agent: String },
     #[error("{service}: cannot subscribe: {detail}")]

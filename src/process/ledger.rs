@@ -22,8 +22,14 @@ pub struct StreamLedger {
     pub malformed: u64,
     pub non_finite: u64,
     pub out_of_range: u64,
+    #[serde(default)]
+    pub duplicate: u64,
     /// Positions skipped: batches that never arrived.
     pub lost: u64,
+    /// The babbling ingested, as a sample position (walk × steps + step): a babbling batch that
+    /// starts before it is a [`Refusal::Duplicate`].
+    #[serde(default)]
+    pub babble_position: u64,
 }
 
 impl StreamLedger {
@@ -37,6 +43,7 @@ impl StreamLedger {
             Refusal::Malformed => self.malformed,
             Refusal::NonFinite => self.non_finite,
             Refusal::OutOfRange => self.out_of_range,
+            Refusal::Duplicate => self.duplicate,
         }
     }
 
@@ -45,11 +52,12 @@ impl StreamLedger {
             Refusal::Malformed => &mut self.malformed,
             Refusal::NonFinite => &mut self.non_finite,
             Refusal::OutOfRange => &mut self.out_of_range,
+            Refusal::Duplicate => &mut self.duplicate,
         }
     }
 
     pub fn refused(&self) -> u64 {
-        self.malformed + self.non_finite + self.out_of_range
+        self.malformed + self.non_finite + self.out_of_range + self.duplicate
     }
 
     /// Positions settled: the stream's next position, counted.
@@ -58,13 +66,15 @@ impl StreamLedger {
     }
 
     /// The counters the mapper publishes in its status.
-    pub fn counters(&self) -> [(&'static str, u64); 5] {
+    pub fn counters(&self) -> [(&'static str, u64); 7] {
         [
             ("ledger_ingested", self.ingested),
             ("refused_malformed", self.malformed),
             ("refused_non_finite", self.non_finite),
             ("refused_out_of_range", self.out_of_range),
+            ("refused_duplicate", self.duplicate),
             ("ledger_lost", self.lost),
+            ("babble_position", self.babble_position),
         ]
     }
 
@@ -76,7 +86,9 @@ impl StreamLedger {
             malformed: get("refused_malformed"),
             non_finite: get("refused_non_finite"),
             out_of_range: get("refused_out_of_range"),
+            duplicate: get("refused_duplicate"),
             lost: get("ledger_lost"),
+            babble_position: get("babble_position"),
         }
     }
 }
@@ -98,6 +110,12 @@ pub struct Recovered {
     pub replayed_by_body: u64,
     pub duplicates_at_mapper: u64,
     pub mapper_restarts: u64,
+    /// Bodies and planners that replaced one that died: the babbling went on from the positions
+    /// the agent had, and what a body executed twice was refused by the mapper as a duplicate.
+    #[serde(default)]
+    pub body_restarts: u64,
+    #[serde(default)]
+    pub planner_restarts: u64,
 }
 
 /// Messages on the stream's service that were not of the body's stream, refused by reason.
@@ -162,6 +180,8 @@ impl Ledger {
                 replayed_by_body: b("replayed_batches"),
                 duplicates_at_mapper: m("duplicate_batches"),
                 mapper_restarts: b("mapper_restarts"),
+                body_restarts: 0,
+                planner_restarts: 0,
             },
             foreign: Foreign { envelope: m("foreign_envelope"), other_publisher: m("foreign_publisher") },
             samples_produced: b("samples"),

@@ -45,7 +45,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bump on any change of a wire type's layout or meaning.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// What a message is; checked on receive so that a header of one service is never read as another.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

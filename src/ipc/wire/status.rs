@@ -7,7 +7,7 @@ use super::Envelope;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// The most counters in a [`Status`].
-pub const MAX_COUNTERS: usize = 40;
+pub const MAX_COUNTERS: usize = 64;
 /// Bytes of a counter name.
 pub const COUNTER_NAME: usize = 24;
 

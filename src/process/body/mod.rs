@@ -55,6 +55,8 @@ pub struct BodyCounters {
     /// Malformed batches, and single commands with a non-finite angle (not executed).
     pub malformed_commands: u64,
     pub command_gaps: u64,
+    /// Babbling batches refused because the walk had already been executed past their start.
+    pub duplicate_commands: u64,
     pub refused_acks: u64,
     pub failed_sends: u64,
     pub given_up_batches: u64,

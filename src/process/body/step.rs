@@ -65,7 +65,8 @@ impl BodyState {
         }
         self.look_for_mapper(rt, can_execute);
         peers.poll_mismatch(rt.fingerprint);
-        self.publish_status(rt, peers, can_execute);
+        let waiting = ports.commands.has_samples().unwrap_or(false);
+        self.publish_status(rt, peers, can_execute, waiting);
         busy
     }
 
@@ -149,6 +150,9 @@ impl BodyState {
             agent_log!(WARN, "body", "{missing} command batches never arrived");
         }
         let planned = header.origin == Origin::Plan as u32;
+        if !planned && !self.take_babble_position(&header) {
+            return true;
+        }
         self.out.clear();
         let refused = self.executor.execute(payload, planned, &mut self.out);
         if refused > 0 {
@@ -249,7 +253,25 @@ impl BodyState {
         }
     }
 
-    fn publish_status(&self, rt: &mut Runtime, peers: &Peers, can_execute: bool) {
+    /// A babbling batch is executed once: one that starts before the walk position already
+    /// executed (sent again by a planner that restarted) is refused and counted. False if refused.
+    fn take_babble_position(&mut self, header: &CommandHeader) -> bool {
+        let start = header.walk.saturating_mul(self.steps_per_walk).saturating_add(header.first_step);
+        if start < self.babble_position {
+            self.counters.duplicate_commands += 1;
+            agent_log!(
+                WARN,
+                "body",
+                "refused a babbling batch at sample {start}: the walk is executed up to {}",
+                self.babble_position
+            );
+            return false;
+        }
+        self.babble_position = start.saturating_add(header.count);
+        true
+    }
+
+    fn publish_status(&self, rt: &mut Runtime, peers: &Peers, can_execute: bool, commands_waiting: bool) {
         let state_now = if self.link.incarnation == 0
             || (!can_execute && self.send_cursor == self.produced && !self.credit(self.produced))
         {
@@ -277,6 +299,9 @@ impl BodyState {
                 ("refused_commands", c.refused_commands),
                 ("malformed_commands", c.malformed_commands),
                 ("command_gaps", c.command_gaps),
+                ("duplicate_commands", c.duplicate_commands),
+                ("babble_position", self.babble_position),
+                ("commands_waiting", commands_waiting as u64),
                 ("refused_acks", c.refused_acks),
                 ("failed_sends", c.failed_sends),
                 ("given_up_batches", c.given_up_batches),

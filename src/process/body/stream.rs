@@ -61,6 +61,10 @@ pub(super) struct BodyState {
     pub(super) retain_limit: usize,
     /// This body's incarnation (credits about another body's stream are not ours).
     pub(super) me: u64,
+    /// The babbling executed so far, as a sample position (walk × steps + step): the next
+    /// babbling batch must start here or later.
+    pub(super) babble_position: u64,
+    pub(super) steps_per_walk: u64,
 }
 
 impl BodyState {
@@ -85,6 +89,8 @@ impl BodyState {
             tips: config.fingertips.count() as u32,
             retain_limit,
             me,
+            babble_position: 0,
+            steps_per_walk: config.explore.steps,
         }
     }
 

@@ -37,6 +37,7 @@ impl CollectState<'_> {
             mut timings,
             explore_done_at,
             live_refreshes,
+            mut lives,
             ..
         } = self;
         let follower = &ports.follower;
@@ -47,6 +48,7 @@ impl CollectState<'_> {
             return Err(AgentError::Pipeline(pipeline::PipelineError::TooFewContacts(snapshot.contacts as usize)));
         }
         let [body_status, mapper_status, planner_status] = final_statuses(rt, peers);
+        lives.see([body_status.as_ref(), mapper_status.as_ref(), planner_status.as_ref()]);
 
         // Evaluation, as sm-batch.
         let t = Instant::now();
@@ -71,7 +73,11 @@ impl CollectState<'_> {
                 plan_run_of(config, &body, h, steps, records)
             });
 
-        let babble_start = counter(body_status.as_ref(), "babble_start_unix_ns");
+        // From the first body's first babbling batch (a body restarted later starts its own clock).
+        let babble_start = match lives.first_babble_unix_ns {
+            0 => counter(body_status.as_ref(), "babble_start_unix_ns"),
+            t => t,
+        };
         let babble_end = counter(body_status.as_ref(), "babble_end_unix_ns");
         let mapped_at = counter(mapper_status.as_ref(), "mapped_unix_ns");
         let motor_seconds = (babble_end.saturating_sub(babble_start)) as f64 / 1e9;
@@ -83,7 +89,10 @@ impl CollectState<'_> {
             timings.insert("plan_execute".into(), h.execute_ns as f64 / 1e9);
         }
         let lost = counter(body_status.as_ref(), "samples_unacked");
-        let ledger = Ledger::from_statuses(body_status.as_ref(), mapper_status.as_ref());
+        let mut ledger = Ledger::from_statuses(body_status.as_ref(), mapper_status.as_ref());
+        ledger.samples_produced += lives.earlier_body_samples;
+        ledger.recovered.body_restarts = lives.restarts(Role::Body);
+        ledger.recovered.planner_restarts = lives.restarts(Role::Planner);
         let calibration = counter(mapper_status.as_ref(), "calibration_contacts");
         let delta_rule = match config.map.delta {
             Delta::Fixed(_) => "config".to_string(),
@@ -92,7 +101,9 @@ impl CollectState<'_> {
         let mut extra: BTreeMap<String, Value> = BTreeMap::new();
         extra.insert("runtime".into(), json!("agent"));
         extra.insert("agent".into(), json!(rt.agent.name));
+        extra.insert("outcome".into(), json!("complete"));
         extra.insert("lost".into(), json!(lost));
+        extra.insert("restarts".into(), lives.to_json());
         extra.insert("ledger".into(), json!(ledger));
         extra.insert(
             "loss".into(),
@@ -182,7 +193,7 @@ impl CollectState<'_> {
 
 /// Final statuses: wait until the body's samples are all acknowledged (the plan's included); the
 /// body's, the mapper's and the planner's last statuses.
-fn final_statuses(rt: &Runtime, peers: &mut Peers) -> [Option<Status>; 3] {
+pub(super) fn final_statuses(rt: &Runtime, peers: &mut Peers) -> [Option<Status>; 3] {
     let settle = Instant::now();
     while settle.elapsed() < Duration::from_secs(2) {
         peers.poll_mismatch(rt.fingerprint);
@@ -199,7 +210,7 @@ fn final_statuses(rt: &Runtime, peers: &mut Peers) -> [Option<Status>; 3] {
     [body_status, mapper_status, planner_status]
 }
 
-fn counters_json(s: Option<&Status>) -> Value {
+pub(super) fn counters_json(s: Option<&Status>) -> Value {
     match s {
         None => Value::Null,
         Some(s) => {

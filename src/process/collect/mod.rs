@@ -10,7 +10,9 @@
 //! (docs/design.md#the-run-folder, the same files as `sm-batch`) with, in `metrics.json`, `lost` and the counters of every process.
 
 mod evaluate;
+mod failed;
 mod live;
+mod lives;
 mod phase;
 mod plan_run;
 mod progress;
@@ -24,7 +26,7 @@ use crate::config::Config;
 use crate::ipc::service::Role;
 use crate::ipc::wire::Status;
 use crate::process::startup;
-use crate::process::{AgentError, CommonOptions, Stop, INFO};
+use crate::process::{AgentError, CommonOptions, Stop, INFO, WARN};
 use crate::report::{self, Metrics};
 
 /// Options of `sm-collect`.
@@ -43,6 +45,11 @@ pub struct CollectOptions {
     pub plan_timeout: Duration,
     /// How long a process may stay silent (no status) before the run is given up.
     pub peer_timeout: Duration,
+    /// How long a role may have no live process before the run is given up.
+    pub gone_after: Duration,
+    /// When stopped by a signal, the reason is read from this file if it exists (the launcher
+    /// writes why it stopped the run there).
+    pub reason_file: Option<PathBuf>,
     /// While the agent explores, rewrite `growth.csv` and `growth.png` this often with the map
     /// as it stands (None: only at the end).
     pub live: Option<Duration>,
@@ -58,6 +65,8 @@ impl Default for CollectOptions {
             threads: 2,
             plan_timeout: Duration::from_secs(120),
             peer_timeout: Duration::from_secs(30),
+            gone_after: Duration::from_secs(10),
+            reason_file: None,
             live: None,
         }
     }
@@ -77,18 +86,30 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
     let mut ports = step::Ports::open(&rt.node, config, rt.incarnation)?;
     let mut collect = step::CollectState::new(config, options, started);
     agent_log!(INFO, "collect", "collecting agent {} into {}", rt.agent.name, options.out.display());
-    loop {
+    let outcome = (|| loop {
         if let Some(stop) = rt.should_stop() {
-            collect.progress.end_line();
             return Err(AgentError::StoppedEarly {
                 reason: if stop == Stop::Signal { "signal" } else { "launcher gone" },
             });
         }
         if !collect.step(&mut rt, &mut peers, &mut ports)? {
-            break;
+            return Ok(());
         }
         rt.sleep(Duration::from_millis(10));
-    }
+    })();
     collect.progress.end_line();
+    if let Err(e) = outcome {
+        let reason = match (&e, options.reason_file.as_deref().and_then(|f| std::fs::read_to_string(f).ok())) {
+            (AgentError::StoppedEarly { .. }, Some(why)) => format!("stopped by the launcher: {}", why.trim()),
+            _ => e.to_string(),
+        };
+        agent_log!(WARN, "collect", "the run failed: {reason}");
+        if let Err(w) =
+            failed::write_failed_run(config, &rt, &mut peers, &collect.lives, &options.out, &reason, started)
+        {
+            agent_log!(WARN, "collect", "could not write the failed run's metrics.json: {w}");
+        }
+        return Err(e);
+    }
     collect.finish(&mut rt, &mut peers, &ports)
 }

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use super::counter;
 use super::step::{CollectState, Ports};
 use crate::agent_log;
-use crate::ipc::service::{self, names, qos};
+use crate::ipc::service::{self, names, qos, Role};
 use crate::ipc::wire::{self, goal, plan_status, Goal, Kind, Status};
 use crate::pipeline;
 use crate::process::{AgentError, Runtime, INFO, WARN};
@@ -18,8 +18,16 @@ pub(super) enum Phase {
     Exploring,
     FinalSnapshot,
     WaitPlanner,
-    Planning { request_id: u64, sent: Instant },
-    PlanTruth { until: Instant },
+    /// `planner_restarts`: the planner's restarts when the goal was sent (a new planner never
+    /// got it: the task is sent again).
+    Planning {
+        request_id: u64,
+        sent: Instant,
+        planner_restarts: u64,
+    },
+    PlanTruth {
+        until: Instant,
+    },
     Done,
 }
 
@@ -36,7 +44,11 @@ impl CollectState<'_> {
             Phase::Exploring => self.follow_growth(ports, mapper_status),
             Phase::FinalSnapshot => self.take_final_map(ports),
             Phase::WaitPlanner => return self.send_task(rt, ports, planner_status),
-            Phase::Planning { request_id, sent } => self.take_result(rt, ports, request_id, sent),
+            Phase::Planning { planner_restarts, .. } if self.lives.restarts(Role::Planner) != planner_restarts => {
+                agent_log!(WARN, "collect", "the planner restarted before it answered: sending the task again");
+                self.phase = Phase::WaitPlanner;
+            }
+            Phase::Planning { request_id, sent, .. } => self.take_result(rt, ports, request_id, sent),
             Phase::PlanTruth { until } => {
                 let key = self.result.as_ref().map(|(h, _)| (h.request_id, h.command_sequence));
                 if key.is_some_and(|k| self.plan_truth.contains_key(&k)) || Instant::now() > until {
@@ -151,7 +163,8 @@ impl CollectState<'_> {
             if service::send_single(&ports.goals, g) {
                 ports.wake_planner.notify();
                 agent_log!(INFO, "collect", "task: kernel set {start} -> {target} (the two farthest targets)");
-                self.phase = Phase::Planning { request_id, sent: Instant::now() };
+                let planner_restarts = self.lives.restarts(Role::Planner);
+                self.phase = Phase::Planning { request_id, sent: Instant::now(), planner_restarts };
             }
         } else if map.len() < 2 {
             self.phase = Phase::Done;

@@ -10,6 +10,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
+use super::lives::Lives;
 use super::phase::Phase;
 use super::progress::Progress;
 use super::CollectOptions;
@@ -78,6 +79,7 @@ pub(super) struct CollectState<'a> {
     pub(super) last_live: Option<Instant>,
     pub(super) live_pending: bool,
     pub(super) live_refreshes: u64,
+    pub(super) lives: Lives,
 }
 
 impl<'a> CollectState<'a> {
@@ -103,6 +105,7 @@ impl<'a> CollectState<'a> {
             last_live: None,
             live_pending: false,
             live_refreshes: 0,
+            lives: Lives::default(),
         }
     }
 
@@ -115,7 +118,8 @@ impl<'a> CollectState<'a> {
         let body_status = peers.get_any(Role::Body).copied();
         let mapper_status = peers.get_any(Role::Mapper).copied();
         let planner_status = peers.get_any(Role::Planner).copied();
-        self.check_peers(peers)?;
+        self.lives.see([body_status.as_ref(), mapper_status.as_ref(), planner_status.as_ref()]);
+        self.check_peers(rt, peers)?;
         self.progress.show(&rt.agent.name, self.total, body_status.as_ref(), mapper_status.as_ref(), self.phase);
         if !self.advance(rt, ports, mapper_status.as_ref(), planner_status.as_ref())? {
             return Ok(false);
@@ -150,8 +154,9 @@ impl<'a> CollectState<'a> {
         }
     }
 
-    /// Nothing waits forever on a process that died: a peer silent for too long ends the run.
-    fn check_peers(&self, peers: &Peers) -> Result<(), AgentError> {
+    /// Nothing waits forever on a process that died: a role with no live process (its node) for
+    /// `gone_after`, or a peer silent (no status) for `peer_timeout`, ends the run.
+    fn check_peers(&mut self, rt: &Runtime, peers: &Peers) -> Result<(), AgentError> {
         if self.phase != Phase::Done {
             // Without the planned move, the planner is not needed (a replay runs none).
             let roles: &[Role] = if self.options.plan {
@@ -159,6 +164,10 @@ impl<'a> CollectState<'a> {
             } else {
                 &[Role::Body, Role::Mapper]
             };
+            if let Some((role, gone_for)) = self.lives.gone(&rt.agent, roles, self.options.gone_after) {
+                self.progress.end_line();
+                return Err(AgentError::PeerGone { role: role.name(), gone_for });
+            }
             for &role in roles {
                 let silent = peers.get(role, self.options.peer_timeout).is_none();
                 if silent && self.started.elapsed() > self.options.peer_timeout {

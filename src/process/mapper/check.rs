@@ -21,10 +21,13 @@ pub enum Refusal {
     NonFinite,
     /// A joint angle off the torus or a sensation outside [0, 1].
     OutOfRange,
+    /// Babbling the map already holds: the batch starts before the walk position already
+    /// ingested (the same motor commands executed again after a restart).
+    Duplicate,
 }
 
 impl Refusal {
-    pub const ALL: [Refusal; 3] = [Refusal::Malformed, Refusal::NonFinite, Refusal::OutOfRange];
+    pub const ALL: [Refusal; 4] = [Refusal::Malformed, Refusal::NonFinite, Refusal::OutOfRange, Refusal::Duplicate];
 
     /// The reason's name in statuses and `metrics.json`.
     pub fn name(self) -> &'static str {
@@ -32,6 +35,7 @@ impl Refusal {
             Refusal::Malformed => "malformed",
             Refusal::NonFinite => "non_finite",
             Refusal::OutOfRange => "out_of_range",
+            Refusal::Duplicate => "duplicate",
         }
     }
 }

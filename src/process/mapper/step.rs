@@ -164,6 +164,7 @@ impl MapperState {
             crate::map::perceive(&mut p.sensation, self.sensation_exponent);
             // The ledger, where the batch settles: positions skipped never arrived.
             self.ledger.lost += p.sequence.saturating_sub(self.mapper.next_sequence());
+            let babble = p.origin == Origin::Babble as u32 && self.babble_is_new(&mut p);
             match self.mapper.ingest_batch_deferred(p.sequence, &p.motor, &p.sensation) {
                 Ok(true) => match p.refused {
                     Some(reason) => self.ledger.refuse(reason),
@@ -176,9 +177,10 @@ impl MapperState {
                 }
             }
             self.counters.batches_ingested += 1;
-            self.counters.samples_ingested += p.executed;
+            if p.refused != Some(Refusal::Duplicate) {
+                self.counters.samples_ingested += p.executed;
+            }
             grouped_contacts += p.motor.len();
-            let babble = p.origin == Origin::Babble as u32;
             let global_end = p.walk * self.steps + p.first_step + p.executed;
             milestone_hit = self.growth
                 && babble
@@ -204,6 +206,23 @@ impl MapperState {
             self.end_group(rt, ports, &p, milestone_hit, completes);
         }
         busy
+    }
+
+    /// Babbling is ingested once: a batch that starts before the walk position already ingested
+    /// (executed again after a restart of the body or the planner) is refused as a duplicate and
+    /// kept as an empty batch at its place in the stream. True if the batch is new babbling.
+    fn babble_is_new(&mut self, p: &mut Pending) -> bool {
+        let start = p.walk.saturating_mul(self.steps).saturating_add(p.first_step);
+        if start < self.ledger.babble_position {
+            if p.refused.is_none() {
+                p.refused = Some(Refusal::Duplicate);
+                p.motor.clear();
+                p.sensation.clear();
+            }
+            return false;
+        }
+        self.ledger.babble_position = start.saturating_add(p.executed);
+        true
     }
 
     /// After a group ending with batch `p`: rho brought up to date, the growth milestone recorded
@@ -275,7 +294,7 @@ impl MapperState {
         let get = |a: &AtomicU64| a.load(Ordering::Relaxed);
         let received_next = get(&shared.next_expected);
         let durable = if self.snapshot.is_none() { received_next } else { get(&shared.durable) };
-        let [l0, l1, l2, l3, l4] = self.ledger.counters();
+        let [l0, l1, l2, l3, l4, l5, l6] = self.ledger.counters();
         rt.publish_status(
             if self.rx.pending.is_empty() && self.exploration_complete && self.feed.queued() == 0 {
                 state::DONE
@@ -325,6 +344,8 @@ impl MapperState {
                 l2,
                 l3,
                 l4,
+                l5,
+                l6,
             ],
             Duration::from_millis(100),
             false,

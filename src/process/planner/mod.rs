@@ -21,6 +21,7 @@ mod babbling;
 mod goal;
 mod index;
 mod result;
+mod resume;
 mod state;
 mod step;
 
@@ -82,19 +83,23 @@ pub struct PlannerCounters {
     /// Time spent generating babbling batches and following the map.
     pub babble_ns: u64,
     pub map_ns: u64,
+    /// The sample position the babbling went on from (0: the start of the exploration).
+    pub resumed_at: u64,
+    /// Bodies that replaced the one answering (the babbling then went on from the positions).
+    pub body_restarts: u64,
 }
 
 /// Runs `sm-planner` until SIGINT/SIGTERM or the launcher's death.
 pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters, AgentError> {
     let (mut rt, mut peers) = startup::join(Role::Planner, config, &options.common)?;
     let (ports, follower) = step::Ports::open(&rt.node, config, rt.incarnation, options.batch_steps)?;
-    let mut planner = state::PlannerState::new(config, options, follower)?;
+    let mut planner = state::PlannerState::new(config, options, follower);
     startup::announce_ready(&rt, if options.explore { "explore mode" } else { "goals only" });
     let stop = loop {
         if let Some(stop) = rt.should_stop() {
             break stop;
         }
-        if !planner.step(&mut rt, &mut peers, &ports) {
+        if !planner.step(&mut rt, &mut peers, &ports)? {
             rt.sleep(planner.idle_timeout());
         }
     };

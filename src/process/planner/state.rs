@@ -7,6 +7,7 @@ use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use super::goal::Active;
+use super::resume::Resume;
 use super::{PlannerCounters, PlannerOptions};
 use crate::config::Config;
 use crate::ipc::wire::{Goal, MotorCommand};
@@ -14,7 +15,6 @@ use crate::motor::Motor;
 use crate::process::babble::{BabbleThread, BatchInfo};
 use crate::process::plan_index::PlanIndex;
 use crate::process::replica::MapFollower;
-use crate::process::AgentError;
 
 /// Everything the planner keeps from one loop turn to the next.
 pub(super) struct PlannerState<'a> {
@@ -48,28 +48,21 @@ pub(super) struct PlannerState<'a> {
     pub(super) last_version: u64,
     pub(super) last_change: Instant,
     pub(super) pending_babble: Option<(BatchInfo, Vec<MotorCommand>)>,
+    /// Waiting for the positions to babble from (explore mode, before the babbling thread starts).
+    pub(super) resume: Option<Resume>,
+    /// The body answering this planner (0: none seen yet).
+    pub(super) body_incarnation: u64,
 }
 
 impl<'a> PlannerState<'a> {
     /// The state at start; starts the babbling thread in explore mode.
-    pub(super) fn new(
-        config: &'a Config,
-        options: &'a PlannerOptions,
-        follower: MapFollower,
-    ) -> Result<PlannerState<'a>, AgentError> {
+    pub(super) fn new(config: &'a Config, options: &'a PlannerOptions, follower: MapFollower) -> PlannerState<'a> {
         let fields = config.fields();
-        let babbler = match options.explore {
-            true => Some(
-                BabbleThread::spawn(config, options.batch_steps, &config.explore.growth_milestones(), 8)
-                    .map_err(|source| AgentError::Thread { thread: "babbling", source })?,
-            ),
-            false => None,
-        };
-        Ok(PlannerState {
+        PlannerState {
             config,
             options,
             fields,
-            babbler,
+            babbler: None,
             follower,
             counters: PlannerCounters::default(),
             sequence: 0,
@@ -88,7 +81,9 @@ impl<'a> PlannerState<'a> {
             last_version: 0,
             last_change: Instant::now(),
             pending_babble: None,
-        })
+            resume: options.explore.then(Resume::now),
+            body_incarnation: 0,
+        }
     }
 
     /// Command batches sent and not yet answered by the body.
@@ -97,6 +92,11 @@ impl<'a> PlannerState<'a> {
     }
 
     /// How long a turn without work sleeps (shorter while babbling at a set interval).
+    /// Every walk issued (and none left to resume).
+    pub(super) fn babbling_done(&self) -> bool {
+        self.resume.is_none() && self.babbler.as_ref().is_none_or(|b| b.done()) && self.pending_babble.is_none()
+    }
+
     pub(super) fn idle_timeout(&self) -> Duration {
         if self.babbler.as_ref().is_some_and(|b| !b.done()) && !self.options.babble_interval.is_zero() {
             self.options.babble_interval.min(Duration::from_millis(20))

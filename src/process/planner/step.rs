@@ -17,7 +17,7 @@ use crate::ipc::wire::{
     state, CommandHeader, Goal, Kind, MotorCommand, PlanResultHeader, PlanStep, SampleHeader, SampleRecord,
 };
 use crate::process::replica::MapFollower;
-use crate::process::{peak_memory_kib, Peers, Runtime, Stop, INFO, WARN};
+use crate::process::{peak_memory_kib, AgentError, Peers, Runtime, Stop, INFO, WARN};
 
 /// The planner's ports: commands out, the body's answers in, goals in, results out, wake-ups out.
 pub(super) struct Ports {
@@ -58,17 +58,18 @@ impl Ports {
 
 impl PlannerState<'_> {
     /// One loop turn; true if there was work (the loop then does not sleep).
-    pub(super) fn step(&mut self, rt: &mut Runtime, peers: &mut Peers, ports: &Ports) -> bool {
+    pub(super) fn step(&mut self, rt: &mut Runtime, peers: &mut Peers, ports: &Ports) -> Result<bool, AgentError> {
         let mut busy = self.take_answers(rt, ports);
         busy |= self.follow_map();
         self.take_goals(rt, ports);
         self.watch_body(rt, peers);
+        self.resume_babbling(peers)?;
         let outstanding = self.outstanding();
         busy |= self.finish_active(rt, ports);
         busy |= self.next_goal(rt, ports, outstanding);
         busy |= self.babble(rt, ports);
         self.publish_status(rt, peers);
-        busy
+        Ok(busy)
     }
 
     /// The body's answers: credits, and the sensations of a planned move. True if any answered
@@ -117,6 +118,7 @@ impl PlannerState<'_> {
     /// Is the body there to take commands? (Its status, history 1.)
     fn watch_body(&mut self, rt: &Runtime, peers: &mut Peers) {
         peers.poll_mismatch(rt.fingerprint);
+        self.notice_body_restart(peers);
         if !self.body_ready {
             self.body_ready = peers
                 .get(Role::Body, Duration::from_secs(2))
@@ -126,7 +128,7 @@ impl PlannerState<'_> {
 
     fn publish_status(&self, rt: &mut Runtime, peers: &Peers) {
         let outstanding = self.outstanding();
-        let babbling_done = self.babbler.as_ref().is_none_or(|b| b.done()) && self.pending_babble.is_none();
+        let babbling_done = self.babbling_done();
         let replica = self.follower.replica();
         let c = &self.counters;
         let follower = &self.follower;
@@ -142,6 +144,9 @@ impl PlannerState<'_> {
                 ("babble_samples", c.babble_samples),
                 ("babble_batches", c.babble_batches),
                 ("walks_issued", self.babbler.as_ref().map_or(0, |b| b.walks_done())),
+                ("babble_position", self.babbler.as_ref().map_or(0, |b| b.issued)),
+                ("resumed_at", c.resumed_at),
+                ("body_restarts", c.body_restarts),
                 ("command_batches", c.command_batches),
                 ("commands_outstanding", outstanding),
                 ("goals", c.goals),
