@@ -1,6 +1,7 @@
 //! Hostile input on the sample stream, against the real processes: a mapper following a broken
-//! sender refuses each bad batch for its reason and keeps the ledger; a stranger flooding a
-//! running agent is refused as foreign, the map is the clean run's and the ledger balances.
+//! sender refuses each bad batch for its reason and keeps the ledger; a stranger there before
+//! the body is never followed; a stranger flooding a running agent is refused as foreign, the
+//! map is the clean run's and the ledger balances.
 
 mod util;
 
@@ -62,6 +63,42 @@ fn a_broken_sender_is_refused_batch_by_batch_and_counted_by_reason() {
     // Refused batches bring no samples: 4 batches of 16.
     assert_eq!(c("samples_ingested"), 64, "{st:?}");
     assert!(p.alive("mapper"), "{}", p.logs());
+    for (role, status) in p.stop_all() {
+        assert!(status.is_some_and(|s| s.success()), "{role}: {status:?}");
+    }
+    assert_nothing_left(&p.agent);
+}
+
+/// A stranger publishing before the body's first batch, and on through the exploration: the
+/// mapper takes none of its batches (its node is not the body's), then follows the body when it
+/// comes; the ledger balances with every body batch ingested.
+#[test]
+fn a_stranger_there_before_the_body_is_never_followed() {
+    let mut p = Procs::new("hostile-first");
+    let args = common_args(&p.agent, SMALL);
+    p.spawn("sm-mapper", &args, "mapper");
+    wait_ready(&p, &[Role::Mapper]);
+    let mut flood_args: Vec<String> = vec!["--agent".into(), p.agent.clone(), "--config".into()];
+    flood_args.push(repo("config/sphere-one-finger.toml").display().to_string());
+    flood_args.extend(SMALL.iter().flat_map(|s| ["--set".to_string(), s.to_string()]));
+    flood_args.extend(["--rate-hz", "500", "--seed", "3"].map(String::from));
+    flood_args.extend(["--iceoryx-config".to_string(), repo("config/iceoryx2.toml").display().to_string()]);
+    p.spawn("sm-hostile", &flood_args, "hostile");
+    let before = wait_until(&p, "the stranger refused", Duration::from_secs(20), |s| {
+        counter(s, "mapper", "foreign_publisher") + counter(s, "mapper", "foreign_envelope") >= 50
+    });
+    assert_eq!(counter(&before, "mapper", "batches_received"), 0, "a stranger's batch was taken: {before:?}");
+    assert_eq!(counter(&before, "mapper", "next_expected"), 0, "{before:?}");
+    p.spawn("sm-body", &args, "body");
+    p.spawn("sm-planner", &args, "planner");
+    let done = wait_until(&p, "the exploration ingested", Duration::from_secs(60), |s| {
+        counter(s, "mapper", "exploration_complete") == 1 && counter(s, "body", "batches_unacked") == 0
+    });
+    let c = |role, name| counter(&done, role, name);
+    assert_eq!(c("mapper", "ledger_ingested"), c("body", "batches_created"), "{done:?}");
+    assert_eq!(c("mapper", "samples_ingested"), 200_000, "{done:?}");
+    assert_eq!(c("mapper", "ledger_lost") + c("mapper", "refused_malformed") + c("mapper", "refused_non_finite"), 0);
+    assert!(p.alive("hostile"), "{}", p.logs());
     for (role, status) in p.stop_all() {
         assert!(status.is_some_and(|s| s.success()), "{role}: {status:?}");
     }

@@ -11,8 +11,31 @@ use iceoryx2::service::port_factory::PortFactory as _;
 
 use super::service::{Agent, Srv};
 
-/// True while `publisher` is registered on the service and its node is not known dead.
-pub fn publisher_alive<T, H>(factory: &PortFactory<Srv, [T], H>, agent: &Agent, publisher: UniquePublisherId) -> bool
+/// The name of the node of `publisher` on the service, if it is registered and its node alive.
+pub fn publisher_node_name<T, H>(
+    factory: &PortFactory<Srv, [T], H>,
+    agent: &Agent,
+    publisher: UniquePublisherId,
+) -> Option<String>
+where
+    T: std::fmt::Debug + ZeroCopySend + 'static,
+    H: std::fmt::Debug + ZeroCopySend + 'static,
+{
+    let node = node_of(factory, publisher)?;
+    let mut name = None;
+    let _ = Node::<Srv>::list(&agent.iceoryx, |state| {
+        if let NodeState::Alive(view) = &state {
+            if *view.id() == node {
+                name = view.details().as_ref().map(|d| d.name().to_string());
+                return CallbackProgression::Stop;
+            }
+        }
+        CallbackProgression::Continue
+    });
+    name
+}
+
+fn node_of<T, H>(factory: &PortFactory<Srv, [T], H>, publisher: UniquePublisherId) -> Option<UniqueNodeId>
 where
     T: std::fmt::Debug + ZeroCopySend + 'static,
     H: std::fmt::Debug + ZeroCopySend + 'static,
@@ -25,7 +48,16 @@ where
         }
         CallbackProgression::Continue
     });
-    let Some(node) = node else { return false };
+    node
+}
+
+/// True while `publisher` is registered on the service and its node is not known dead.
+pub fn publisher_alive<T, H>(factory: &PortFactory<Srv, [T], H>, agent: &Agent, publisher: UniquePublisherId) -> bool
+where
+    T: std::fmt::Debug + ZeroCopySend + 'static,
+    H: std::fmt::Debug + ZeroCopySend + 'static,
+{
+    let Some(node) = node_of(factory, publisher) else { return false };
     let mut dead = false;
     let _ = Node::<Srv>::list(&agent.iceoryx, |state| {
         if let NodeState::Dead(view) = &state {

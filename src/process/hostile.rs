@@ -93,8 +93,10 @@ struct Stranger {
 }
 
 impl Stranger {
-    fn join(agent: &Agent) -> Result<Stranger, IpcError> {
-        let node = agent.node("sm-hostile")?;
+    /// Joins as a node named `node_name`: `sm-body` to play a broken body (the mapper follows
+    /// it when no body is there), `sm-hostile` for a stranger (never followed).
+    fn join(agent: &Agent, node_name: &str) -> Result<Stranger, IpcError> {
+        let node = agent.node(node_name)?;
         let factory = service::open_slices::<SampleRecord, SampleHeader>(&node, names::SAMPLES, qos::SAMPLES)?;
         let publisher = service::slice_publisher(&factory, names::SAMPLES, 512, 2)?;
         Ok(Stranger { node, publisher, incarnation: crate::ipc::wire::new_incarnation() })
@@ -108,9 +110,9 @@ impl Stranger {
 }
 
 /// Sends each (defect, sequence) of `script` once, in order, as one publisher of a new
-/// incarnation; gives the batches sent.
+/// incarnation playing the agent's body (a node named `sm-body`); gives the batches sent.
 pub fn send_script(agent: &Agent, config: &Config, script: &[(Defect, u64)]) -> Result<u64, IpcError> {
-    let stranger = Stranger::join(agent)?;
+    let stranger = Stranger::join(agent, "sm-body")?;
     let mut sent = 0;
     for &(defect, sequence) in script {
         sent += stranger.send(config, defect, sequence) as u64;
@@ -124,7 +126,7 @@ pub fn send_script(agent: &Agent, config: &Config, script: &[(Defect, u64)]) -> 
 /// sequence numbers (duplicates, gaps and reordering among them); stops early on SIGINT or
 /// SIGTERM. Gives the batches sent.
 pub fn flood(agent: &Agent, config: &Config, seconds: f64, rate_hz: f64, seed: u64) -> Result<u64, IpcError> {
-    let stranger = Stranger::join(agent)?;
+    let stranger = Stranger::join(agent, "sm-hostile")?;
     let mut rng = WalkRng::seed_from_u64(seed);
     let start = Instant::now();
     let period = Duration::from_secs_f64(1.0 / rate_hz.max(1e-3));

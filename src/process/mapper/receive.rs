@@ -10,11 +10,12 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender};
+use iceoryx2::identifiers::UniquePublisherId;
 
 use super::check::{check_batch, Refusal};
 use super::MapperOptions;
 use crate::agent_log;
-use crate::ipc::publishers::publisher_alive;
+use crate::ipc::publishers::{publisher_alive, publisher_node_name};
 use crate::ipc::service::{self, flow, names, qos, Role, Wakers};
 use crate::ipc::wire::{self, Kind, SampleAck, SampleHeader, SampleRecord};
 use crate::motor::JOINTS;
@@ -149,6 +150,8 @@ pub(super) fn receive_samples(
     let mut alive_checked: Option<(Instant, bool)> = None;
     let mut ack_sequence = 0u64;
     let mut last_ack: Option<(Instant, u64, u64, u64)> = None;
+    let mut candidate: Option<(UniquePublisherId, Instant, bool)> = None;
+    let body_node = format!("sm-{}", Role::Body.name());
     let mut latency = Latencies::default();
     let mut latency_at = (Instant::now(), 0u64);
     let mut refused_warned = false;
@@ -195,6 +198,23 @@ pub(super) fn receive_samples(
                 }
             }
             if stream_publisher != Some(publisher) {
+                // A new stream is the body's only: a publisher of a node named otherwise (a tool,
+                // a stranger) is never followed, even while no body is there.
+                if candidate.is_none_or(|(p, t, _): (UniquePublisherId, Instant, bool)| {
+                    p != publisher || t.elapsed() > Duration::from_millis(100)
+                }) {
+                    let is_body = publisher_node_name(&samples_factory, &setup.agent, publisher)
+                        .is_some_and(|name| name == body_node);
+                    candidate = Some((publisher, Instant::now(), is_body));
+                }
+                if !candidate.is_some_and(|(_, _, is_body)| is_body) {
+                    shared.foreign_publisher.fetch_add(1, Ordering::Relaxed);
+                    if !foreign_warned {
+                        foreign_warned = true;
+                        agent_log!(WARN, "mapper", "refused sample batches from a publisher that is not the body");
+                    }
+                    continue;
+                }
                 alive_checked = None;
             }
             stream_publisher = Some(publisher);
