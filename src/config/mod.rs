@@ -13,6 +13,11 @@ mod raw;
 mod spec;
 mod validate;
 
+#[cfg(test)]
+mod props;
+#[cfg(test)]
+mod props_fingerprint;
+
 pub use raw::*;
 pub use spec::*;
 
