@@ -84,6 +84,13 @@ pub enum PipelineError {
     Figure(#[from] figures::FigureError),
 }
 
+impl PipelineError {
+    /// The user's to fix (exit status 2): a run folder that cannot be written where `--out` says.
+    pub fn is_usage(&self) -> bool {
+        matches!(self, PipelineError::Report(e) if e.is_usage())
+    }
+}
+
 /// Options of a run beyond the scenario.
 #[derive(Debug, Clone)]
 pub struct RunOptions {
@@ -113,9 +120,18 @@ pub fn perceive_contacts(config: &Config, contacts: &mut Contacts) {
     map::perceive(&mut contacts.sensation, config.map.sensation_exponent);
 }
 
-/// Runs the whole method and writes the run folder; returns the metrics written.
+/// Runs the whole method and writes the run folder; returns the metrics written. Before any work
+/// the folder is made, probed and its free space checked ([`report::preflight`]); after a
+/// failure it holds no `metrics.json`, the mark of a complete folder.
 pub fn run(config: &Config, options: &RunOptions, progress: &Progress) -> Result<Metrics, PipelineError> {
-    report::create_dir(&options.out)?;
+    let snapshot = matches!(options.mapper, Mapper::Online);
+    report::preflight::prepare(&options.out, report::preflight::estimate_bytes(config, snapshot))?;
+    run_prepared(config, options, progress).inspect_err(|_| {
+        let _ = report::preflight::abandon(&options.out);
+    })
+}
+
+fn run_prepared(config: &Config, options: &RunOptions, progress: &Progress) -> Result<Metrics, PipelineError> {
     report::write_atomic(&options.out.join("config.toml"), config.to_toml().as_bytes())?;
     let body = Body::new(config);
     let mut timer = Timer::default();

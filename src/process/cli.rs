@@ -74,6 +74,8 @@ pub fn exit_status(e: &anyhow::Error) -> ExitCode {
         exit_code(a)
     } else if e.downcast_ref::<ConfigError>().is_some() {
         ExitCode::from(2)
+    } else if let Some(p) = e.downcast_ref::<crate::pipeline::PipelineError>() {
+        ExitCode::from(if p.is_usage() { 2 } else { 1 })
     } else {
         ExitCode::from(1)
     }
@@ -92,7 +94,10 @@ pub fn finish(program: &str, result: anyhow::Result<()>) -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             // Our own errors already name their causes; a bare anyhow chain is printed whole.
-            if e.downcast_ref::<AgentError>().is_some() || e.downcast_ref::<ConfigError>().is_some() {
+            if e.downcast_ref::<AgentError>().is_some()
+                || e.downcast_ref::<ConfigError>().is_some()
+                || e.downcast_ref::<crate::pipeline::PipelineError>().is_some()
+            {
                 eprintln!("{program}: {e}");
             } else {
                 eprintln!("{program}: {e:#}");

@@ -91,6 +91,8 @@ impl AgentError {
             AgentError::Ipc(e) => matches!(e, IpcError::BadAgentName(_) | IpcError::Config { .. }),
             // A recording that is not one (or not there) is the user's to fix.
             AgentError::Recording(e) => matches!(e, crate::recording::RecordingError::Malformed { .. }),
+            AgentError::Pipeline(e) => e.is_usage(),
+            AgentError::Report(e) => e.is_usage(),
             AgentError::Map(e) => matches!(
                 e,
                 MapError::ScenarioMismatch { .. } | MapError::SnapshotVersion { .. } | MapError::NotASnapshot { .. }

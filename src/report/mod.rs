@@ -1,8 +1,10 @@
 //! The run folder (docs/design.md#the-run-folder): `config.toml`, `metrics.json`, `kernel_sets.csv`, `plan.csv`,
 //! `growth.csv` and the PNG figures. Files are written to a temporary name and renamed, so a
-//! reader never sees half a file.
+//! reader never sees half a file; `metrics.json` is written last and marks a complete folder
+//! ([`preflight`]: the checks before a run, and the marker removed after a failed write).
 
 pub mod figures;
+pub mod preflight;
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -18,6 +20,20 @@ pub enum ReportError {
     Figure(#[from] figures::FigureError),
     #[error("{path}: cannot encode: {message}")]
     Encode { path: PathBuf, message: String },
+    /// The run folder cannot be made or written (`--out`: the user's to fix).
+    #[error("{path}: cannot write the run folder there: {source}")]
+    Unwritable { path: PathBuf, source: std::io::Error },
+    /// The run folder's file system has less free space than the run is estimated to write.
+    #[error("{path}: too little free space for the run folder: {available} bytes ({:.1} MiB) available, about {needed} bytes ({:.1} MiB) needed", *.available as f64 / 1048576.0, *.needed as f64 / 1048576.0)]
+    NoSpace { path: PathBuf, available: u64, needed: u64 },
+}
+
+impl ReportError {
+    /// A run folder that cannot be written where `--out` says is bad usage (exit status 2); a
+    /// full disk or a failed write is not.
+    pub fn is_usage(&self) -> bool {
+        matches!(self, ReportError::Unwritable { .. })
+    }
 }
 
 /// `kernel_size` of metrics.json.
@@ -134,16 +150,19 @@ pub struct Metrics {
     pub extra: BTreeMap<String, serde_json::Value>,
 }
 
-/// Writes `bytes` to `path` atomically (temporary file in the same folder, then rename).
+/// Writes `bytes` to `path` atomically (temporary file `NAME.EXT.tmp` in the same folder, synced,
+/// then renamed); on failure the temporary file is removed and the error names `path`.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
     let io = |source| ReportError::Io { path: path.to_path_buf(), source };
     let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
-    {
-        let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(bytes).map_err(io)?;
-        f.sync_all().map_err(io)?;
-    }
-    std::fs::rename(&tmp, path).map_err(io)
+    let written = std::fs::File::create(&tmp)
+        .and_then(|mut f| f.write_all(bytes).and_then(|()| f.sync_all()))
+        .and_then(|()| std::fs::rename(&tmp, path));
+    written.map_err(|e| {
+        // Nothing half-written is left behind.
+        let _ = std::fs::remove_file(&tmp);
+        io(e)
+    })
 }
 
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), ReportError> {
@@ -187,11 +206,6 @@ pub fn num(v: f64) -> String {
 /// Header names `prefix1..prefixN`.
 pub fn numbered(prefix: &str, n: usize) -> Vec<String> {
     (1..=n).map(|i| format!("{prefix}{i}")).collect()
-}
-
-/// Creates the run folder.
-pub fn create_dir(dir: &Path) -> Result<(), ReportError> {
-    std::fs::create_dir_all(dir).map_err(|source| ReportError::Io { path: dir.to_path_buf(), source })
 }
 
 /// The peak resident memory of this process so far, MiB (Linux; 0 elsewhere).

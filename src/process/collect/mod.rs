@@ -71,8 +71,10 @@ fn counter(s: Option<&Status>, name: &str) -> u64 {
 /// Runs `sm-collect` to the end of the run; returns the metrics written.
 pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentError> {
     let started = Instant::now();
+    // The run folder is made, probed and its space checked before joining the agent; the estimate
+    // counts the mapper's snapshot, which scripts/run.sh keeps in the folder's agent/.
+    report::preflight::prepare(&options.out, report::preflight::estimate_bytes(config, true))?;
     let (mut rt, mut peers) = startup::join(Role::Collect, config, &options.common)?;
-    report::create_dir(&options.out)?;
     report::write_atomic(&options.out.join("config.toml"), config.to_toml().as_bytes())?;
     let mut ports = step::Ports::open(&rt.node, config, rt.incarnation)?;
     let mut collect = step::CollectState::new(config, options, started);
@@ -90,5 +92,10 @@ pub fn run(config: &Config, options: &CollectOptions) -> Result<Metrics, AgentEr
         rt.sleep(Duration::from_millis(10));
     }
     collect.progress.end_line();
-    collect.finish(&mut rt, &mut peers, &ports)
+    collect.finish(&mut rt, &mut peers, &ports).inspect_err(|e| {
+        // An unbalanced ledger is reported in a complete folder; any other failure leaves none.
+        if !matches!(e, AgentError::LedgerUnbalanced(_)) {
+            let _ = report::preflight::abandon(&options.out);
+        }
+    })
 }

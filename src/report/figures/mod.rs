@@ -89,6 +89,7 @@ fn render(path: &Path, size: (u32, u32), title: &str, draw: impl FnOnce(&Area) -
         draw(&rest)?;
         root.present()?;
         drop(root);
+        std::fs::File::open(&partial)?.sync_all()?;
         std::fs::rename(&partial, path)?;
         Ok(())
     };
