@@ -1,9 +1,10 @@
 //! Integration tests of the binaries as processes: the run folder `sm-batch` writes, and every
 //! binary's answer to bad configuration and bad usage (exit status 2, a message that names the key
-//! and the file, never a panic).
+//! and the file, never a panic), and the run folder under operating-system limits (`writes`).
 
 mod layers;
 mod util;
+mod writes;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
