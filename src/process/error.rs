@@ -51,6 +51,15 @@ pub enum AgentError {
     /// A peer process stopped publishing its status.
     #[error("the {role} has not reported for {silent_for:?}: it is not running (see its log)")]
     PeerSilent { role: &'static str, silent_for: Duration },
+    /// A launcher stopped restarting a process (why).
+    #[error("{0}")]
+    GaveUp(String),
+    /// A soak's checks did not all pass (their names).
+    #[error("soak checks failed: {0} (see summary.txt)")]
+    SoakFailed(String),
+    /// A figure could not be drawn.
+    #[error("{0}")]
+    Figure(String),
     /// No process of a role has been alive for a while (its node is gone, none restarted).
     #[error("the {role} is gone: no process of it has been alive for {gone_for:.1?} (see its log)")]
     PeerGone { role: &'static str, gone_for: Duration },

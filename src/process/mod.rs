@@ -34,6 +34,7 @@ mod error;
 pub mod goal;
 pub mod hostile;
 pub mod ledger;
+pub mod lives;
 mod log;
 pub mod mapper;
 pub mod plan_index;
@@ -43,6 +44,7 @@ pub mod replay;
 pub mod replica;
 mod runtime;
 mod sequence;
+pub mod soak;
 pub mod startup;
 pub mod tap;
 

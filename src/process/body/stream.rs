@@ -118,7 +118,7 @@ impl BodyState {
             if self.link.incarnation != 0 {
                 self.counters.mapper_restarts += 1;
             }
-            let s = ack.next_expected;
+            let mut s = ack.next_expected;
             if self.fresh {
                 self.produced = s;
                 self.stream_start = s;
@@ -135,7 +135,10 @@ impl BodyState {
                 if s < oldest {
                     self.counters.given_up_batches += oldest - s;
                     agent_log!(WARN, "body", "mapper {:016x} expects batch {s} but batches before {oldest} are no longer retained: {} batches lost", ack.envelope.incarnation, oldest - s);
+                    // The stream goes on from the oldest batch kept: the mapper counts the
+                    // positions before it as lost (a gap), as the body counts them given up.
                     self.send_cursor = oldest;
+                    s = oldest;
                 } else if s > self.produced {
                     self.counters.given_up_batches += s - self.send_cursor;
                     agent_log!(

@@ -90,7 +90,7 @@ impl CollectState<'_> {
         }
         let lost = counter(body_status.as_ref(), "samples_unacked");
         let mut ledger = Ledger::from_statuses(body_status.as_ref(), mapper_status.as_ref());
-        ledger.samples_produced += lives.earlier_body_samples;
+        ledger.samples_produced += lives.earlier_total(Role::Body, "samples");
         ledger.recovered.body_restarts = lives.restarts(Role::Body);
         ledger.recovered.planner_restarts = lives.restarts(Role::Planner);
         let calibration = counter(mapper_status.as_ref(), "calibration_contacts");

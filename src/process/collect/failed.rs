@@ -7,9 +7,9 @@ use std::time::Instant;
 use serde_json::json;
 
 use super::evaluate::{counters_json, final_statuses};
-use super::lives::Lives;
 use crate::config::Config;
 use crate::process::ledger::Ledger;
+use crate::process::lives::Lives;
 use crate::process::{AgentError, Peers, Runtime};
 use crate::report;
 

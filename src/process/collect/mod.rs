@@ -12,7 +12,6 @@
 mod evaluate;
 mod failed;
 mod live;
-mod lives;
 mod phase;
 mod plan_run;
 mod progress;

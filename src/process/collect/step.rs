@@ -10,7 +10,6 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
-use super::lives::Lives;
 use super::phase::Phase;
 use super::progress::Progress;
 use super::CollectOptions;
@@ -21,6 +20,7 @@ use crate::ipc::wire::{self, state, Goal, Kind, Origin, PlanResultHeader, PlanSt
 use crate::map::KernelMap;
 use crate::metric;
 use crate::pipeline::GrowthPoint;
+use crate::process::lives::Lives;
 use crate::process::replica::MapFollower;
 use crate::process::{AgentError, Peers, Runtime, Seen, SequenceTracker, WARN};
 use crate::world::Body;

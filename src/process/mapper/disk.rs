@@ -21,11 +21,45 @@ pub(super) struct Sidecar {
     pub(super) ledger: StreamLedger,
 }
 
+/// Where a mapper starts: its map, the stream record, how it was resumed, and the stream
+/// position it may tell the body is durable (every batch before it is in a snapshot on disk that
+/// a later restart could fall back to).
+pub(super) struct Start {
+    pub(super) mapper: OnlineMapper,
+    pub(super) sidecar: Sidecar,
+    pub(super) resumed: Resumed,
+    pub(super) durable: u64,
+}
+
 /// The mapper to start from: the snapshot's if there is one (`load` refuses another scenario's),
 /// or the one before it if that one is corrupt, truncated or missing (a crash between the two
 /// renames of a save), with the sidecar (current or previous) whose stream position matches it;
-/// else a new mapper. Also tells whether it was resumed, and whether from the previous snapshot.
-pub(super) fn resume(config: &Config, snapshot: Option<&Path>) -> Result<(OnlineMapper, Sidecar, Resumed), AgentError> {
+/// else a new mapper.
+///
+/// Durable at start is the position of the older snapshot a restart could still use: the one
+/// before the latest (0 when there is none: a damaged latest would leave nothing). A damaged
+/// latest is removed once the one before it is loaded, so that the next save does not keep it as
+/// the one to fall back to; the snapshot resumed from is then the older one, and its position
+/// is durable.
+pub(super) fn resume(config: &Config, snapshot: Option<&Path>) -> Result<Start, AgentError> {
+    let (m, sidecar, resumed) = resume_map(config, snapshot)?;
+    let durable = match (resumed, snapshot) {
+        (Resumed::Previous, Some(path)) => {
+            let _ = std::fs::remove_file(path);
+            let _ = std::fs::remove_file(sidecar_path(path));
+            m.next_sequence()
+        }
+        (Resumed::Latest, Some(path)) => std::fs::read_to_string(previous_path(&sidecar_path(path)))
+            .ok()
+            .and_then(|t| serde_json::from_str::<Sidecar>(&t).ok())
+            .filter(|_| previous_path(path).exists())
+            .map_or(0, |s| s.next_sequence.min(m.next_sequence())),
+        _ => m.next_sequence(),
+    };
+    Ok(Start { mapper: m, sidecar, resumed, durable })
+}
+
+fn resume_map(config: &Config, snapshot: Option<&Path>) -> Result<(OnlineMapper, Sidecar, Resumed), AgentError> {
     let Some(path) = snapshot else { return Ok((OnlineMapper::new(config)?, Sidecar::default(), Resumed::New)) };
     let previous = previous_path(path);
     let (m, resumed) = match (path.exists(), OnlineMapper::load(path, config)) {

@@ -89,10 +89,10 @@ pub struct MapperCounters {
 pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, AgentError> {
     let (mut rt, mut peers) = startup::join(Role::Mapper, config, &options.common)?;
     // Resume from the snapshot if there is one (another scenario's is refused by `load`).
-    let (mut mapper, sidecar, resumed) = disk::resume(config, options.snapshot.as_deref())?;
+    let disk::Start { mut mapper, sidecar, resumed, durable } = disk::resume(config, options.snapshot.as_deref())?;
     mapper.set_threads(options.flush_threads);
     let ports = step::Ports::open(&rt.node)?;
-    let rx = receive::Receiving::start(&rt, mapper.next_sequence(), config.fields(), options)?;
+    let rx = receive::Receiving::start(&rt, mapper.next_sequence(), durable, config.fields(), options)?;
     if options.ingest_nice != 0 {
         lower_this_thread_priority(options.ingest_nice);
     }

@@ -76,15 +76,17 @@ pub(super) struct Receiving {
 }
 
 impl Receiving {
-    /// Starts the receiving thread at sample batch `start` and waits until it is connected.
+    /// Starts the receiving thread at sample batch `start` (every batch before `durable` in a
+    /// snapshot a restart could use) and waits until it is connected.
     pub(super) fn start(
         rt: &Runtime,
         start: u64,
+        durable: u64,
         fields: usize,
         options: &MapperOptions,
     ) -> Result<Receiving, AgentError> {
         let shared = Arc::new(RxShared::default());
-        shared.durable.store(start, Ordering::Relaxed);
+        shared.durable.store(durable.min(start), Ordering::Relaxed);
         shared.next_expected.store(start, Ordering::Relaxed);
         shared.durable_is_received.store(options.snapshot.is_none(), Ordering::Relaxed);
         let (tx, pending) = crossbeam_channel::bounded::<Pending>(options.pending_batches);

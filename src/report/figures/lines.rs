@@ -25,15 +25,31 @@ pub(super) struct Axis<'a> {
 /// A line chart of `lines` against `xs`; non-finite values (and non-positive ones on a log axis)
 /// break the lines. `legend` adds a legend box.
 pub(super) fn line_panel(area: &Area, x: &Axis, y: &Axis, xs: &[f64], lines: &[Line], legend: bool) -> Res {
+    marked_line_panel(area, x, y, xs, lines, legend, &[])
+}
+
+/// [`line_panel`] with a dashed vertical line at each x of `markers` (events: the faults of a
+/// soak).
+pub(super) fn marked_line_panel(
+    area: &Area,
+    x: &Axis,
+    y: &Axis,
+    xs: &[f64],
+    lines: &[Line],
+    legend: bool,
+    markers: &[f64],
+) -> Res {
     let (xr, yr) = (x.range.clone(), y.range.clone());
+    let m = markers;
     match (x.log, y.log) {
-        (false, false) => lines_on(area, xr, yr, (x, y), xs, lines, legend),
-        (true, false) => lines_on(area, xr.log_scale(), yr, (x, y), xs, lines, legend),
-        (false, true) => lines_on(area, xr, yr.log_scale(), (x, y), xs, lines, legend),
-        (true, true) => lines_on(area, xr.log_scale(), yr.log_scale(), (x, y), xs, lines, legend),
+        (false, false) => lines_on(area, xr, yr, (x, y), xs, lines, legend, m),
+        (true, false) => lines_on(area, xr.log_scale(), yr, (x, y), xs, lines, legend, m),
+        (false, true) => lines_on(area, xr, yr.log_scale(), (x, y), xs, lines, legend, m),
+        (true, true) => lines_on(area, xr.log_scale(), yr.log_scale(), (x, y), xs, lines, legend, m),
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn lines_on<X, Y>(
     area: &Area,
     x_spec: X,
@@ -42,6 +58,7 @@ fn lines_on<X, Y>(
     xs: &[f64],
     lines: &[Line],
     legend: bool,
+    markers: &[f64],
 ) -> Res
 where
     X: AsRangedCoord<Value = f64>,
@@ -66,6 +83,14 @@ where
         .x_label_formatter(&|v| if x.log { log_tick(*v) } else { fmt_num(*v) })
         .y_label_formatter(&|v| if y.log { log_tick(*v) } else { fmt_num(*v) })
         .draw()?;
+    for &m in markers.iter().filter(|&&m| m.is_finite() && x.range.contains(&m)) {
+        let (lo, hi) = (y.range.start, y.range.end);
+        let dashes = (0..40).map(|k| {
+            let a = lo + (hi - lo) * k as f64 / 40.0;
+            PathElement::new(vec![(m, a), (m, a + (hi - lo) / 80.0)], super::GREY.stroke_width(2))
+        });
+        chart.draw_series(dashes)?;
+    }
     let ok = |&(px, py): &P2| px.is_finite() && py.is_finite() && (!x.log || px > 0.0) && (!y.log || py > 0.0);
     let mut labelled = false;
     for line in lines {

@@ -22,11 +22,13 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 mod growth;
 mod lines;
 mod representation;
+mod timeline;
 mod trajectory;
 mod views;
 
 pub use growth::growth;
 pub use representation::{representation_one_tip, representation_two_tips};
+pub use timeline::timeline;
 pub use trajectory::planned_trajectory;
 
 /// Errors drawing a figure (plotters' error as a message, plus the path of the figure).

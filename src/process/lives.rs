@@ -1,8 +1,8 @@
-//! The agent's processes as the collector saw them over the run ([`Lives`]): each role's
+//! The agent's processes as an observer saw them over a run ([`Lives`]): each role's
 //! incarnations (a restarted process is a new one, counted), whether a process of the role is
-//! alive (its node, looked at twice a second), and what the bodies before the current one did.
-//! A role with no live process for `CollectOptions::gone_after` ends the run at once, whatever
-//! its last status said; a launcher that restarts processes brings one back well within it.
+//! alive (its node, looked at twice a second), and the last status of every incarnation, so a
+//! counter can be summed over a role's lives. The collector ends a run when a role has had no
+//! live process for a while; a launcher that restarts processes brings one back well within it.
 
 use std::time::{Duration, Instant};
 
@@ -20,37 +20,37 @@ struct Life {
     restarts: u64,
     /// Since when no process of the role is alive (None: one is).
     down_since: Option<Instant>,
-    /// The last status of the current incarnation.
+    /// The last status of the current incarnation, and of each one before it.
     last: Option<Status>,
+    earlier: Vec<Status>,
 }
 
-/// What the collector knows of the processes' lives.
+/// What an observer knows of the processes' lives.
 #[derive(Debug, Clone, Default)]
-pub(super) struct Lives {
+pub struct Lives {
     lives: [Life; 3],
     last_check: Option<Instant>,
-    /// Samples and contacts of the bodies before the current one (their last statuses).
-    pub(super) earlier_body_samples: u64,
-    pub(super) earlier_body_contacts: u64,
     /// The first babbling batch executed by any body (ns since the epoch).
-    pub(super) first_babble_unix_ns: u64,
+    pub first_babble_unix_ns: u64,
 }
 
 const ROLES: [Role; 3] = [Role::Body, Role::Mapper, Role::Planner];
 
+fn index(role: Role) -> Option<usize> {
+    ROLES.iter().position(|r| *r == role)
+}
+
 impl Lives {
-    /// Takes the roles' latest statuses: a new incarnation is a restart.
-    pub(super) fn see(&mut self, statuses: [Option<&Status>; 3]) {
+    /// Takes the roles' latest statuses (body, mapper, planner): a new incarnation is a restart.
+    pub fn see(&mut self, statuses: [Option<&Status>; 3]) {
         for (k, s) in statuses.into_iter().enumerate() {
             let Some(s) = s else { continue };
             let life = &mut self.lives[k];
             if s.envelope.incarnation != life.incarnation {
                 if life.incarnation != 0 {
                     life.restarts += 1;
-                    if ROLES[k] == Role::Body {
-                        let get = |name| life.last.as_ref().and_then(|l| l.counter(name)).unwrap_or(0);
-                        self.earlier_body_samples += get("samples");
-                        self.earlier_body_contacts += get("contacts");
+                    if let Some(last) = life.last.take() {
+                        life.earlier.push(last);
                     }
                 }
                 life.incarnation = s.envelope.incarnation;
@@ -66,7 +66,7 @@ impl Lives {
     }
 
     /// The first of `roles` with no live process for longer than `gone_after`, and for how long.
-    pub(super) fn gone(&mut self, agent: &Agent, roles: &[Role], gone_after: Duration) -> Option<(Role, Duration)> {
+    pub fn gone(&mut self, agent: &Agent, roles: &[Role], gone_after: Duration) -> Option<(Role, Duration)> {
         if self.last_check.is_some_and(|t| t.elapsed() < NODE_CHECK) {
             return None;
         }
@@ -86,12 +86,29 @@ impl Lives {
         None
     }
 
-    pub(super) fn restarts(&self, role: Role) -> u64 {
-        ROLES.iter().position(|r| *r == role).map_or(0, |k| self.lives[k].restarts)
+    pub fn restarts(&self, role: Role) -> u64 {
+        index(role).map_or(0, |k| self.lives[k].restarts)
+    }
+
+    /// The current incarnation of `role` (0: none seen).
+    pub fn incarnation(&self, role: Role) -> u64 {
+        index(role).map_or(0, |k| self.lives[k].incarnation)
+    }
+
+    /// Counter `name` of `role` summed over the incarnations before the current one (their last
+    /// statuses).
+    pub fn earlier_total(&self, role: Role, name: &str) -> u64 {
+        index(role).map_or(0, |k| self.lives[k].earlier.iter().map(|s| s.counter(name).unwrap_or(0)).sum())
+    }
+
+    /// Counter `name` of `role` summed over every incarnation, the current one included.
+    pub fn total(&self, role: Role, name: &str) -> u64 {
+        let current = index(role).and_then(|k| self.lives[k].last.as_ref()).and_then(|s| s.counter(name));
+        self.earlier_total(role, name) + current.unwrap_or(0)
     }
 
     /// `metrics.json`'s `restarts`: each role's restarts seen.
-    pub(super) fn to_json(&self) -> Value {
+    pub fn to_json(&self) -> Value {
         json!({
             "body": self.restarts(Role::Body),
             "mapper": self.restarts(Role::Mapper),
@@ -120,12 +137,17 @@ mod tests {
         lives.see([Some(&b1), Some(&m1), None]);
         let b1_later = status(1, &[("samples", 300), ("contacts", 20), ("babble_start_unix_ns", 50)]);
         lives.see([Some(&b1_later), Some(&m1), None]);
-        assert_eq!((lives.restarts(Role::Body), lives.earlier_body_samples), (0, 0));
+        assert_eq!((lives.restarts(Role::Body), lives.earlier_total(Role::Body, "samples")), (0, 0));
         let b2 = status(2, &[("samples", 40), ("contacts", 3), ("babble_start_unix_ns", 900)]);
         lives.see([Some(&b2), Some(&m1), None]);
         assert_eq!(lives.restarts(Role::Body), 1);
         assert_eq!(lives.restarts(Role::Mapper), 0);
-        assert_eq!((lives.earlier_body_samples, lives.earlier_body_contacts), (300, 20));
+        assert_eq!(
+            (lives.earlier_total(Role::Body, "samples"), lives.earlier_total(Role::Body, "contacts")),
+            (300, 20)
+        );
+        assert_eq!(lives.total(Role::Body, "samples"), 340);
+        assert_eq!(lives.incarnation(Role::Body), 2);
         // The run's babbling began with the first body.
         assert_eq!(lives.first_babble_unix_ns, 50);
         assert_eq!(lives.to_json()["body"], 1);
