@@ -17,7 +17,7 @@
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use sensorimotor::ipc::service::{self, names, Agent};
+use sensorimotor::ipc::service::{self, names, qos, Agent};
 use sensorimotor::ipc::wire::{self, change, MapChange, MapHeader, SampleHeader, SampleRecord};
 
 #[derive(Default)]
@@ -38,13 +38,13 @@ fn main() -> anyhow::Result<()> {
 
     let agent = Agent::new(&name, None)?;
     let node = agent.node("my-subscriber")?;
-    let samples = service::open_existing_slices::<SampleRecord, SampleHeader>(&node, names::SAMPLES)
-        .context("is the agent running? (sm/body/samples)")?
-        .subscriber_builder()
-        .create()?;
-    let changes = service::open_existing_slices::<MapChange, MapHeader>(&node, names::MAP_CHANGES)?
-        .subscriber_builder()
-        .create()?;
+    // `service::subscriber` takes one of the places the agent leaves to other programs, or says
+    // that none is left.
+    let samples_service = service::open_existing_slices::<SampleRecord, SampleHeader>(&node, names::SAMPLES)
+        .context("is the agent running? (sm/body/samples)")?;
+    let samples = service::subscriber(&node, &samples_service, names::SAMPLES, qos::SAMPLES)?;
+    let changes_service = service::open_existing_slices::<MapChange, MapHeader>(&node, names::MAP_CHANGES)?;
+    let changes = service::subscriber(&node, &changes_service, names::MAP_CHANGES, qos::MAP_CHANGES)?;
     println!("subscribed to agent {name}");
 
     let started = Instant::now();

@@ -185,3 +185,95 @@ fn live_growth_files_follow_the_map_while_it_grows() {
     assert_eq!(rows, [10_000_000]);
     assert_nothing_left(&agent);
 }
+
+/// `sm-tap watch SERVICE` started and held until it says it watches (true) or exits (false:
+/// refused, its stderr kept).
+fn watch_tap(agent: &str, service: &str) -> (std::process::Child, bool) {
+    let mut c = Command::new(bin("sm-tap"))
+        .args(["--agent", agent, "--iceoryx-config"])
+        .arg(repo("config/iceoryx2.toml"))
+        .args(["watch", service, "--seconds", "120"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("sm-tap");
+    let mut first = String::new();
+    let _ = BufReader::new(c.stdout.as_mut().expect("stdout")).read_line(&mut first);
+    (c, first.starts_with("watching"))
+}
+
+/// Taps fill the places the snapshot-request service leaves to tools (two subscribers); the next
+/// one is refused with a message naming the service and the limit, before and after the mapper
+/// is SIGKILLed; and the restarted mapper still finds its own place and comes up. `hz` says that
+/// it could not measure the service and measures the rest; `echo` exits with the same error.
+#[test]
+fn taps_never_take_the_place_of_a_restarted_mapper() {
+    let mut procs = Procs::new("tap-places");
+    let args = common_args(&procs.agent, SMALL);
+    procs.spawn("sm-body", &args, "body");
+    procs.spawn("sm-mapper", &args, "mapper");
+    procs.spawn("sm-planner", &args, "planner");
+    wait_ready(&procs, &[Role::Body, Role::Mapper, Role::Planner]);
+    let places = sensorimotor::ipc::service::qos::SNAPSHOT_REQUESTS.subscribers.outside;
+    let mut taps = Vec::new();
+    let mut refusals = Vec::new();
+    let agent = procs.agent.clone();
+    let fill = |taps: &mut Vec<std::process::Child>, refusals: &mut Vec<String>| loop {
+        let (tap, watching) = watch_tap(&agent, "requests");
+        if watching {
+            taps.push(tap);
+            assert!(taps.len() <= places, "more taps than places for tools on sm/map/requests");
+            continue;
+        }
+        let out = tap.wait_with_output().expect("the refused tap ends");
+        assert_eq!(out.status.code(), Some(1));
+        refusals.push(String::from_utf8_lossy(&out.stderr).into_owned());
+        break;
+    };
+    fill(&mut taps, &mut refusals);
+    assert_eq!(taps.len(), places);
+
+    // With the mapper dead, its place is free: a tap still may not take it.
+    procs.child("mapper").kill().unwrap();
+    procs.child("mapper").wait().unwrap();
+    procs.children.retain(|(l, _)| l != "mapper");
+    fill(&mut taps, &mut refusals);
+    assert_eq!(taps.len(), places);
+    for r in &refusals {
+        assert!(
+            r.contains("service sm/map/requests: no subscriber place left for a tool")
+                && r.contains(&format!("its {places} places for processes other than the agent's own are taken")),
+            "{r}"
+        );
+    }
+    let tap = |extra: &[&str]| {
+        Command::new(bin("sm-tap"))
+            .args(["--agent", &procs.agent, "--iceoryx-config"])
+            .arg(repo("config/iceoryx2.toml"))
+            .args(extra)
+            .output()
+            .expect("sm-tap")
+    };
+    let echo = tap(&["echo", "requests", "--seconds", "1"]);
+    assert_eq!(echo.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&echo.stderr).contains("no subscriber place left"), "{echo:?}");
+    let hz = tap(&["hz", "requests", "status/body", "--seconds", "1.2", "--interval", "0.5"]);
+    assert!(hz.status.success(), "{hz:?}");
+    let (out, err) = (String::from_utf8_lossy(&hz.stdout), String::from_utf8_lossy(&hz.stderr));
+    assert!(err.contains("sm/map/requests not measured") && err.contains("no subscriber place left"), "{err}");
+    assert!(out.contains("sm/status/body") && !out.contains("sm/map/requests"), "{out}");
+
+    let mapper = procs.spawn("sm-mapper", &args, "mapper2");
+    wait_until(&procs, "the restarted mapper ready", Duration::from_secs(30), |st| {
+        let state = counter(st, "mapper", "state") as u32;
+        counter(st, "mapper", "pid") == mapper as u64 && state != 1 && state != 6
+    });
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(procs.alive("mapper2"), "{}", procs.logs());
+    for mut t in taps {
+        signal(t.id(), "TERM");
+        assert!(wait_for(&mut t, Duration::from_secs(10)).is_some());
+    }
+    procs.stop_all();
+    assert_nothing_left(&procs.agent);
+}

@@ -3,6 +3,7 @@
 //! ([`service`]).
 
 pub mod publishers;
+pub mod qos;
 pub mod raw;
 pub mod service;
 pub mod wire;

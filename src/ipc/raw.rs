@@ -9,6 +9,7 @@
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
+use super::qos::{attach, Port};
 use super::service::{self, names, IpcError, Role, Srv};
 use super::wire::*;
 
@@ -141,7 +142,8 @@ where
         Some(n) => builder.buffer_size(n.min(factory.static_config().subscriber_max_buffer_size())),
         None => builder,
     };
-    let sub = builder.create().map_err(|e| port_error(&spec, e))?;
+    let sub =
+        attach(node, &factory, &spec.name, Port::Subscriber, || builder.create().map_err(|e| port_error(&spec, e)))?;
     Ok(Box::new(Slices { spec, sub }))
 }
 
@@ -155,11 +157,13 @@ where
         Some(n) => builder.buffer_size(n.min(factory.static_config().subscriber_max_buffer_size())),
         None => builder,
     };
-    let sub = builder.create().map_err(|e| port_error(&spec, e))?;
+    let sub =
+        attach(node, &factory, &spec.name, Port::Subscriber, || builder.create().map_err(|e| port_error(&spec, e)))?;
     Ok(Box::new(Single { spec, sub }))
 }
 
-/// Subscribes to an existing service of the catalogue (never creates one). `buffer`: the
+/// Subscribes to an existing service of the catalogue (never creates one), within the
+/// outsiders' places of a process that is not the agent's own (`qos::attach`). `buffer`: the
 /// subscriber's queue, at most the service's; `None` takes the service's default.
 pub fn subscribe(
     node: &Node<Srv>,

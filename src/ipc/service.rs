@@ -42,6 +42,8 @@ pub enum IpcError {
     Port { name: String, port: &'static str, detail: String },
     #[error("service {name}: {detail}")]
     Io { name: String, detail: String },
+    #[error("service {name}: no {port} place left for a tool: its {outside} places for processes other than the agent's own are taken ({own} more are kept for the agent's own processes)")]
+    NoPlace { name: String, port: &'static str, outside: usize, own: usize },
 }
 
 /// Process roles; each has a status service and a wake-up event.
@@ -102,53 +104,8 @@ pub mod flow {
     pub const MAP_RECORDS_PER_BATCH: usize = 4096;
 }
 
-/// The settings of one publish-subscribe service.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Qos {
-    pub buffer: usize,
-    pub history: usize,
-    pub max_publishers: usize,
-    pub max_subscribers: usize,
-    pub max_nodes: usize,
-}
-
-/// The QoS of each service (see ARCHITECTURE.md for the table and the reasons).
-pub mod qos {
-    use super::{flow, Qos};
-    /// Buffer 2x the command window: credits keep the body's queue at most half full.
-    pub const COMMANDS: Qos = Qos {
-        buffer: 2 * flow::COMMAND_WINDOW as usize,
-        history: 0,
-        max_publishers: 2,
-        max_subscribers: 3,
-        max_nodes: 16,
-    };
-    /// Buffer 2x the sample window (mapper); the planner needs at most the command window.
-    pub const SAMPLES: Qos = Qos {
-        buffer: 2 * flow::SAMPLE_WINDOW as usize,
-        history: 0,
-        max_publishers: 2,
-        max_subscribers: 8,
-        max_nodes: 20,
-    };
-    pub const TRUTH: Qos = Qos { buffer: 64, history: 0, max_publishers: 2, max_subscribers: 4, max_nodes: 16 };
-    /// History 1: a (re)started body sees the mapper's latest credit at once.
-    pub const SAMPLE_ACK: Qos = Qos { buffer: 4, history: 1, max_publishers: 2, max_subscribers: 4, max_nodes: 16 };
-    pub const MAP_CHANGES: Qos = Qos { buffer: 64, history: 0, max_publishers: 2, max_subscribers: 6, max_nodes: 20 };
-    pub const SNAPSHOT_REQUESTS: Qos =
-        Qos { buffer: 16, history: 0, max_publishers: 8, max_subscribers: 2, max_nodes: 20 };
-    pub const SNAPSHOT: Qos = Qos {
-        buffer: 2 * flow::SNAPSHOT_WINDOW as usize,
-        history: 0,
-        max_publishers: 2,
-        max_subscribers: 6,
-        max_nodes: 20,
-    };
-    pub const GOALS: Qos = Qos { buffer: 16, history: 0, max_publishers: 8, max_subscribers: 4, max_nodes: 20 };
-    pub const PLAN_RESULTS: Qos = Qos { buffer: 16, history: 1, max_publishers: 2, max_subscribers: 8, max_nodes: 20 };
-    /// History 1: a late reader gets the last status at once.
-    pub const STATUS: Qos = Qos { buffer: 4, history: 1, max_publishers: 2, max_subscribers: 8, max_nodes: 20 };
-}
+pub use super::qos::{self, Qos};
+use super::qos::{attach, Port};
 
 /// Everything a process needs to join agent `name`.
 #[derive(Debug, Clone)]
@@ -343,9 +300,9 @@ where
         .enable_safe_overflow(true)
         .subscriber_max_buffer_size(q.buffer)
         .history_size(q.history)
-        .max_publishers(q.max_publishers)
-        .max_subscribers(q.max_subscribers)
-        .max_nodes(q.max_nodes)
+        .max_publishers(q.publishers.max())
+        .max_subscribers(q.subscribers.max())
+        .max_nodes(q.max_nodes())
         .subscriber_max_borrowed_samples(2)
         .open_or_create()
         .map_err(|e| IpcError::Service { name: name.into(), detail: format!("{e:?}") })
@@ -363,16 +320,18 @@ where
         .enable_safe_overflow(true)
         .subscriber_max_buffer_size(q.buffer)
         .history_size(q.history)
-        .max_publishers(q.max_publishers)
-        .max_subscribers(q.max_subscribers)
-        .max_nodes(q.max_nodes)
+        .max_publishers(q.publishers.max())
+        .max_subscribers(q.subscribers.max())
+        .max_nodes(q.max_nodes())
         .subscriber_max_borrowed_samples(2)
         .open_or_create()
         .map_err(|e| IpcError::Service { name: name.into(), detail: format!("{e:?}") })
 }
 
-/// A slice publisher that may grow its loans (power-of-two reallocation).
+/// A slice publisher that may grow its loans (power-of-two reallocation); a process other than
+/// the agent's own gets one only while an outsiders' place is free (`qos::attach`).
 pub fn slice_publisher<T, H>(
+    node: &Node<Srv>,
     factory: &PortFactory<Srv, [T], H>,
     name: &str,
     initial_len: usize,
@@ -382,35 +341,52 @@ where
     T: std::fmt::Debug + ZeroCopySend + 'static,
     H: std::fmt::Debug + ZeroCopySend + 'static,
 {
-    factory
-        .publisher_builder()
-        .initial_max_slice_len(initial_len.max(1))
-        .allocation_strategy(AllocationStrategy::PowerOfTwo)
-        .max_loaned_samples(max_loans.max(1))
-        .create()
-        .map_err(|e| IpcError::Port { name: name.into(), port: "publisher", detail: format!("{e}") })
-}
-
-pub fn single_publisher<T>(factory: &PortFactory<Srv, T, ()>, name: &str) -> Result<Publisher<Srv, T, ()>, IpcError>
-where
-    T: std::fmt::Debug + ZeroCopySend + 'static,
-{
-    factory.publisher_builder().max_loaned_samples(2).create().map_err(|e| IpcError::Port {
-        name: name.into(),
-        port: "publisher",
-        detail: format!("{e}"),
+    attach(node, factory, name, Port::Publisher, || {
+        factory
+            .publisher_builder()
+            .initial_max_slice_len(initial_len.max(1))
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .max_loaned_samples(max_loans.max(1))
+            .create()
+            .map_err(|e| IpcError::Port { name: name.into(), port: "publisher", detail: format!("{e}") })
     })
 }
 
-pub fn subscriber<T, H>(factory: &PortFactory<Srv, T, H>, name: &str, q: Qos) -> Result<Subscriber<Srv, T, H>, IpcError>
+/// A publisher of single messages (same places rule).
+pub fn single_publisher<T>(
+    node: &Node<Srv>,
+    factory: &PortFactory<Srv, T, ()>,
+    name: &str,
+) -> Result<Publisher<Srv, T, ()>, IpcError>
+where
+    T: std::fmt::Debug + ZeroCopySend + 'static,
+{
+    attach(node, factory, name, Port::Publisher, || {
+        factory.publisher_builder().max_loaned_samples(2).create().map_err(|e| IpcError::Port {
+            name: name.into(),
+            port: "publisher",
+            detail: format!("{e}"),
+        })
+    })
+}
+
+/// A subscriber with the buffer of `q` (same places rule).
+pub fn subscriber<T, H>(
+    node: &Node<Srv>,
+    factory: &PortFactory<Srv, T, H>,
+    name: &str,
+    q: Qos,
+) -> Result<Subscriber<Srv, T, H>, IpcError>
 where
     T: std::fmt::Debug + IceoryxSend + ?Sized + 'static,
     H: std::fmt::Debug + ZeroCopySend + 'static,
 {
-    factory.subscriber_builder().buffer_size(q.buffer).create().map_err(|e| IpcError::Port {
-        name: name.into(),
-        port: "subscriber",
-        detail: format!("{e}"),
+    attach(node, factory, name, Port::Subscriber, || {
+        factory.subscriber_builder().buffer_size(q.buffer).create().map_err(|e| IpcError::Port {
+            name: name.into(),
+            port: "subscriber",
+            detail: format!("{e}"),
+        })
     })
 }
 

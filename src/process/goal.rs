@@ -60,7 +60,7 @@ pub fn run(
     let fingerprint = config.fingerprint();
     // Refuse to talk to a planner of another scenario.
     let status_factory = service::open_single::<Status>(&node, &names::status(Role::Planner), qos::STATUS)?;
-    let status = service::subscriber(&status_factory, &names::status(Role::Planner), qos::STATUS)?;
+    let status = service::subscriber(&node, &status_factory, &names::status(Role::Planner), qos::STATUS)?;
     let mut planner: Option<Status> = None;
     let until = Instant::now() + Duration::from_secs(2);
     while planner.is_none() && Instant::now() < until {
@@ -83,10 +83,10 @@ pub fn run(
     }
     let sets = p.counter("map_kernel_sets").unwrap_or(0) as u32;
     let goals_factory = service::open_single::<Goal>(&node, names::GOALS, qos::GOALS)?;
-    let goals = service::single_publisher(&goals_factory, names::GOALS)?;
+    let goals = service::single_publisher(&node, &goals_factory, names::GOALS)?;
     let results_factory =
         service::open_slices::<PlanStep, PlanResultHeader>(&node, names::PLAN_RESULTS, qos::PLAN_RESULTS)?;
-    let results = service::subscriber(&results_factory, names::PLAN_RESULTS, qos::PLAN_RESULTS)?;
+    let results = service::subscriber(&node, &results_factory, names::PLAN_RESULTS, qos::PLAN_RESULTS)?;
     let wake = Wakers::new(&node, &[Role::Planner])?;
     let _ = results.has_samples();
     while let Ok(Some(_)) = results.receive() {}

@@ -96,7 +96,7 @@ impl Stranger {
     fn join(agent: &Agent) -> Result<Stranger, IpcError> {
         let node = agent.node("sm-hostile")?;
         let factory = service::open_slices::<SampleRecord, SampleHeader>(&node, names::SAMPLES, qos::SAMPLES)?;
-        let publisher = service::slice_publisher(&factory, names::SAMPLES, 512, 2)?;
+        let publisher = service::slice_publisher(&node, &factory, names::SAMPLES, 512, 2)?;
         Ok(Stranger { node, publisher, incarnation: crate::ipc::wire::new_incarnation() })
     }
 

@@ -66,7 +66,7 @@ impl Runtime {
         let inbox = service::inbox(&node, role)?;
         let name = names::status(role);
         let factory = service::open_single::<Status>(&node, &name, qos::STATUS)?;
-        let status = service::single_publisher(&factory, &name)?;
+        let status = service::single_publisher(&node, &factory, &name)?;
         Ok(Runtime {
             role,
             agent,
@@ -139,7 +139,7 @@ impl Runtime {
         for &r in roles {
             let name = names::status(r);
             let factory = service::open_single::<Status>(&self.node, &name, qos::STATUS)?;
-            subscribers.push((r, service::subscriber(&factory, &name, qos::STATUS)?));
+            subscribers.push((r, service::subscriber(&self.node, &factory, &name, qos::STATUS)?));
         }
         Ok(Peers { latest: roles.iter().map(|r| (*r, None)).collect(), subscribers, refused: 0, warned: Vec::new() })
     }

@@ -134,7 +134,7 @@ impl CollectState<'_> {
             && (counter(planner_status, "index_current") == 1
                 || self.explore_done_at.is_some_and(|t| t.elapsed() > Duration::from_secs(20)));
         if synced && map.len() >= 2 && ports.truth.is_none() {
-            let t = service::subscriber(&ports.truth_factory, names::TRUTH, qos::TRUTH)?;
+            let t = service::subscriber(&rt.node, &ports.truth_factory, names::TRUTH, qos::TRUTH)?;
             let _ = t.has_samples();
             ports.truth = Some(t);
         } else if synced && map.len() >= 2 {

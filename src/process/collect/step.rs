@@ -41,9 +41,9 @@ impl Ports {
         let truth_factory = service::open_slices::<TruthRecord, TruthHeader>(node, names::TRUTH, qos::TRUTH)?;
         let results_factory =
             service::open_slices::<PlanStep, PlanResultHeader>(node, names::PLAN_RESULTS, qos::PLAN_RESULTS)?;
-        let results = service::subscriber(&results_factory, names::PLAN_RESULTS, qos::PLAN_RESULTS)?;
+        let results = service::subscriber(node, &results_factory, names::PLAN_RESULTS, qos::PLAN_RESULTS)?;
         let goals_factory = service::open_single::<Goal>(node, names::GOALS, qos::GOALS)?;
-        let goals = service::single_publisher(&goals_factory, names::GOALS)?;
+        let goals = service::single_publisher(node, &goals_factory, names::GOALS)?;
         let wake_planner = Wakers::new(node, &[Role::Planner])?;
         let follower = MapFollower::new(node, config, "collect", incarnation, false)?;
         let _ = results.has_samples();

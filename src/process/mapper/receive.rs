@@ -122,9 +122,9 @@ pub(super) fn receive_samples(
     let opened = (|| -> Result<_, crate::ipc::service::IpcError> {
         let node = setup.agent.node("sm-mapper-rx")?;
         let samples_factory = service::open_slices::<SampleRecord, SampleHeader>(&node, names::SAMPLES, qos::SAMPLES)?;
-        let samples = service::subscriber(&samples_factory, names::SAMPLES, qos::SAMPLES)?;
+        let samples = service::subscriber(&node, &samples_factory, names::SAMPLES, qos::SAMPLES)?;
         let ack_factory = service::open_single::<SampleAck>(&node, names::SAMPLE_ACK, qos::SAMPLE_ACK)?;
-        let acks = service::single_publisher(&ack_factory, names::SAMPLE_ACK)?;
+        let acks = service::single_publisher(&node, &ack_factory, names::SAMPLE_ACK)?;
         let wake_body = Wakers::new(&node, &[Role::Body])?;
         let inbox = service::inbox(&node, Role::Mapper)?;
         Ok((node, samples_factory, samples, acks, wake_body, inbox))

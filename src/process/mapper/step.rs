@@ -39,12 +39,14 @@ pub(super) struct Ports {
 impl Ports {
     pub(super) fn open(node: &Node<Srv>) -> Result<Ports, IpcError> {
         let changes_factory = service::open_slices::<MapChange, MapHeader>(node, names::MAP_CHANGES, qos::MAP_CHANGES)?;
-        let changes = service::slice_publisher(&changes_factory, names::MAP_CHANGES, flow::MAP_RECORDS_PER_BATCH, 2)?;
+        let changes =
+            service::slice_publisher(node, &changes_factory, names::MAP_CHANGES, flow::MAP_RECORDS_PER_BATCH, 2)?;
         let requests_factory =
             service::open_single::<SnapshotRequest>(node, names::SNAPSHOT_REQUESTS, qos::SNAPSHOT_REQUESTS)?;
-        let requests = service::subscriber(&requests_factory, names::SNAPSHOT_REQUESTS, qos::SNAPSHOT_REQUESTS)?;
+        let requests = service::subscriber(node, &requests_factory, names::SNAPSHOT_REQUESTS, qos::SNAPSHOT_REQUESTS)?;
         let snapshot_factory = service::open_slices::<MapChange, SnapshotHeader>(node, names::SNAPSHOT, qos::SNAPSHOT)?;
-        let snapshots = service::slice_publisher(&snapshot_factory, names::SNAPSHOT, flow::MAP_RECORDS_PER_BATCH, 2)?;
+        let snapshots =
+            service::slice_publisher(node, &snapshot_factory, names::SNAPSHOT, flow::MAP_RECORDS_PER_BATCH, 2)?;
         let wake_readers = Wakers::new(node, &[Role::Planner, Role::Collect])?;
         Ok(Ports { changes, requests, snapshots, wake_readers })
     }

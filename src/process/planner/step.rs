@@ -39,14 +39,14 @@ impl Ports {
     ) -> Result<(Ports, MapFollower), IpcError> {
         let commands_factory =
             service::open_slices::<MotorCommand, CommandHeader>(node, names::COMMANDS, qos::COMMANDS)?;
-        let commands = service::slice_publisher(&commands_factory, names::COMMANDS, batch_steps.max(1024), 2)?;
+        let commands = service::slice_publisher(node, &commands_factory, names::COMMANDS, batch_steps.max(1024), 2)?;
         let samples_factory = service::open_slices::<SampleRecord, SampleHeader>(node, names::SAMPLES, qos::SAMPLES)?;
-        let samples = service::subscriber(&samples_factory, names::SAMPLES, qos::SAMPLES)?;
+        let samples = service::subscriber(node, &samples_factory, names::SAMPLES, qos::SAMPLES)?;
         let goals_factory = service::open_single::<Goal>(node, names::GOALS, qos::GOALS)?;
-        let goals = service::subscriber(&goals_factory, names::GOALS, qos::GOALS)?;
+        let goals = service::subscriber(node, &goals_factory, names::GOALS, qos::GOALS)?;
         let results_factory =
             service::open_slices::<PlanStep, PlanResultHeader>(node, names::PLAN_RESULTS, qos::PLAN_RESULTS)?;
-        let results = service::slice_publisher(&results_factory, names::PLAN_RESULTS, 1024, 2)?;
+        let results = service::slice_publisher(node, &results_factory, names::PLAN_RESULTS, 1024, 2)?;
         let follower = MapFollower::new(node, config, "planner", incarnation, true)?;
         let wake_body = Wakers::new(node, &[Role::Body])?;
         let wake_collect = Wakers::new(node, &[Role::Collect])?;

@@ -47,11 +47,11 @@ pub(super) struct Ports {
 impl Ports {
     pub(super) fn open(node: &Node<Srv>) -> Result<Ports, IpcError> {
         let samples_factory = service::open_slices::<SampleRecord, SampleHeader>(node, names::SAMPLES, qos::SAMPLES)?;
-        let samples = service::slice_publisher(&samples_factory, names::SAMPLES, 512, 2)?;
+        let samples = service::slice_publisher(node, &samples_factory, names::SAMPLES, 512, 2)?;
         let truth_factory = service::open_slices::<TruthRecord, TruthHeader>(node, names::TRUTH, qos::TRUTH)?;
-        let truth = service::slice_publisher(&truth_factory, names::TRUTH, 512, 2)?;
+        let truth = service::slice_publisher(node, &truth_factory, names::TRUTH, 512, 2)?;
         let ack_factory = service::open_single::<SampleAck>(node, names::SAMPLE_ACK, qos::SAMPLE_ACK)?;
-        let acks = service::subscriber(&ack_factory, names::SAMPLE_ACK, qos::SAMPLE_ACK)?;
+        let acks = service::subscriber(node, &ack_factory, names::SAMPLE_ACK, qos::SAMPLE_ACK)?;
         let wake_readers = Wakers::new(node, &[Role::Mapper, Role::Planner, Role::Collect])?;
         Ok(Ports { samples, truth, acks, wake_readers })
     }

@@ -8,7 +8,7 @@
 use std::time::{Duration, Instant};
 
 use crate::ipc::raw::{self, RawSubscriber, ServiceSpec};
-use crate::ipc::service::{Agent, Srv};
+use crate::ipc::service::{Agent, IpcError, Srv};
 use crate::ipc::wire::{now_unix_ns, values_from, SampleHeader, WireValue};
 use crate::process::{quiet_iceoryx, AgentError, Seen, SequenceTracker};
 use iceoryx2::prelude::*;
@@ -48,11 +48,13 @@ struct Metered {
 pub struct Meter {
     wanted: Vec<ServiceSpec>,
     open: Vec<Metered>,
+    /// Services that refused this reader a place (see `qos::attach`).
+    refused: Vec<String>,
 }
 
 impl Meter {
     pub fn new(wanted: Vec<ServiceSpec>) -> Meter {
-        Meter { wanted, open: Vec::new() }
+        Meter { wanted, open: Vec::new(), refused: Vec::new() }
     }
 
     /// Subscribes to the wanted services that exist now (an agent's services appear as its
@@ -62,9 +64,18 @@ impl Meter {
             if self.open.iter().any(|m| m.sub.spec() == spec) {
                 continue;
             }
-            if let Ok(sub) = raw::subscribe(node, spec, None) {
-                let row = HzRow { service: spec.name.clone(), ..HzRow::default() };
-                self.open.push(Metered { sub, tracker: SequenceTracker::default(), row });
+            match raw::subscribe(node, spec, None) {
+                Ok(sub) => {
+                    let row = HzRow { service: spec.name.clone(), ..HzRow::default() };
+                    self.open.push(Metered { sub, tracker: SequenceTracker::default(), row });
+                    self.refused.retain(|r| r != &spec.name);
+                }
+                // No place for one more tool: said once (a place may free up: tried again).
+                Err(e @ IpcError::NoPlace { .. }) if !self.refused.contains(&spec.name) => {
+                    eprintln!("sm-tap hz: {spec_name} not measured: {e}", spec_name = spec.name);
+                    self.refused.push(spec.name.clone());
+                }
+                Err(_) => {}
             }
         }
         let order = |m: &Metered| self.wanted.iter().position(|w| w == m.sub.spec());

@@ -11,7 +11,8 @@
 
 use std::time::{Duration, Instant};
 
-use crate::ipc::service::{self, names, Agent, Role, Srv};
+use crate::ipc::qos::{attach, Port};
+use crate::ipc::service::{self, names, Agent, IpcError, Role, Srv};
 use crate::ipc::wire::*;
 use crate::process::{quiet_iceoryx, AgentError};
 
@@ -58,9 +59,7 @@ pub fn statuses(agent: &Agent, wait: Duration) -> Result<Vec<(Role, Status)>, Ag
     let mut subs = Vec::new();
     for r in Role::ALL {
         if let Ok(f) = service::open_existing_single::<Status>(&node, &names::status(r)) {
-            if let Ok(s) = f.subscriber_builder().history_request(1).create() {
-                subs.push((r, s));
-            }
+            subs.push((r, status_subscriber(&node, &f, r)?));
         }
     }
     let mut latest: Vec<(Role, Status)> = Vec::new();
@@ -97,20 +96,42 @@ pub fn format_statuses(list: &[(Role, Status)]) -> String {
     out
 }
 
+type StatusSubscriber = iceoryx2::port::subscriber::Subscriber<Srv, Status, ()>;
+
+/// A subscriber to `role`'s status with its last message, within the outsiders' places.
+fn status_subscriber(
+    node: &iceoryx2::node::Node<Srv>,
+    factory: &iceoryx2::service::port_factory::publish_subscribe::PortFactory<Srv, Status, ()>,
+    role: Role,
+) -> Result<StatusSubscriber, IpcError> {
+    let name = names::status(role);
+    attach(node, factory, &name, Port::Subscriber, || {
+        factory.subscriber_builder().history_request(1).create().map_err(|e| IpcError::Port {
+            name: name.clone(),
+            port: "subscriber",
+            detail: e.to_string(),
+        })
+    })
+}
+
 /// Waits until every role in `roles` reports a state past "starting" (the ready handshake).
 pub fn wait_ready(agent: &Agent, roles: &[Role], timeout: Duration) -> Result<(), AgentError> {
     quiet_iceoryx();
     let node = agent.node("sm-tap")?;
     let until = Instant::now() + timeout;
-    type StatusSubscriber = iceoryx2::port::subscriber::Subscriber<Srv, Status, ()>;
     let mut subs: Vec<(Role, Option<StatusSubscriber>)> = roles.iter().map(|r| (*r, None)).collect();
     let mut ready = vec![false; roles.len()];
     while Instant::now() < until {
         for (i, (r, sub)) in subs.iter_mut().enumerate() {
             if sub.is_none() {
-                *sub = service::open_existing_single::<Status>(&node, &names::status(*r))
-                    .ok()
-                    .and_then(|f| f.subscriber_builder().history_request(1).create().ok());
+                if let Ok(f) = service::open_existing_single::<Status>(&node, &names::status(*r)) {
+                    // A place refused is an answer; a service not there yet is not.
+                    match status_subscriber(&node, &f, *r) {
+                        Ok(s) => *sub = Some(s),
+                        Err(e @ IpcError::NoPlace { .. }) => return Err(e.into()),
+                        Err(_) => {}
+                    }
+                }
             }
             if let Some(s) = sub {
                 while let Ok(Some(sample)) = s.receive() {

@@ -5,8 +5,9 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
 
-use crate::ipc::service::Agent;
+use crate::ipc::qos::{attach, Port};
 use crate::ipc::service::{self, names, Role, Srv};
+use crate::ipc::service::{Agent, IpcError};
 use crate::ipc::wire::*;
 use crate::process::{quiet_iceoryx, AgentError, Seen, SequenceTracker};
 
@@ -69,10 +70,13 @@ fn watch_slices<T: Debug + ZeroCopySend + 'static, H: Debug + ZeroCopySend + 'st
     describe: fn(&H) -> String,
 ) -> Result<(), AgentError> {
     let factory = service::open_existing_slices::<T, H>(node, name)?;
-    let sub = factory
-        .subscriber_builder()
-        .create()
-        .map_err(|e| AgentError::Subscribe { service: name.to_string(), detail: e.to_string() })?;
+    let sub = attach(node, &factory, name, Port::Subscriber, || {
+        factory.subscriber_builder().create().map_err(|e| IpcError::Port {
+            name: name.to_string(),
+            port: "subscriber",
+            detail: e.to_string(),
+        })
+    })?;
     watch_generic(node, name, seconds, |r| match sub.receive() {
         Ok(Some(s)) => {
             let h = s.user_header();
@@ -108,10 +112,13 @@ fn watch_single<T: Debug + ZeroCopySend + Copy + 'static>(
     envelope: fn(&T) -> Envelope,
 ) -> Result<(), AgentError> {
     let factory = service::open_existing_single::<T>(node, name)?;
-    let sub = factory
-        .subscriber_builder()
-        .create()
-        .map_err(|e| AgentError::Subscribe { service: name.to_string(), detail: e.to_string() })?;
+    let sub = attach(node, &factory, name, Port::Subscriber, || {
+        factory.subscriber_builder().create().map_err(|e| IpcError::Port {
+            name: name.to_string(),
+            port: "subscriber",
+            detail: e.to_string(),
+        })
+    })?;
     watch_generic(node, name, seconds, |r| match sub.receive() {
         Ok(Some(s)) => {
             let v = *s.payload();
