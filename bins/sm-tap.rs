@@ -78,8 +78,9 @@ enum Command {
     Files,
     /// Removes what this agent's dead processes left (refused while one is alive).
     Cleanup,
-    /// Removes what crashed launches of scripts/run.sh left: agents named run-PID whose launcher
-    /// PID is gone and that have no live process (other agents are never touched).
+    /// Removes what dead agents left, whatever their name: every agent on disk with no live
+    /// process whose launch lock ($TMPDIR/sensorimotor-agents/NAME.lock) is not held; prints
+    /// what it did per agent, exit 1 when it left one it should have removed.
     Sweep,
     /// The wire types' layouts as JSON (type names, sizes, alignments, field offsets and sizes)
     /// and the constants they use, for mirrors in other languages.
@@ -153,24 +154,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 }
             }
             Command::Check { .. } | Command::Layout => {}
-            Command::Sweep => {
-                for name in service::agents_on_disk(&agent.iceoryx) {
-                    let launcher_gone = name
-                        .strip_prefix("run-")
-                        .and_then(|p| p.parse::<u32>().ok())
-                        .is_some_and(|pid| !std::path::Path::new(&format!("/proc/{pid}")).exists());
-                    if !launcher_gone {
-                        continue;
-                    }
-                    if let Ok(other) = Agent::new(&name, args.iceoryx_config.as_deref()) {
-                        match service::remove_agent_leftovers(&other) {
-                            Ok(left) if left.is_empty() => println!("{name}: cleaned"),
-                            Ok(left) => println!("{name}: {} files left", left.len()),
-                            Err(e) => println!("{name}: skipped ({e})"),
-                        }
-                    }
-                }
-            }
+            Command::Sweep => tap::sweep(args.iceoryx_config.as_deref(), &agent)?,
         }
         Ok(())
     })();

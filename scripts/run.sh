@@ -97,8 +97,9 @@ if ! flock -n 9; then
 fi
 echo $$ > "$LOCK"
 
-# What crashed runs left behind goes first: earlier launches whose launcher is gone, and this
-# agent's own leftovers. A live process of this agent that no launch started (one started by
+# What crashed runs left behind goes first: every agent with no live process whose launch lock
+# is free (whatever its name; this one's lock is ours, so it is skipped), then this agent's own
+# leftovers. A live process of this agent that no launch started (one started by
 # hand) refuses the launch: its processes would be taken for ours.
 "$BIN/sm-tap" sweep >/dev/null 2>&1 || true
 if ! LEFT="$("$BIN/sm-tap" --agent "$AGENT" cleanup 2>&1 >/dev/null)"; then

@@ -414,3 +414,77 @@ fn a_damaged_snapshot_falls_back_to_the_one_before() {
     }
     assert_nothing_left(&p.agent);
 }
+
+/// `sm-tap sweep` removes every file of an agent of any name whose processes were all SIGKILLed
+/// and that no launcher holds; it leaves alone an agent with a live process and one whose launch
+/// lock is held (until the lock is let go).
+#[test]
+fn sweep_removes_dead_agents_of_any_name_and_leaves_live_ones() {
+    use std::os::fd::AsRawFd;
+    let mut dead = Procs::new("swept");
+    let args = common_args(&dead.agent, SMALL);
+    dead.spawn("sm-body", &args, "body");
+    dead.spawn("sm-mapper", &args, "mapper");
+    dead.spawn("sm-planner", &args, "planner");
+    wait_ready(&dead, &[Role::Body, Role::Mapper, Role::Planner]);
+    for (_, c) in dead.children.iter_mut() {
+        c.kill().unwrap();
+        c.wait().unwrap();
+    }
+    let files = sensorimotor::ipc::service::files_of(&iceoryx(&dead.agent));
+    assert!(files.len() > 20, "{files:?}");
+
+    let mut live = Procs::new("sweep-live");
+    live.spawn("sm-body", &common_args(&live.agent, SMALL), "body");
+    wait_ready(&live, &[Role::Body]);
+
+    // An agent whose processes are gone but whose launcher still holds its lock.
+    let launched = agent_name("sweep-launched");
+    let stray = std::path::Path::new("/dev/shm").join(format!("{}stray", iceoryx(&launched).prefix()));
+    std::fs::write(&stray, b"x").unwrap();
+    std::fs::create_dir_all(sensorimotor::process::tap::lock_dir()).unwrap();
+    let lock_path = sensorimotor::process::tap::lock_dir().join(format!("{launched}.lock"));
+    let lock = std::fs::OpenOptions::new().create(true).append(true).open(&lock_path).unwrap();
+    // SAFETY: flock on a descriptor this test owns.
+    assert_eq!(unsafe { libc::flock(lock.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) }, 0);
+
+    let (dead_name, live_name) = (dead.agent.clone(), live.agent.clone());
+    let sweep = || {
+        let o = Command::new(bin("sm-tap"))
+            .args(["--iceoryx-config"])
+            .arg(repo("config/iceoryx2.toml"))
+            .arg("sweep")
+            .output()
+            .unwrap();
+        let out = String::from_utf8_lossy(&o.stdout).into_owned();
+        // Other agents on disk (other tests') may be caught mid-start: only ours must be clean.
+        let ours = [&dead_name, &live_name, &launched];
+        let bad: Vec<&str> = out
+            .lines()
+            .filter(|l| l.contains(" files left") || l.contains("not removed"))
+            .filter(|l| ours.iter().any(|a| l.starts_with(&format!("{a}:"))))
+            .collect();
+        assert!(bad.is_empty() && (o.status.success() || out.contains("not removed")), "{out}");
+        out
+    };
+    let out = sweep();
+    let line = |agent: &str| out.lines().find(|l| l.starts_with(&format!("{agent}:"))).unwrap_or("").to_string();
+    assert!(line(&dead.agent).contains(&format!("removed {} files", files.len())), "{out}");
+    assert!(line(&live.agent).contains("left alone (node sm-body"), "{out}");
+    assert!(line(&launched).contains("left alone (its launch lock is held)"), "{out}");
+    assert!(stray.exists());
+    assert!(live.alive("body"), "{}", live.logs());
+    assert!(!sensorimotor::ipc::service::files_of(&iceoryx(&live.agent)).is_empty());
+    assert!(sensorimotor::ipc::service::files_of(&iceoryx(&dead.agent)).is_empty());
+    assert_nothing_left(&dead.agent);
+
+    drop(lock);
+    let out = sweep();
+    assert!(out.lines().any(|l| l.starts_with(&format!("{launched}: removed 1 files"))), "{out}");
+    assert!(!stray.exists());
+    let _ = std::fs::remove_file(&lock_path);
+    for (role, status) in live.stop_all() {
+        assert!(status.is_some_and(|s| s.success()), "{role}: {status:?}");
+    }
+    assert_nothing_left(&live.agent);
+}

@@ -72,6 +72,9 @@ pub enum AgentError {
     /// `sm-tap cleanup` could not remove everything of an agent.
     #[error("{files} files of agent {agent:?} are left (listed above)")]
     LeftBehind { agent: String, files: usize },
+    /// `sm-tap sweep` left an agent it should have removed.
+    #[error("the sweep left agent(s) {agents} (see above)")]
+    SweepLeft { agents: String },
     /// The sample stream's ledger does not balance (metrics.json, written, says how).
     #[error("the {0}: a batch was counted on one side and not the other (see metrics.json's ledger)")]
     LedgerUnbalanced(String),

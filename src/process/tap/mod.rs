@@ -7,7 +7,7 @@
 //! `hz` measures every service at once (messages, records and bytes per second, the latency from
 //! the publisher's timestamp, messages missed) and `echo` prints one service's messages decoded,
 //! a JSON object a line. It also holds the launcher's helpers: waiting for the processes' ready
-//! handshake, and removing what crashed runs left behind.
+//! handshake, and removing what crashed runs left behind (`sweep`: every dead agent).
 
 use std::time::{Duration, Instant};
 
@@ -18,10 +18,12 @@ use crate::process::{quiet_iceoryx, AgentError};
 
 mod echo;
 mod hz;
+mod sweep;
 mod watch;
 
 pub use echo::{echo, EchoLimits};
 pub use hz::{format_rows, hz, services, HzRow, Meter};
+pub use sweep::{launch_lock_held, lock_dir, sweep, sweep_one, Swept};
 pub use watch::{watch, WATCHABLE};
 
 /// A listing of the agent: services then nodes.
