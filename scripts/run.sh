@@ -91,7 +91,9 @@ LOCK_DIR="${TMPDIR:-/tmp}/sensorimotor-agents"
 mkdir -p "$LOCK_DIR" || exit 1
 LOCK="$LOCK_DIR/$AGENT.lock"
 exec 9>>"$LOCK" || exit 1
-if ! flock -n 9; then
+# Up to a second: another launch's `sm-tap sweep` tests every agent's lock by taking it for an
+# instant, which must not refuse this launch.
+if ! flock -w 1 9; then
     echo "run.sh: agent $AGENT is already launched (launcher pid $(cat "$LOCK" 2>/dev/null || echo unknown)); use another --agent" >&2
     exit 2
 fi

@@ -2,8 +2,8 @@
 //! whatever their name. An agent on disk is removed when none of its nodes is alive and its
 //! launch lock (`$TMPDIR/sensorimotor-agents/NAME.lock`, an `flock` that `scripts/run.sh` and
 //! its children hold for the launch's lifetime) is not held; it is left alone otherwise. The lock
-//! is tested by taking it without waiting on the file opened read-only and letting it go at once,
-//! so a launch never finds it taken by the sweep.
+//! is tested by taking it without waiting on the file opened read-only and letting it go at once;
+//! a launch that tries to take it in that instant waits for it (`flock -w 1` in `scripts/run.sh`).
 //!
 //! What it cannot see: a launch that takes its lock between the test and the removal starts its
 //! processes only after its own sweep and cleanup, so it finds the agent clean; a process started
