@@ -91,14 +91,17 @@ LOCK_DIR="${TMPDIR:-/tmp}/sensorimotor-agents"
 mkdir -p "$LOCK_DIR" || exit 1
 LOCK="$LOCK_DIR/$AGENT.lock"
 exec 9>>"$LOCK" || exit 1
-if ! flock -n 9; then
+# Up to a second: another launch's `sm-tap sweep` tests every agent's lock by taking it for an
+# instant, which must not refuse this launch.
+if ! flock -w 1 9; then
     echo "run.sh: agent $AGENT is already launched (launcher pid $(cat "$LOCK" 2>/dev/null || echo unknown)); use another --agent" >&2
     exit 2
 fi
 echo $$ > "$LOCK"
 
-# What crashed runs left behind goes first: earlier launches whose launcher is gone, and this
-# agent's own leftovers. A live process of this agent that no launch started (one started by
+# What crashed runs left behind goes first: every agent with no live process whose launch lock
+# is free (whatever its name; this one's lock is ours, so it is skipped), then this agent's own
+# leftovers. A live process of this agent that no launch started (one started by
 # hand) refuses the launch: its processes would be taken for ours.
 "$BIN/sm-tap" sweep >/dev/null 2>&1 || true
 if ! LEFT="$("$BIN/sm-tap" --agent "$AGENT" cleanup 2>&1 >/dev/null)"; then
