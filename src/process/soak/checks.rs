@@ -47,17 +47,10 @@ impl SoakSummary {
     }
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    if v.is_empty() {
-        f64::NAN
-    } else {
-        v[v.len() / 2]
-    }
-}
-
-/// Memory growth of process `k` after the warm-up: the median of the last sixth of its settled
-/// rows over the median of the first sixth, minus one (None: too few rows).
+/// Memory growth of process `k` after the warm-up: the largest resident memory of the last half
+/// of its settled rows over the largest of the first half, minus one (None: too few rows). Peaks,
+/// not means: a process whose memory is bounded but breathes (the body's retained batches, a
+/// map's flushes) reaches the same peak again; one that leaks passes it.
 pub(super) fn memory_growth(rows: &[Row], k: usize, warmup_s: f64) -> Option<(f64, f64, f64)> {
     let after: Vec<&Row> = rows.iter().filter(|r| r.t_s >= warmup_s).collect();
     let span = after.last().map_or(0.0, |r| r.t_s) - after.first().map_or(0.0, |r| r.t_s);
@@ -66,9 +59,9 @@ pub(super) fn memory_growth(rows: &[Row], k: usize, warmup_s: f64) -> Option<(f6
     if settled.len() < 4 || span < MEMORY_SPAN_S {
         return None;
     }
-    let w = settled.len().div_ceil(6).max(2);
-    let first = median(settled[..w].to_vec());
-    let last = median(settled[settled.len() - w..].to_vec());
+    let half = settled.len() / 2;
+    let peak = |v: &[f64]| v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let (first, last) = (peak(&settled[..half]), peak(&settled[half..]));
     Some((first, last, last / first - 1.0))
 }
 
@@ -94,12 +87,19 @@ impl Monitor<'_> {
             Some(l) => Check { name: "ledger".into(), passed: l.balanced && l.lost == 0, detail: l.summary() },
             None => Check { name: "ledger".into(), passed: false, detail: "no final statuses".into() },
         });
+        // A killed process starts its memory again, and a killed mapper makes the body hold more
+        // until the next one's snapshot: memory is judged on soaks that kill no process of the agent.
+        let killed = self.faults.iter().any(|f| f.waited_for);
         for (k, name) in PROCESSES.iter().enumerate().filter(|(_, n)| **n != "tap") {
             checks.push(match memory_growth(&self.rows, k, warmup_s) {
                 Some((first, last, growth)) => Check {
                     name: format!("memory {name}"),
-                    passed: growth <= MEMORY_GROWTH_LIMIT,
-                    detail: format!("{first:.1} -> {last:.1} MiB after warm-up ({:+.1}%)", 100.0 * growth),
+                    passed: killed || growth <= MEMORY_GROWTH_LIMIT,
+                    detail: format!(
+                        "peak {first:.1} -> {last:.1} MiB, first half to second half after warm-up ({:+.1}%){}",
+                        100.0 * growth,
+                        if killed { "; not judged: processes of the agent were killed" } else { "" }
+                    ),
                 },
                 None => Check {
                     name: format!("memory {name}"),
@@ -127,11 +127,7 @@ impl Monitor<'_> {
                 _ => format!("{} measures after warm-up: too few to judge", late.len()),
             },
         });
-        let kills: Vec<_> = self
-            .faults
-            .iter()
-            .filter(|f| f.fault.starts_with("kill:") && !f.fault.ends_with("tap") || f.fault.starts_with("corrupt"))
-            .collect();
+        let kills: Vec<_> = self.faults.iter().filter(|f| f.waited_for).collect();
         let slowest = kills.iter().map(|f| f.back_s.unwrap_or(f64::INFINITY)).fold(0.0, f64::max);
         checks.push(Check {
             name: "back within 2 s".into(),

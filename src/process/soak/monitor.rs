@@ -64,6 +64,8 @@ pub(super) struct FaultRecord {
     /// Seconds until the process killed was back (a new incarnation reporting), if it was.
     pub(super) back_s: Option<f64>,
     pub(super) detail: String,
+    /// A process of the agent was killed and its return waited for.
+    pub(super) waited_for: bool,
 }
 
 /// A killed process being waited for.
@@ -355,7 +357,8 @@ impl<'a> Monitor<'a> {
         }
         agent_log!(WARN, "soak", "fault at {t_s:.1} s: {} {detail}", fault.name());
         self.launcher_log.push(format!("{t_s:.3} fault {} {detail}", fault.name()));
-        self.faults.push(FaultRecord { t_s, fault: fault.name(), back_s: None, detail });
+        let waited_for = role.is_some();
+        self.faults.push(FaultRecord { t_s, fault: fault.name(), back_s: None, detail, waited_for });
     }
 
     /// A killed process is back when a new incarnation of its role reports (ready or working).
