@@ -39,6 +39,9 @@ struct Args {
     /// Seconds between two looks at the processes (soak.csv).
     #[arg(long, default_value_t = 2.0)]
     sample_s: f64,
+    /// Seconds between two snapshots of the mapper on disk.
+    #[arg(long, default_value_t = 2.0)]
+    snapshot_every: f64,
     /// Seconds between two measures of the map (quality.csv).
     #[arg(long, default_value_t = 20.0)]
     quality_s: f64,
@@ -71,6 +74,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     };
     positive("--sample-s", args.sample_s)?;
     positive("--quality-s", args.quality_s)?;
+    positive("--snapshot-every", args.snapshot_every)?;
     if let Some(m) = args.minutes {
         positive("--minutes", m)?;
     }
@@ -91,6 +95,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
         faults,
         seed: args.seed,
         sample_every: Duration::from_secs_f64(args.sample_s),
+        snapshot_every: Duration::from_secs_f64(args.snapshot_every),
         quality_every: Duration::from_secs_f64(args.quality_s),
         max_fast_fails: std::env::var("SM_MAX_FAST_FAILS").ok().and_then(|v| v.parse().ok()).unwrap_or(5),
         warmup_fraction: args.warmup,

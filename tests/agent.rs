@@ -415,6 +415,43 @@ fn a_damaged_snapshot_falls_back_to_the_one_before() {
     assert_nothing_left(&p.agent);
 }
 
+/// A mapper killed between writing a snapshot and its stream record: the latest snapshot has no
+/// record, so the restarted mapper resumes from the snapshot before it, whose record is there;
+/// the ledger balances and the map is the uninterrupted one.
+#[test]
+fn a_save_cut_short_resumes_from_the_pair_before() {
+    let mut p = Procs::new("cut-short");
+    let (args, mapper_args) = start_with_snapshots(&mut p);
+    wait_until(&p, "two snapshots on disk", Duration::from_secs(30), |s| {
+        counter(s, "mapper", "snapshots_saved") >= 3 && counter(s, "mapper", "samples_ingested") >= 20_000
+    });
+    // Stopped (its last save whole), then its files made as a save cut short leaves them.
+    let pid = p.child("mapper").id();
+    signal(pid, "TERM");
+    p.child("mapper").wait().unwrap();
+    assert!(counter(&statuses(&p.agent), "body", "samples") < 200_000, "the exploration finished before the stop");
+    // As if the last save stopped after its snapshot: the records are those of the two before.
+    let record = p.path("mapper.snapshot.stream.json");
+    let before = p.path("mapper.snapshot.stream.json.prev");
+    std::fs::copy(&before, &record).unwrap();
+    std::fs::remove_file(&before).unwrap();
+    p.children.retain(|(l, _)| l != "mapper");
+    p.spawn("sm-mapper", &mapper_args, "mapper2");
+    let done = wait_until(&p, "the end of the exploration", Duration::from_secs(60), |s| {
+        counter(s, "mapper", "exploration_complete") == 1 && counter(s, "mapper", "pending") == 0
+    });
+    assert!(p.log("mapper2").contains("a save cut short"), "{}", p.log("mapper2"));
+    assert_eq!(counter(&done, "mapper", "restored_previous"), 1, "{}", p.logs());
+    let out = collect_run(&mut p, &args);
+    let l = metrics(&out)["ledger"].clone();
+    assert_eq!((l["balanced"].as_bool(), l["lost"].as_u64()), (Some(true), Some(0)), "{l}");
+    assert_eq!(map_columns(&out), map_columns(&batch_reference(p.dir.path(), SMALL)));
+    for (role, status) in p.stop_all() {
+        assert!(status.is_some_and(|s| s.success()), "{role}: {status:?}");
+    }
+    assert_nothing_left(&p.agent);
+}
+
 /// `sm-tap sweep` removes every file of an agent of any name whose processes were all SIGKILLed
 /// and that no launcher holds; it leaves alone an agent with a live process and one whose launch
 /// lock is held (until the lock is let go).

@@ -29,6 +29,8 @@ fn a_soak_under_faults_passes_its_checks_and_ends_with_the_uninterrupted_map() {
         "3",
         "--quality-s",
         "3",
+        "--snapshot-every",
+        "0.25",
         "--agent",
         &agent,
         "--no-build",

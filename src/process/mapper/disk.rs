@@ -45,8 +45,13 @@ pub(super) fn resume(config: &Config, snapshot: Option<&Path>) -> Result<Start, 
     let (m, sidecar, resumed) = resume_map(config, snapshot)?;
     let durable = match (resumed, snapshot) {
         (Resumed::Previous, Some(path)) => {
+            // The one before is now the only one: the latest removed, the stream record of the
+            // one resumed from put beside it, so the next save keeps the pair.
             let _ = std::fs::remove_file(path);
             let _ = std::fs::remove_file(sidecar_path(path));
+            if let Ok(text) = serde_json::to_string(&sidecar) {
+                let _ = crate::report::write_atomic(&previous_path(&sidecar_path(path)), text.as_bytes());
+            }
             m.next_sequence()
         }
         (Resumed::Latest, Some(path)) => std::fs::read_to_string(previous_path(&sidecar_path(path)))
@@ -86,14 +91,33 @@ fn resume_map(config: &Config, snapshot: Option<&Path>) -> Result<(OnlineMapper,
             (m, Resumed::Previous)
         }
     };
-    let mut sidecar = [sidecar_path(path), previous_path(&sidecar_path(path))]
+    let records: Vec<Sidecar> = [sidecar_path(path), previous_path(&sidecar_path(path))]
         .iter()
         .filter_map(|p| std::fs::read_to_string(p).ok().and_then(|t| serde_json::from_str::<Sidecar>(&t).ok()))
-        .find(|s| s.next_sequence == m.next_sequence())
-        .unwrap_or_else(|| {
-            agent_log!(WARN, "mapper", "no stream record matches the snapshot: its ledger starts again");
-            Sidecar::default()
-        });
+        .collect();
+    let record_of = |m: &OnlineMapper| records.iter().find(|s| s.next_sequence == m.next_sequence()).cloned();
+    let (m, resumed, record) = match record_of(&m) {
+        Some(r) => (m, resumed, Some(r)),
+        // A save cut short (killed between the snapshot and its record): the one before, whose
+        // record is there, is a consistent pair.
+        None if resumed == Resumed::Latest && previous.exists() => match OnlineMapper::load(&previous, config) {
+            Ok(p) if record_of(&p).is_some() => {
+                agent_log!(
+                    WARN,
+                    "mapper",
+                    "the latest snapshot has no stream record (a save cut short): resuming from the one before"
+                );
+                let r = record_of(&p);
+                (p, Resumed::Previous, r)
+            }
+            _ => (m, resumed, None),
+        },
+        None => (m, resumed, None),
+    };
+    let mut sidecar = record.unwrap_or_else(|| {
+        agent_log!(WARN, "mapper", "no stream record matches the snapshot: its ledger starts again");
+        Sidecar::default()
+    });
     sidecar.next_sequence = m.next_sequence();
     agent_log!(
         INFO,

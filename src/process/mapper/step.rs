@@ -357,7 +357,7 @@ impl MapperState {
     /// Stops the receiving thread, saves the state, publishes the last status (stopping) and logs
     /// the stop; gives the counters.
     pub(super) fn shutdown(self, rt: &mut Runtime, stop: Stop) -> Result<MapperCounters, AgentError> {
-        let MapperState { mapper, counters: mut c, ledger, rx, exploration_complete, snapshot, .. } = self;
+        let MapperState { mapper, counters: mut c, ledger, rx, exploration_complete, snapshot, saved_at, .. } = self;
         rx.shared.stop.store(true, Ordering::Relaxed);
         let _ = rx.thread.join();
         // The saved state covers what was ingested; received batches still pending are replayed by the
@@ -371,7 +371,9 @@ impl MapperState {
                 if stop == Stop::Signal { "signal" } else { "launcher gone" }
             );
         }
-        if let Some(path) = &snapshot {
+        // Saved unless the one on disk holds this state already: saving it again would put the
+        // older snapshot out of reach for nothing.
+        if let Some(path) = snapshot.as_ref().filter(|p| mapper.next_sequence() != saved_at || !p.exists()) {
             save(&mapper, path, c.samples_ingested, exploration_complete, ledger, &mut c)?;
         }
         rt.publish_status(

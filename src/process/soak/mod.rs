@@ -51,6 +51,8 @@ pub struct SoakOptions {
     pub faults: FaultPlan,
     pub seed: u64,
     pub sample_every: Duration,
+    /// The mapper's snapshot interval (`sm-mapper --snapshot-every`).
+    pub snapshot_every: Duration,
     pub quality_every: Duration,
     /// Failures in a row within 5 s of a start before a process is given up.
     pub max_fast_fails: u32,

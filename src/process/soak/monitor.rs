@@ -152,6 +152,7 @@ impl<'a> Monitor<'a> {
         };
         let mut mapper_args = common.clone();
         mapper_args.extend(["--snapshot".to_string(), snapshot.display().to_string()]);
+        mapper_args.extend(["--snapshot-every".to_string(), options.snapshot_every.as_secs_f64().to_string()]);
         let mut tap_args = vec!["--agent".to_string(), options.agent.clone()];
         tap_args.extend(iox.iter().cloned());
         tap_args.extend(["hz", "samples", "changes", "--seconds", "0", "--interval", "30"].map(String::from));
