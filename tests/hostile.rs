@@ -1,7 +1,7 @@
 //! Hostile input on the sample stream, against the real processes: a mapper following a broken
 //! sender refuses each bad batch for its reason and keeps the ledger; a stranger there before
-//! the body is never followed; a stranger flooding a running agent is refused as foreign, the
-//! map is the clean run's and the ledger balances.
+//! the body is never followed; a stranger's commands move no arm; a stranger flooding a
+//! running agent is refused as foreign, the map is the clean run's and the ledger balances.
 
 mod util;
 
@@ -99,6 +99,66 @@ fn a_stranger_there_before_the_body_is_never_followed() {
     assert_eq!(c("mapper", "samples_ingested"), 200_000, "{done:?}");
     assert_eq!(c("mapper", "ledger_lost") + c("mapper", "refused_malformed") + c("mapper", "refused_non_finite"), 0);
     assert!(p.alive("hostile"), "{}", p.logs());
+    for (role, status) in p.stop_all() {
+        assert!(status.is_some_and(|s| s.success()), "{role}: {status:?}");
+    }
+    assert_nothing_left(&p.agent);
+}
+
+/// Well-formed command batches from a publisher that is not the agent's planner: the body
+/// executes none (no arm moves, no babbling position moves, nothing reaches the mapper) and
+/// counts them; the planner's own babbling then runs the whole exploration.
+#[test]
+fn a_strangers_commands_move_no_arm() {
+    use sensorimotor::ipc::service::{self, names, qos};
+    use sensorimotor::ipc::wire::{CommandHeader, Envelope, Kind, MotorCommand, Origin};
+    let mut p = Procs::new("hostile-commands");
+    let args = common_args(&p.agent, SMALL);
+    p.spawn("sm-body", &args, "body");
+    p.spawn("sm-mapper", &args, "mapper");
+    wait_ready(&p, &[Role::Body, Role::Mapper]);
+    let config =
+        Config::load(&repo("config/sphere-one-finger.toml"), &SMALL.iter().map(|s| s.to_string()).collect::<Vec<_>>())
+            .unwrap();
+    let agent = iceoryx(&p.agent);
+    let node = agent.node("sm-hostile").unwrap();
+    let factory = service::open_slices::<MotorCommand, CommandHeader>(&node, names::COMMANDS, qos::COMMANDS).unwrap();
+    let publisher = service::slice_publisher(&node, &factory, names::COMMANDS, 1024, 2).unwrap();
+    let commands: Vec<MotorCommand> = (0..100).map(|i| MotorCommand { q: [0.01 * i as f64; 6] }).collect();
+    for seq in 0..20u64 {
+        let header = CommandHeader {
+            envelope: Envelope::new(Kind::Commands, config.fingerprint(), 77, seq),
+            origin: Origin::Babble as u32,
+            _reserved: 0,
+            request_id: 0,
+            walk: 3,
+            first_step: seq * 100,
+            count: 100,
+        };
+        assert!(service::send_slice(&publisher, header, &commands));
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let st = wait_until(&p, "the stranger's commands refused", Duration::from_secs(10), |s| {
+        counter(s, "body", "foreign_commands") == 20
+    });
+    assert_eq!(
+        (
+            counter(&st, "body", "samples"),
+            counter(&st, "body", "babble_position"),
+            counter(&st, "mapper", "batches_received")
+        ),
+        (0, 0, 0),
+        "{st:?}"
+    );
+    drop(publisher);
+    drop(factory);
+    drop(node);
+    p.spawn("sm-planner", &args, "planner");
+    let done = wait_until(&p, "the exploration ingested", Duration::from_secs(60), |s| {
+        counter(s, "mapper", "exploration_complete") == 1 && counter(s, "body", "batches_unacked") == 0
+    });
+    assert_eq!(counter(&done, "mapper", "samples_ingested"), 200_000, "{done:?}");
+    assert_eq!(counter(&done, "body", "duplicate_commands"), 0, "{done:?}");
     for (role, status) in p.stop_all() {
         assert!(status.is_some_and(|s| s.success()), "{role}: {status:?}");
     }

@@ -52,6 +52,8 @@ pub struct BodyCounters {
     pub batches_created: u64,
     pub replayed_batches: u64,
     pub refused_commands: u64,
+    /// Command batches of a publisher that is not the agent's planner, refused.
+    pub foreign_commands: u64,
     /// Malformed batches, and single commands with a non-finite angle (not executed).
     pub malformed_commands: u64,
     pub command_gaps: u64,

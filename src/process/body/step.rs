@@ -4,12 +4,15 @@
 
 use std::time::{Duration, Instant};
 
+use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
 use super::stream::{publish_samples, BodyState, Retained};
 use crate::agent_log;
+use crate::ipc::publishers::publisher_node_name;
 use crate::ipc::service::{self, names, qos, IpcError, Role, Srv, Wakers};
 use crate::ipc::wire::{
     self, state, CommandHeader, Kind, MotorCommand, Origin, SampleAck, SampleHeader, SampleRecord, TruthHeader,
@@ -19,6 +22,7 @@ use crate::process::{peak_memory_kib, Peers, Runtime, Seen, Stop, DEBUG, INFO, W
 
 /// The body's ports: commands in, samples and truth out, the mapper's credits in, wake-ups out.
 pub(super) struct Ports {
+    commands_factory: PortFactory<Srv, [MotorCommand], CommandHeader>,
     commands: Subscriber<Srv, [MotorCommand], CommandHeader>,
     samples: Publisher<Srv, [SampleRecord], SampleHeader>,
     truth: Publisher<Srv, [TruthRecord], TruthHeader>,
@@ -42,7 +46,7 @@ impl Ports {
         let wake_analysis = Wakers::new(node, &[Role::Collect])?;
         // Receive once: the subscriber is connected before anyone is told we are ready.
         let _ = commands.has_samples();
-        Ok(Ports { commands, samples, truth, acks, wake_readers, wake_analysis })
+        Ok(Ports { commands_factory, commands, samples, truth, acks, wake_readers, wake_analysis })
     }
 }
 
@@ -125,6 +129,23 @@ impl BodyState {
         };
         let header = *sample.user_header();
         let payload = sample.payload();
+        // Commands come from the agent's planner alone (its node's name): a tool or a stranger
+        // on the service moves no arm and no babbling position.
+        let publisher = sample.header().publisher_id();
+        if self.commander.is_none_or(|(p, t, _): (UniquePublisherId, Instant, bool)| {
+            p != publisher || t.elapsed() > Duration::from_millis(100)
+        }) {
+            let planner = publisher_node_name(&ports.commands_factory, &rt.agent, publisher)
+                .is_some_and(|name| name == format!("sm-{}", Role::Planner.name()));
+            self.commander = Some((publisher, Instant::now(), planner));
+        }
+        if !self.commander.is_some_and(|(_, _, planner)| planner) {
+            self.counters.foreign_commands += 1;
+            if self.counters.foreign_commands == 1 {
+                agent_log!(WARN, "body", "refused command batches from a publisher that is not the planner");
+            }
+            return true;
+        }
         if let Err(e) = header.envelope.check(Kind::Commands, rt.fingerprint) {
             self.counters.refused_commands += 1;
             if !self.warned_incarnations.contains(&header.envelope.incarnation) {
@@ -297,6 +318,7 @@ impl BodyState {
                 ("retained_contacts", self.retained_contacts as u64),
                 ("replayed_batches", c.replayed_batches),
                 ("refused_commands", c.refused_commands),
+                ("foreign_commands", c.foreign_commands),
                 ("malformed_commands", c.malformed_commands),
                 ("command_gaps", c.command_gaps),
                 ("duplicate_commands", c.duplicate_commands),

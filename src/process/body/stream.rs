@@ -65,6 +65,8 @@ pub(super) struct BodyState {
     /// babbling batch must start here or later.
     pub(super) babble_position: u64,
     pub(super) steps_per_walk: u64,
+    /// The last commands publisher looked at, when, and whether it is the planner's.
+    pub(super) commander: Option<(iceoryx2::identifiers::UniquePublisherId, Instant, bool)>,
 }
 
 impl BodyState {
@@ -91,6 +93,7 @@ impl BodyState {
             me,
             babble_position: 0,
             steps_per_walk: config.explore.steps,
+            commander: None,
         }
     }
 
