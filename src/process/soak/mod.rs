@@ -19,6 +19,8 @@
 mod checks;
 mod children;
 mod faults;
+mod files;
+mod inject;
 mod monitor;
 mod probe;
 

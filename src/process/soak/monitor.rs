@@ -3,37 +3,36 @@
 //! The soak joins the agent as its analysis role (`sm-collect`'s place), so it may measure the
 //! map against the body's truth.
 
-use std::io::{Seek, SeekFrom, Write};
 use std::path::PathBuf;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use super::children::{Event, Supervised};
-use super::faults::{Fault, Scheduled, Target};
+use super::faults::Scheduled;
 use super::probe::{Cost, Probe};
 use super::SoakOptions;
 use crate::agent_log;
 use crate::config::Config;
 use crate::ipc::service::{self, Agent, Role};
-use crate::ipc::wire::{state, Status};
+use crate::ipc::wire::Status;
 use crate::map::KernelMap;
 use crate::pipeline::{self, GrowthPoint};
 use crate::process::ledger::Ledger;
 use crate::process::lives::Lives;
 use crate::process::replica::MapFollower;
-use crate::process::{startup, tap, AgentError, CommonOptions, Peers, Runtime, INFO, WARN};
+use crate::process::{startup, tap, AgentError, CommonOptions, Peers, Runtime, INFO};
 use crate::world::Body;
 
 /// The processes whose cost is sampled, in `soak.csv`'s order.
 pub(super) const PROCESSES: [&str; 5] = ["body", "mapper", "planner", "tap", "soak"];
-const BODY: usize = 0;
-const MAPPER: usize = 1;
-const PLANNER: usize = 2;
-const TAP: usize = 3;
+pub(super) const BODY: usize = 0;
+pub(super) const MAPPER: usize = 1;
+pub(super) const PLANNER: usize = 2;
+pub(super) const TAP: usize = 3;
 const HOSTILE: usize = 4;
 
 /// How long a killed process may take to be back before it is reported as not back.
-const BACK_TIMEOUT: Duration = Duration::from_secs(30);
+pub(super) const BACK_TIMEOUT: Duration = Duration::from_secs(30);
 
 /// One row of `soak.csv`.
 #[derive(Debug, Clone)]
@@ -69,38 +68,38 @@ pub(super) struct FaultRecord {
 }
 
 /// A killed process being waited for.
-struct Waiting {
-    role: Role,
-    old_incarnation: u64,
-    at: Instant,
-    record: usize,
-    damaged_snapshot: bool,
+pub(super) struct Waiting {
+    pub(super) role: Role,
+    pub(super) old_incarnation: u64,
+    pub(super) at: Instant,
+    pub(super) record: usize,
+    pub(super) damaged_snapshot: bool,
 }
 
 /// Everything the soak keeps while it runs.
 pub(super) struct Monitor<'a> {
     pub(super) options: &'a SoakOptions,
     pub(super) config: &'a Config,
-    body_model: Body,
-    children: Vec<Supervised>,
+    pub(super) body_model: Body,
+    pub(super) children: Vec<Supervised>,
     pub(super) rt: Runtime,
-    peers: Peers,
-    follower: MapFollower,
+    pub(super) peers: Peers,
+    pub(super) follower: MapFollower,
     pub(super) lives: Lives,
-    probe: Probe,
+    pub(super) probe: Probe,
     pub(super) started: Instant,
     pub(super) rows: Vec<Row>,
     pub(super) quality: Vec<QualityRow>,
     pub(super) faults: Vec<FaultRecord>,
-    schedule: Vec<Scheduled>,
-    next_fault: usize,
-    waiting: Vec<Waiting>,
-    resume_tap_at: Option<Instant>,
-    last_row: Option<Instant>,
-    last_quality: Option<Instant>,
-    quality_requested: Option<f64>,
-    quality_job: Option<(f64, JoinHandle<GrowthPoint>)>,
-    snapshot: PathBuf,
+    pub(super) schedule: Vec<Scheduled>,
+    pub(super) next_fault: usize,
+    pub(super) waiting: Vec<Waiting>,
+    pub(super) resume_tap_at: Option<Instant>,
+    pub(super) last_row: Option<Instant>,
+    pub(super) last_quality: Option<Instant>,
+    pub(super) quality_requested: Option<f64>,
+    pub(super) quality_job: Option<(f64, JoinHandle<GrowthPoint>)>,
+    pub(super) snapshot: PathBuf,
     pub(super) launcher_log: Vec<String>,
     pub(super) interrupted: bool,
     pub(super) ledger: Option<Ledger>,
@@ -287,7 +286,7 @@ impl<'a> Monitor<'a> {
         }
     }
 
-    fn note(&mut self, line: String) {
+    pub(super) fn note(&mut self, line: String) {
         agent_log!(INFO, "soak", "{line}");
         self.launcher_log.push(format!("{:.3} {line}", self.t_s()));
     }
@@ -312,85 +311,6 @@ impl<'a> Monitor<'a> {
             }
         }
         Ok(())
-    }
-
-    /// A fault, now.
-    fn inject(&mut self, fault: Fault) {
-        let t_s = self.t_s();
-        let mut detail = String::new();
-        let role = match fault {
-            Fault::Kill(Target::Body) => Some((Role::Body, BODY)),
-            Fault::Kill(Target::Mapper) | Fault::CorruptSnapshot => Some((Role::Mapper, MAPPER)),
-            Fault::Kill(Target::Planner) => Some((Role::Planner, PLANNER)),
-            Fault::Kill(Target::Tap) | Fault::Stop(_) => None,
-        };
-        if fault == Fault::CorruptSnapshot {
-            detail = match damage(&self.snapshot) {
-                Ok(at) => format!("64 bytes overwritten at offset {at} of mapper.snapshot"),
-                Err(e) => format!("no snapshot to damage ({e}): the mapper killed only"),
-            };
-        }
-        match (fault, role) {
-            (_, Some((role, k))) => {
-                let old_incarnation = self.lives.incarnation(role);
-                self.children[k].signal(libc::SIGKILL);
-                let damaged_snapshot = fault == Fault::CorruptSnapshot && detail.starts_with("64 bytes");
-                self.waiting.push(Waiting {
-                    role,
-                    old_incarnation,
-                    at: Instant::now(),
-                    record: self.faults.len(),
-                    damaged_snapshot,
-                });
-            }
-            (Fault::Kill(Target::Tap), None) => {
-                self.children[TAP].signal(libc::SIGKILL);
-                detail = "restarted by the soak".into();
-            }
-            (Fault::Stop(_), None) => {
-                self.children[TAP].signal(libc::SIGSTOP);
-                let span =
-                    self.options.duration.map_or(Duration::from_secs(10), |d| (d / 10).min(Duration::from_secs(60)));
-                self.resume_tap_at = Some(Instant::now() + span);
-                detail = format!("SIGSTOP, SIGCONT after {:.0} s", span.as_secs_f64());
-            }
-            _ => {}
-        }
-        agent_log!(WARN, "soak", "fault at {t_s:.1} s: {} {detail}", fault.name());
-        self.launcher_log.push(format!("{t_s:.3} fault {} {detail}", fault.name()));
-        let waited_for = role.is_some();
-        self.faults.push(FaultRecord { t_s, fault: fault.name(), back_s: None, detail, waited_for });
-    }
-
-    /// A killed process is back when a new incarnation of its role reports (ready or working).
-    fn check_back(&mut self) {
-        let mut k = 0;
-        while k < self.waiting.len() {
-            let w = &self.waiting[k];
-            let back = self.peers.get_any(w.role).is_some_and(|s| {
-                s.envelope.incarnation != w.old_incarnation && s.state != state::STARTING && s.state != state::STOPPING
-            });
-            if back || w.at.elapsed() > BACK_TIMEOUT {
-                let w = self.waiting.swap_remove(k);
-                let record = &mut self.faults[w.record];
-                if back {
-                    record.back_s = Some(w.at.elapsed().as_secs_f64());
-                    if w.damaged_snapshot {
-                        let s = self.peers.get_any(Role::Mapper).copied();
-                        let previous = s.and_then(|s| s.counter("restored_previous")).unwrap_or(0) == 1;
-                        record.detail += if previous {
-                            "; the damage was found and the snapshot before it used"
-                        } else {
-                            "; the mapper did NOT resume from the snapshot before"
-                        };
-                    }
-                } else {
-                    record.detail += "; not back within 30 s";
-                }
-                continue;
-            }
-            k += 1;
-        }
     }
 
     /// One row of `soak.csv`.
@@ -536,15 +456,4 @@ impl<'a> Monitor<'a> {
     pub(super) fn restarts(&self) -> [u64; 4] {
         [BODY, MAPPER, PLANNER, TAP].map(|k| self.children[k].restarts)
     }
-}
-
-/// Damages the middle of a snapshot file (64 bytes overwritten); gives the offset.
-fn damage(path: &std::path::Path) -> std::io::Result<u64> {
-    let mut f = std::fs::OpenOptions::new().read(true).write(true).open(path)?;
-    let len = f.metadata()?.len();
-    let at = len / 2;
-    f.seek(SeekFrom::Start(at))?;
-    f.write_all(&[0xA5; 64])?;
-    f.sync_all()?;
-    Ok(at)
 }

@@ -79,14 +79,18 @@ mod tests {
         let me = std::process::id();
         let first = p.look(me).expect("this process");
         assert!(first.rss_mib > 0.5 && first.cpu_percent.is_nan(), "{first:?}");
-        let t = Instant::now();
+        // Busy until this process has used 0.1 s more of CPU, however loaded the machine is.
+        let ticks = || cpu_ticks(&std::fs::read_to_string(format!("/proc/{me}/stat")).unwrap()).unwrap();
+        let start = ticks();
         let mut x = 0u64;
-        while t.elapsed().as_millis() < 300 {
-            x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+        while ticks() < start + (ticks_per_second() / 10.0).ceil() as u64 {
+            for _ in 0..100_000 {
+                x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+            }
         }
         std::hint::black_box(x);
         let second = p.look(me).unwrap();
-        assert!(second.cpu_percent > 30.0, "{second:?}");
+        assert!(second.cpu_percent > 0.0 && second.cpu_percent.is_finite(), "{second:?}");
         assert!(p.look(u32::MAX).is_none());
     }
 }
