@@ -42,10 +42,11 @@ impl SoakSummary {
     }
 }
 
-/// Memory growth of process `k` after the warm-up: the largest resident memory of the last half
-/// of its settled rows over the largest of the first half, minus one (None: too few rows). Peaks,
-/// not means: a process whose memory is bounded but breathes (the body's retained batches, a
-/// map's flushes) reaches the same peak again; one that leaks passes it.
+/// Memory growth of process `k` after the warm-up: the 90th percentile of the resident memory
+/// over the last half of its settled rows against that of the first half, minus one (None: too
+/// few rows). A high quantile, not a mean: a process whose memory is bounded but breathes (the
+/// body's retained batches) comes back to the same high level, one that leaks passes it; and not
+/// the largest value, which a moment's work (a measure of the map) sets.
 pub(super) fn memory_growth(rows: &[Row], k: usize, warmup_s: f64) -> Option<(f64, f64, f64)> {
     let after: Vec<&Row> = rows.iter().filter(|r| r.t_s >= warmup_s).collect();
     let span = after.last().map_or(0.0, |r| r.t_s) - after.first().map_or(0.0, |r| r.t_s);
@@ -55,9 +56,15 @@ pub(super) fn memory_growth(rows: &[Row], k: usize, warmup_s: f64) -> Option<(f6
         return None;
     }
     let half = settled.len() / 2;
-    let peak = |v: &[f64]| v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let (first, last) = (peak(&settled[..half]), peak(&settled[half..]));
+    let (first, last) = (high(&settled[..half]), high(&settled[half..]));
     Some((first, last, last / first - 1.0))
+}
+
+/// The 90th percentile of `values`.
+fn high(values: &[f64]) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    v.get((v.len().saturating_sub(1) * 9) / 10).copied().unwrap_or(f64::NAN)
 }
 
 /// The deepest dip of `values` below their running best (0 when they never fall).
@@ -91,7 +98,7 @@ impl Monitor<'_> {
                     name: format!("memory {name}"),
                     passed: killed || growth <= MEMORY_GROWTH_LIMIT,
                     detail: format!(
-                        "peak {first:.1} -> {last:.1} MiB, first half to second half after warm-up ({:+.1}%){}",
+                        "90th percentile {first:.1} -> {last:.1} MiB, first half to second half after warm-up ({:+.1}%){}",
                         100.0 * growth,
                         if killed { "; not judged: processes of the agent were killed" } else { "" }
                     ),
@@ -262,6 +269,11 @@ mod tests {
             .collect();
         let (_, last, _) = memory_growth(&restarted, 1, 40.0).unwrap();
         assert_eq!(last, 100.0);
+        // A moment's spike is not growth.
+        let spiked: Vec<Row> =
+            (0..60).map(|i| row(2.0 * i as f64, if i == 55 { 200.0 } else { 100.0 }, 100.0)).collect();
+        let (_, _, g) = memory_growth(&spiked, 1, 40.0).unwrap();
+        assert!(g.abs() < 1e-9, "{g}");
         // Too short after the warm-up to judge.
         assert!(memory_growth(&flat[..40], 1, 40.0).is_none());
     }
