@@ -97,6 +97,9 @@ impl Stranger {
     /// it when no body is there), `sm-hostile` for a stranger (never followed).
     fn join(agent: &Agent, node_name: &str) -> Result<Stranger, IpcError> {
         let node = agent.node(node_name)?;
+        // A first wait installs iceoryx2's SIGINT/SIGTERM handling: a signal that comes while
+        // the ports are still being opened then ends the flood cleanly at its first turn.
+        let _ = node.wait(Duration::ZERO);
         let factory = service::open_slices::<SampleRecord, SampleHeader>(&node, names::SAMPLES, qos::SAMPLES)?;
         let publisher = service::slice_publisher(&node, &factory, names::SAMPLES, 512, 2)?;
         Ok(Stranger { node, publisher, incarnation: crate::ipc::wire::new_incarnation() })
