@@ -398,21 +398,7 @@ fn a_damaged_snapshot_falls_back_to_the_one_before() {
     let middle = bytes.len() / 2;
     bytes[middle] ^= 0x40;
     std::fs::write(&snapshot, &bytes).unwrap();
-    p.children.retain(|(l, _)| l != "mapper");
-    p.spawn("sm-mapper", &mapper_args, "mapper2");
-    let done = wait_until(&p, "the end of the exploration", Duration::from_secs(60), |s| {
-        counter(s, "mapper", "exploration_complete") == 1 && counter(s, "mapper", "pending") == 0
-    });
-    assert_eq!(counter(&done, "mapper", "restored_previous"), 1, "{}", p.logs());
-    assert!(p.log("mapper2").contains("resuming from the snapshot before it"), "{}", p.log("mapper2"));
-    let out = collect_run(&mut p, &args);
-    let l = metrics(&out)["ledger"].clone();
-    assert_eq!((l["balanced"].as_bool(), l["lost"].as_u64()), (Some(true), Some(0)), "{l}");
-    assert_eq!(map_columns(&out), map_columns(&batch_reference(p.dir.path(), SMALL)));
-    for (role, status) in p.stop_all() {
-        assert!(status.is_some_and(|s| s.success()), "{role}: {status:?}");
-    }
-    assert_nothing_left(&p.agent);
+    resumes_from_the_snapshot_before(p, &args, &mapper_args, "resuming from the snapshot before it");
 }
 
 /// A mapper killed between writing a snapshot and its stream record: the latest snapshot has no
@@ -435,14 +421,21 @@ fn a_save_cut_short_resumes_from_the_pair_before() {
     let before = p.path("mapper.snapshot.stream.json.prev");
     std::fs::copy(&before, &record).unwrap();
     std::fs::remove_file(&before).unwrap();
+    resumes_from_the_snapshot_before(p, &args, &mapper_args, "a save cut short");
+}
+
+/// A new mapper on the snapshot files left: it says `why` it resumed from the snapshot before the
+/// latest, the exploration ends with the ledger balanced and nothing lost, the map is the
+/// uninterrupted one, and the agent stops cleanly leaving nothing.
+fn resumes_from_the_snapshot_before(mut p: Procs, args: &[String], mapper_args: &[String], why: &str) {
     p.children.retain(|(l, _)| l != "mapper");
-    p.spawn("sm-mapper", &mapper_args, "mapper2");
+    p.spawn("sm-mapper", mapper_args, "mapper2");
     let done = wait_until(&p, "the end of the exploration", Duration::from_secs(60), |s| {
         counter(s, "mapper", "exploration_complete") == 1 && counter(s, "mapper", "pending") == 0
     });
-    assert!(p.log("mapper2").contains("a save cut short"), "{}", p.log("mapper2"));
+    assert!(p.log("mapper2").contains(why), "{}", p.log("mapper2"));
     assert_eq!(counter(&done, "mapper", "restored_previous"), 1, "{}", p.logs());
-    let out = collect_run(&mut p, &args);
+    let out = collect_run(&mut p, args);
     let l = metrics(&out)["ledger"].clone();
     assert_eq!((l["balanced"].as_bool(), l["lost"].as_u64()), (Some(true), Some(0)), "{l}");
     assert_eq!(map_columns(&out), map_columns(&batch_reference(p.dir.path(), SMALL)));
