@@ -178,6 +178,7 @@ fn main() {
     for (cap, policy) in [(64usize, "keep-first"), (64, "reservoir")] {
         let c = config(&[
             "map.calibration_contacts=20000",
+            "map.net_members=0",
             &format!("map.member_cap={cap}"),
             &format!("map.cap_policy=\"{policy}\""),
         ]);
@@ -232,7 +233,12 @@ fn main() {
     // rho~ on demand as the map grows by small batches (the last 2560 contacts of the 10^8 run,
     // 64 at a time, keep-first cap 64): whole when too much changed, else updated.
     {
-        let c = config(&["map.calibration_contacts=20000", "map.member_cap=64", "map.cap_policy=\"keep-first\""]);
+        let c = config(&[
+            "map.calibration_contacts=20000",
+            "map.net_members=0",
+            "map.member_cap=64",
+            "map.cap_policy=\"keep-first\"",
+        ]);
         let mut online = OnlineMapper::new(&c).expect("mapper");
         online.set_record_events(false);
         let tail = big.len().saturating_sub(2560);

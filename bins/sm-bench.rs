@@ -16,7 +16,7 @@ use sensorimotor::process::{bench, cli};
 struct Args {
     #[arg(long, default_value = "config/sphere-one-finger.toml")]
     config: PathBuf,
-    /// Overrides of the throughput runs (default: the paper's 10^8 samples, map.member_cap=64).
+    /// Overrides of the throughput runs (default: none, the paper's 10^8 samples).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     sets: Vec<String>,
     /// Also time the in-process online mapper on the whole exploration.
@@ -53,7 +53,7 @@ fn main() -> ExitCode {
 }
 
 fn run(args: &Args) -> anyhow::Result<()> {
-    let sets = if args.sets.is_empty() { vec!["map.member_cap=64".to_string()] } else { args.sets.clone() };
+    let sets = args.sets.clone();
     let options = bench::BenchOptions {
         config: args.config.clone(),
         throughput_sets: sets,

@@ -2,7 +2,7 @@
 # scripts/soak-record.sh MINUTES OUT [ROTATE_MB]
 #
 # A long recording of never-ending babbling: the reference agent with 10^5 walks (far more than
-# MINUTES can run) and a capped map (map.member_cap=64, so the mapper's memory stays bounded),
+# MINUTES can run), its mapper bounded by its net (map.net_members, 64 by default),
 # recorded with rotation every ROTATE_MB (default 1000) into OUT/recording-NNNN.mcap, stopped
 # after MINUTES with SIGTERM (a background job ignores SIGINT). Every 30 s it notes the recorder's resident memory in
 # OUT/recorder-rss.csv; at the end it prints the recorder's summary (recorded and missed per
@@ -17,7 +17,7 @@ cargo build --release --quiet --bins || exit 1
 mkdir -p "$OUT"
 AGENT="soak-rec-$$"
 scripts/run.sh config/sphere-one-finger.toml --out "$OUT" --agent "$AGENT" --no-build --quiet \
-    --set explore.walks=100000 --set map.member_cap=64 --rotate-mb "$ROTATE" >"$OUT/run.log" 2>&1 &
+    --set explore.walks=100000 --rotate-mb "$ROTATE" >"$OUT/run.log" 2>&1 &
 RUN=$!
 RECORDER=""
 for _ in $(seq 1 300); do

@@ -61,8 +61,7 @@ fn a_soak_under_faults_passes_its_checks_and_ends_with_the_uninterrupted_map() {
     }
     let rows = std::fs::read_to_string(out.join("soak.csv")).unwrap();
     assert!(rows.lines().next().unwrap().contains("mapper_rss_mib") && rows.lines().count() >= 3, "{rows}");
-    let mut sets: Vec<&str> = SOAKED.to_vec();
-    sets.push("map.member_cap=64");
+    let sets: Vec<&str> = SOAKED.to_vec();
     let batch = batch_reference(dir.path(), &sets);
     assert_eq!(map_columns(&out), map_columns(&batch));
     assert_nothing_left(&agent);

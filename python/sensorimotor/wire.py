@@ -312,6 +312,8 @@ class ChangeKind:
     """rho(set, other) = value."""
     RHO_ROW = 5
     """Snapshots: rho(set, other + k) = data[k] for k < count."""
+    REMOVE_MEMBER = 6
+    """The member in slot `other` of `set` left it; the set's last member takes that slot."""
 
 
 class State:

@@ -22,6 +22,14 @@ impl Config {
             apply_override(&mut value, arg)?;
         }
         let de = toml::Value::Table(value);
+        // serde reads a TOML date as its text: refused here, as no key takes one.
+        if let Some(key) = first_datetime(&de, "") {
+            return Err(ConfigError::Key {
+                file: file.to_path_buf(),
+                key,
+                message: "must not be a date or time".into(),
+            });
+        }
         let raw: RawConfig = serde_path_to_error::deserialize(de).map_err(|e| {
             let key = e.path().to_string();
             let message = e.into_inner().message().to_string();
@@ -52,6 +60,18 @@ impl Config {
     /// Number of receptive fields S.
     pub fn fields(&self) -> usize {
         self.body.field_centers_mm.len()
+    }
+}
+
+/// The dotted key of the first date or time value in `v` (under `at`), if any.
+fn first_datetime(v: &toml::Value, at: &str) -> Option<String> {
+    match v {
+        toml::Value::Datetime(_) => Some(at.to_string()),
+        toml::Value::Table(t) => {
+            t.iter().find_map(|(k, v)| first_datetime(v, &if at.is_empty() { k.clone() } else { format!("{at}.{k}") }))
+        }
+        toml::Value::Array(a) => a.iter().enumerate().find_map(|(i, v)| first_datetime(v, &format!("{at}[{i}]"))),
+        _ => None,
     }
 }
 

@@ -144,6 +144,7 @@ fn out_of_range(key: &str) -> Option<BoxedStrategy<toml::Value>> {
         "map.calibration_contacts" => count(2, 1 << 40),
         "map.member_cap" | "map.rho_members" => count(0, 1 << 40),
         "map.cap_policy" => word(&["reservoir", "keep-first"]),
+        "map.net_members" => count(0, 1 << 20),
         "map.sensation_exponent" => prop_oneof![positive(), (1.0 + 1e-9..1e300f64).prop_map(Float)].boxed(),
         "embed.dim" => count(1, 12),
         "embed.cca_epochs" => count(0, 100_000),

@@ -69,6 +69,9 @@ pub enum RawDelta {
     Word(String),
 }
 
+/// The online mapper's net by default (`map.net_members`, docs/choices.md).
+pub const DEFAULT_NET_MEMBERS: i64 = 64;
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RawMap {
@@ -80,6 +83,9 @@ pub struct RawMap {
     pub member_cap: i64,
     /// Online mapper: what to do with a member past the cap: "reservoir" | "keep-first".
     pub cap_policy: String,
+    /// Online mapper: the most members of a kernel set kept, as a net that covers every member
+    /// that arrived (docs/design.md#online-the-mapper); 0 = every member kept (rho exact).
+    pub net_members: i64,
     /// Members per kernel set that enter rho, spread by farthest-point selection (0 = all: Eq. 14
     /// exactly).
     pub rho_members: i64,
@@ -161,6 +167,7 @@ impl Default for RawMap {
             calibration_contacts: 20_000,
             member_cap: 0,
             cap_policy: "reservoir".into(),
+            net_members: DEFAULT_NET_MEMBERS,
             rho_members: 64,
             sensation_exponent: 1.0,
         }

@@ -106,6 +106,10 @@ pub struct MapSpec {
     /// None = unbounded.
     pub member_cap: Option<usize>,
     pub cap_policy: CapPolicy,
+    /// K of the online mapper's net: at most K members of a set kept, every member that arrived
+    /// within the set's net radius R of a kept one, so that the exact rho ≤ the mapper's rho ≤
+    /// the exact rho + R_i + R_j (`map::online`). None = every member kept (rho exact).
+    pub net_members: Option<usize>,
     /// None = every member enters rho.
     pub rho_members: Option<usize>,
     /// γ: the agent perceives a sensation s as s^γ, field by field ([`crate::map::perceive`]).

@@ -142,6 +142,16 @@ pub(super) fn validate(raw: RawConfig, file: &Path) -> Result<Config, ConfigErro
             ))
         }
     };
+    if raw.map.member_cap != 0 && raw.map.net_members != 0 {
+        return Err(ConfigError::key(
+            file,
+            "map.member_cap",
+            format!(
+                "a member cap replaces the net: set map.net_members = 0 with it (got member_cap {} and net_members {})",
+                raw.map.member_cap, raw.map.net_members
+            ),
+        ));
+    }
     let map = MapSpec {
         targets: c.count("map.targets", raw.map.targets, 2, 1_000_000)? as usize,
         delta,
@@ -151,6 +161,10 @@ pub(super) fn validate(raw: RawConfig, file: &Path) -> Result<Config, ConfigErro
             n => Some(n as usize),
         },
         cap_policy,
+        net_members: match c.count("map.net_members", raw.map.net_members, 0, 1 << 20)? {
+            0 => None,
+            n => Some(n as usize),
+        },
         rho_members: match c.count("map.rho_members", raw.map.rho_members, 0, 1 << 40)? {
             0 => None,
             n => Some(n as usize),

@@ -180,7 +180,7 @@ pub fn explore_online(
     if let Some(path) = snapshot {
         online.save(path)?;
     }
-    extra.insert("online".into(), serde_json::to_value(online.stats()).unwrap_or_default());
+    extra.insert("online".into(), online.report_json());
     Ok(BuiltMap {
         map: online.to_kernel_map(),
         delta_rule: online.delta_rule(),

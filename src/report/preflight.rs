@@ -43,18 +43,19 @@ pub fn estimate_bytes(config: &Config, snapshot: bool) -> u64 {
 }
 
 /// A map snapshot of `config` (`map::online::snapshot`): the calibration buffer, the targets, rho
-/// and the closest pairs (N² · 8 bytes) and 24 bytes a member; members at most N · `member_cap`,
-/// uncapped [`CONTACT_FRACTION`] of the samples.
+/// and the closest pairs (N² · 8 bytes) and 28 bytes a member (its motor configuration and net
+/// radius); members at most N · `member_cap` or N · `net_members`, else [`CONTACT_FRACTION`] of the
+/// samples.
 pub fn snapshot_bytes(config: &Config) -> u64 {
     let n = config.map.targets as u64;
     let s = config.fields() as u64;
     let samples_bound = (config.explore.samples() as f64 * CONTACT_FRACTION).ceil() as u64;
-    let members = match config.map.member_cap {
+    let members = match config.map.member_cap.or(config.map.net_members) {
         Some(cap) => (cap as u64).saturating_mul(n).min(samples_bound.max(cap as u64)),
         None => samples_bound,
     };
     let calibration = config.map.calibration_contacts as u64 * (24 + 4 * s + 8);
-    4096 + calibration + n * (4 * s + 24 + 16) + n * n * 8 + members.saturating_mul(24)
+    4096 + calibration + n * (4 * s + 24 + 16) + n * n * 8 + members.saturating_mul(28)
 }
 
 /// Makes the run folder `dir`, writes and removes a probe file in it, removes a `metrics.json`
@@ -125,8 +126,8 @@ mod tests {
     #[test]
     fn the_estimate_covers_the_measured_reference_run_folders() {
         // `du -b` of `sm-batch` run folders of the one-tip reference at 10^8 samples: 1.86 MB
-        // (batch), 17.2 MB (online, of which map.snapshot 15.4 MB).
-        let c = config(&[]);
+        // (batch), 17.2 MB (online with every member kept, of which map.snapshot 15.4 MB).
+        let c = config(&["map.net_members=0"]);
         assert!(estimate_bytes(&c, false) >= 1_865_000);
         assert!(estimate_bytes(&c, false) < 16 << 20, "{}", estimate_bytes(&c, false));
         assert!(estimate_bytes(&c, true) >= 17_200_000 + 15_434_000);
@@ -141,9 +142,9 @@ mod tests {
         assert!(large > small + 9_900 * 28 * CELL_BYTES, "{small} {large}");
         // rho at N = 10^4 is 8 · 10^8 bytes: the snapshot is at least that.
         assert!(snapshot_bytes(&config(&["map.targets=10000"])) > 800_000_000);
-        let capped = snapshot_bytes(&config(&["map.member_cap=64"]));
-        assert!(capped < snapshot_bytes(&config(&[])), "{capped}");
-        assert!(capped >= 64 * 1000 * 24);
+        let capped = snapshot_bytes(&config(&["map.member_cap=64", "map.net_members=0"]));
+        assert!(capped < snapshot_bytes(&config(&["map.net_members=0"])), "{capped}");
+        assert!(capped >= 64 * 1000 * 28);
     }
 
     #[test]

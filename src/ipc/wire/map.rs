@@ -20,6 +20,8 @@ pub mod change {
     pub const RHO: u32 = 4;
     /// Snapshots: rho(set, other + k) = `data[k]` for k < count.
     pub const RHO_ROW: u32 = 5;
+    /// The member in slot `other` of `set` left it; the set's last member takes that slot.
+    pub const REMOVE_MEMBER: u32 = 6;
 }
 
 /// One change of the map (or one piece of a snapshot), 48 bytes.

@@ -180,6 +180,12 @@ impl CellIndex {
         !self.cells.is_empty()
     }
 
+    /// Forgets every cell (the members' slots changed), keeping the settings: the next flush
+    /// that [`CellIndex::wants_build`] builds it again.
+    pub fn clear(&mut self) {
+        *self = CellIndex { min_members: self.min_members, threads: self.threads, ..CellIndex::default() };
+    }
+
     /// Cells in the index (tests).
     #[cfg(test)]
     pub(crate) fn cell_count(&self) -> usize {

@@ -1,4 +1,5 @@
-//! Admitting a member past `map.member_cap`: "keep-first" drops new members, "reservoir" keeps a
+//! Admitting a member: through the net of `map.net_members` (`net`), or past `map.member_cap`:
+//! "keep-first" drops new members, "reservoir" keeps a
 //! uniform sample of the set's contacts with counter-based SplitMix64 draws (so a restarted
 //! mapper draws the same numbers). A replaced slot is noted for the flush, which recomputes the
 //! rho entries whose closest pair it held.
@@ -13,6 +14,10 @@ impl OnlineMapper {
     /// Admits a member (subject to the cap); rho is brought up to date by the next flush.
     pub(super) fn add_member(&mut self, set: usize, q: [f32; JOINTS]) {
         self.sets[set].seen += 1;
+        let c = chordal(&q);
+        if self.net_members.is_some() && !self.net_admits(set, &c) {
+            return;
+        }
         let len = self.sets[set].members.len();
         let slot = match self.member_cap {
             Some(cap) if len >= cap => match self.cap_policy {
@@ -31,16 +36,17 @@ impl OnlineMapper {
             self.stats.dropped_by_cap += 1;
             return;
         };
-        let c = chordal(&q);
         let replaced = slot < len;
         let s = &mut self.sets[set];
         if replaced {
             s.members[slot] = q;
+            s.radii[slot] = 0.0;
             s.columns.replace(slot, c);
             s.replaced.push(slot as u32);
             self.stats.replaced_by_cap += 1;
         } else {
             s.members.push(q);
+            s.radii.push(0.0);
             s.columns.push(c);
         }
         if s.pending.is_empty() {
@@ -55,5 +61,6 @@ impl OnlineMapper {
                 replaced: replaced.then_some(slot as u32),
             });
         }
+        self.net_thin_if_full(set);
     }
 }

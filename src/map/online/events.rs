@@ -12,6 +12,9 @@ pub enum MapEvent {
     NewTarget { set: u32, sensation: Vec<f32>, delta: f64 },
     /// A member joined `set` (and, with a cap, replaced member `replaced`).
     NewMember { set: u32, motor: [f32; JOINTS], replaced: Option<u32> },
+    /// The member in `slot` of `set` left it, the set's last member taking its slot (the net
+    /// let it go).
+    RemovedMember { set: u32, slot: u32 },
     /// rho(i, j) changed.
     Rho { i: u32, j: u32, value: f32 },
 }
@@ -38,13 +41,25 @@ mod tests {
 
     #[test]
     fn change_feed_rebuilds_the_map() {
-        let config =
-            scenario(&["explore.walks=2", "explore.steps=40000", "map.targets=60", "map.calibration_contacts=200"]);
+        for net in ["map.net_members=0", "map.net_members=3"] {
+            rebuilt_from_the_feed(net);
+        }
+    }
+
+    fn rebuilt_from_the_feed(net: &str) {
+        let config = scenario(&[
+            "explore.walks=2",
+            "explore.steps=40000",
+            "map.targets=60",
+            "map.calibration_contacts=200",
+            net,
+        ]);
         let c = contacts(&config);
         let mut m = OnlineMapper::new(&config).unwrap();
         let mut targets: Vec<Vec<f32>> = Vec::new();
         let mut members: Vec<Vec<[f32; JOINTS]>> = Vec::new();
         let mut rho = std::collections::HashMap::new();
+        let mut removed = 0;
         for (seq, chunk) in (0..c.len()).collect::<Vec<_>>().chunks(40).enumerate() {
             let (a, b) = (chunk[0], chunk[chunk.len() - 1] + 1);
             m.ingest_batch(seq as u64, &c.motor[a..b], &c.sensation[a * c.fields..b * c.fields]).unwrap();
@@ -58,6 +73,10 @@ mod tests {
                         Some(slot) => members[set as usize][slot as usize] = motor,
                         None => members[set as usize].push(motor),
                     },
+                    MapEvent::RemovedMember { set, slot } => {
+                        members[set as usize].swap_remove(slot as usize);
+                        removed += 1;
+                    }
                     MapEvent::Rho { i, j, value } => {
                         rho.insert((i.min(j), i.max(j)), value);
                     }
@@ -73,5 +92,6 @@ mod tests {
         for ((i, j), v) in rho {
             assert_eq!(r.get(i as usize, j as usize), v);
         }
+        assert_eq!(removed > 0, net != "map.net_members=0", "{net}: {removed} removed");
     }
 }

@@ -31,6 +31,7 @@ mod caps;
 mod events;
 mod flush;
 mod ingest;
+mod net;
 mod plain;
 mod projected;
 mod rho_tilde;
@@ -84,6 +85,10 @@ pub struct OnlineStats {
     pub members: u64,
     /// Contacts farther than δ/2 from every target.
     pub outside_sets: u64,
+    /// Contacts the net did not keep: within its spacing of a kept member of their set.
+    pub dropped_by_net: u64,
+    /// Members the net let go when a set outgrew it (each within the new spacing of one kept).
+    pub thinned_by_net: u64,
     /// Contacts past the member cap that were not kept.
     pub dropped_by_cap: u64,
     pub replaced_by_cap: u64,
@@ -104,6 +109,12 @@ struct OnlineSet {
     pending: Vec<u32>,
     /// Slots replaced since the last flush (their old member may have been a closest pair).
     replaced: Vec<u32>,
+    /// The net's spacing s: a member nearer than s to a kept one is not kept (0 until the set
+    /// first outgrows the net).
+    spacing: f32,
+    /// Per kept member, the net's radius r: every member it stands for (itself, those the net
+    /// did not keep near it, those let go that it covered, and theirs) lies within r of it.
+    radii: Vec<f32>,
 }
 
 /// The online mapper.
@@ -114,6 +125,8 @@ pub struct OnlineMapper {
     calibration_size: usize,
     member_cap: Option<usize>,
     cap_policy: CapPolicy,
+    /// K of the member net (`map.net_members`), None = every member kept.
+    net_members: Option<usize>,
     seed: u64,
     fingerprint: u64,
     delta: Option<f64>,
@@ -161,6 +174,7 @@ impl OnlineMapper {
             calibration_size: config.map.calibration_contacts,
             member_cap: config.map.member_cap,
             cap_policy: config.map.cap_policy,
+            net_members: config.map.net_members,
             seed: config.seed,
             fingerprint: config.fingerprint(),
             delta: match config.map.delta {
@@ -261,9 +275,11 @@ pub(crate) mod testing {
     use crate::contacts::Contacts;
     use crate::world::Body;
 
-    /// The default scenario with `sets` (`key=value`) applied.
+    /// The default scenario with every member kept (`map.net_members = 0`: rho exact) and `sets`
+    /// (`key=value`) applied.
     pub fn scenario(sets: &[&str]) -> Config {
-        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        let sets: Vec<String> =
+            std::iter::once("map.net_members=0").chain(sets.iter().copied()).map(String::from).collect();
         Config::from_toml_str("", Path::new("test.toml"), &sets).unwrap()
     }
 
@@ -396,6 +412,7 @@ mod tests {
                 format!("map.cap_policy=\"{policy}\""),
                 format!("seed={seed}"),
                 "body.fields=[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]".to_string(),
+                "map.net_members=0".to_string(),
             ];
             if let Some(cap) = cap {
                 sets.push(format!("map.member_cap={cap}"));

@@ -5,10 +5,10 @@
 //!
 //! The layout (little endian, `crate::codec`): the magic `SMMAPSNP`, [`SNAPSHOT_VERSION`] (u32),
 //! the scenario's fingerprint, the fields, δ (NaN while "auto" is not fixed), the next sequence
-//! number, the reservoir's draw counter, the ten counters of [`OnlineStats`] in their order;
+//! number, the reservoir's draw counter, the eleven saved counters of [`OnlineStats`] in their order;
 //! the calibration buffer (a count, then each contact's motor configuration, sensation and
 //! sample index); the sets (a count, then each target's sensation and motor configuration, its
-//! contacts seen, and its members); then for each set its row of rho and of the closest pairs'
+//! contacts seen, its net's spacing, and its members, each with its net radius); then for each set its row of rho and of the closest pairs'
 //! slots over the current sets; last, the CRC-32 (u32) of every byte before it.
 
 use std::io::{Read, Write};
@@ -23,8 +23,9 @@ use super::{MapError, OnlineMapper, OnlineStats};
 /// Snapshot file format version; bump on any layout change. Version 2: the count of rho updates
 /// is no longer saved (it depends on how the batches were grouped into flushes, which follows
 /// their arrival times; the map does not), so the same experience saves the same bytes.
-/// Version 3: the file ends with its CRC-32.
-pub const SNAPSHOT_VERSION: u32 = 3;
+/// Version 3: the file ends with its CRC-32. Version 4: the member net (its two counters, each
+/// set's spacing, each member's radius).
+pub const SNAPSHOT_VERSION: u32 = 4;
 const SNAPSHOT_MAGIC: &[u8; 8] = b"SMMAPSNP";
 
 /// Where [`OnlineMapper::save`] keeps the snapshot it replaces: `NAME.prev` beside `NAME`.
@@ -56,6 +57,8 @@ impl OnlineMapper {
             s.duplicate_batches,
             s.members,
             s.outside_sets,
+            s.dropped_by_net,
+            s.thinned_by_net,
             s.dropped_by_cap,
             s.replaced_by_cap,
             s.calibration_contacts,
@@ -75,9 +78,11 @@ impl OnlineMapper {
             w.f32s(&self.target_motor[i]);
             let set = &self.sets[i];
             w.u64(set.seen);
+            w.f32s(&[set.spacing]);
             w.u64(set.members.len() as u64);
-            for m in &set.members {
+            for (m, r) in set.members.iter().zip(&set.radii) {
                 w.f32s(m);
+                w.f32s(&[*r]);
             }
         }
         // rho and the closest pairs over the current sets.
@@ -154,11 +159,11 @@ impl OnlineMapper {
         m.delta = (!delta.is_nan()).then_some(delta);
         m.next_sequence = r.u64().ok_or_else(corrupt)?;
         m.draws = r.u64().ok_or_else(corrupt)?;
-        let mut counters = [0u64; 9];
+        let mut counters = [0u64; 11];
         for c in counters.iter_mut() {
             *c = r.u64().ok_or_else(corrupt)?;
         }
-        let [batches, contacts, missing_batches, duplicate_batches, members, outside_sets, dropped_by_cap, replaced_by_cap, calibration_contacts] =
+        let [batches, contacts, missing_batches, duplicate_batches, members, outside_sets, dropped_by_net, thinned_by_net, dropped_by_cap, replaced_by_cap, calibration_contacts] =
             counters;
         m.stats = OnlineStats {
             batches,
@@ -167,6 +172,8 @@ impl OnlineMapper {
             duplicate_batches,
             members,
             outside_sets,
+            dropped_by_net,
+            thinned_by_net,
             dropped_by_cap,
             replaced_by_cap,
             // Work done since this start (not part of the map).
@@ -189,11 +196,15 @@ impl OnlineMapper {
             let q = r.f32_array::<JOINTS>().ok_or_else(corrupt)?;
             let id = m.add_target(q, &s);
             let seen = r.u64().ok_or_else(corrupt)?;
+            let non_negative = |v: [f32; 1]| (v[0].is_finite() && v[0] >= 0.0).then_some(v[0]);
+            let spacing = r.f32_array::<1>().and_then(non_negative).ok_or_else(corrupt)?;
             let len = r.len_at_most(r.remaining()).ok_or_else(corrupt)?;
             let set = &mut m.sets[id];
             set.seen = seen;
+            set.spacing = spacing;
             for _ in 0..len {
                 let q = r.f32_array::<JOINTS>().ok_or_else(corrupt)?;
+                set.radii.push(r.f32_array::<1>().and_then(non_negative).ok_or_else(corrupt)?);
                 set.members.push(q);
                 set.columns.push(chordal(&q));
             }

@@ -94,6 +94,7 @@ impl CollectState<'_> {
         ledger.recovered.body_restarts = lives.restarts(Role::Body);
         ledger.recovered.planner_restarts = lives.restarts(Role::Planner);
         let calibration = counter(mapper_status.as_ref(), "calibration_contacts");
+        let net_radius = counter(mapper_status.as_ref(), "net_radius_e9") as f64 / 1e9;
         let delta_rule = match config.map.delta {
             Delta::Fixed(_) => "config".to_string(),
             Delta::Auto => format!("auto: the smallest distance between the farthest-point targets of the first {calibration} contacts (map.calibration_contacts)"),
@@ -136,6 +137,11 @@ impl CollectState<'_> {
                 "contacts": counter(mapper_status.as_ref(), "contacts"),
                 "members": map.members.len(),
                 "outside_sets": counter(mapper_status.as_ref(), "outside_sets"),
+                "dropped_by_net": counter(mapper_status.as_ref(), "dropped_by_net"),
+                "thinned_by_net": counter(mapper_status.as_ref(), "thinned_by_net"),
+                "net_members": config.map.net_members.unwrap_or(0),
+                "net_radius": net_radius,
+                "rho_error_bound": config.map.member_cap.is_none().then_some(2.0 * net_radius),
                 "dropped_by_cap": counter(mapper_status.as_ref(), "dropped_by_cap"),
                 "replaced_by_cap": counter(mapper_status.as_ref(), "replaced_by_cap"),
                 "rho_updates": counter(mapper_status.as_ref(), "rho_updates"),

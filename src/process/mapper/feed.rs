@@ -33,6 +33,9 @@ pub fn encode_events(events: &[MapEvent], out: &mut Vec<MapChange>) {
                 value: 0.0,
                 data: *motor,
             }),
+            MapEvent::RemovedMember { set, slot } => {
+                out.push(MapChange { kind: change::REMOVE_MEMBER, set: *set, other: *slot, ..MapChange::default() })
+            }
             MapEvent::Rho { i, j, value } => {
                 rho.insert(((*i).min(*j), (*i).max(*j)), *value);
             }

@@ -125,6 +125,16 @@ impl Replica {
                     )));
                 }
             }
+            change::REMOVE_MEMBER => {
+                if set >= n || c.other as usize >= self.sets[set].len() {
+                    return Err(malformed(format!(
+                        "member {} of set {set} removed, the set has {}",
+                        c.other,
+                        self.sets.get(set).map_or(0, |s| s.len())
+                    )));
+                }
+                self.sets[set].swap_remove(c.other as usize);
+            }
             change::RHO => {
                 let j = c.other as usize;
                 if set >= n || j >= n || c.value.is_nan() || c.value < 0.0 {
@@ -178,7 +188,8 @@ mod tests {
 
     fn scenario() -> Config {
         let sets: Vec<String> =
-            ["explore.walks=2", "explore.steps=40000", "map.targets=60", "map.calibration_contacts=200"]
+            // A net of 3 members a set: the feed also carries members let go.
+            ["explore.walks=2", "explore.steps=40000", "map.targets=60", "map.calibration_contacts=200", "map.net_members=3"]
                 .iter()
                 .map(|s| s.to_string())
                 .collect();
@@ -233,6 +244,9 @@ mod tests {
         assert!(r.apply(&nan).is_err());
         let replace_missing = MapChange { kind: change::MEMBER, set: 0, other: 4, ..Default::default() };
         assert!(r.apply(&replace_missing).is_err());
+        let remove_missing = MapChange { kind: change::REMOVE_MEMBER, set: 0, other: 0, ..Default::default() };
+        assert!(r.apply(&remove_missing).is_err());
+        assert!(r.apply(&MapChange { kind: change::REMOVE_MEMBER, set: 5, ..Default::default() }).is_err());
     }
 
     /// The feed encoding used by the mapper (`mapper::encode_events`) rebuilds the mapper's map.

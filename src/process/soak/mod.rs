@@ -35,8 +35,9 @@ use crate::process::AgentError;
 
 /// `explore.walks` of a soak that never ends.
 pub const ENDLESS_WALKS: u64 = 1 << 40;
-/// `map.member_cap` of a soak whose scenario sets none.
-pub const SOAK_MEMBER_CAP: u64 = 64;
+/// `map.net_members` of a soak whose scenario turned both the net and the member cap off (an
+/// unbounded mapper cannot soak).
+pub const SOAK_NET_MEMBERS: u64 = 64;
 
 /// What to soak, how long, with which faults.
 #[derive(Debug, Clone)]
@@ -69,8 +70,8 @@ pub fn soak_sets(config_file: &std::path::Path, sets: &[String], endless: bool) 
         all.push(format!("explore.walks={ENDLESS_WALKS}"));
     }
     let config = Config::load(config_file, &all)?;
-    if config.map.member_cap.is_none() {
-        all.push(format!("map.member_cap={SOAK_MEMBER_CAP}"));
+    if config.map.member_cap.is_none() && config.map.net_members.is_none() {
+        all.push(format!("map.net_members={SOAK_NET_MEMBERS}"));
     }
     Ok(all)
 }
