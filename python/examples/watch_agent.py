@@ -64,7 +64,7 @@ def main() -> int:
         print(
             f"samples: {batches} batches, {executed} motor samples, {contacts} contacts, "
             f"latency p50 {latency}, {samples.missed - missed_before} missed, {bad} malformed | map: {kinds.get(wire.ChangeKind.TARGET, 0)} "
-            f"new sets, {kinds.get(wire.ChangeKind.MEMBER, 0)} members, {kinds.get(wire.ChangeKind.RHO, 0)} rho"
+            f"new sets, {kinds.get(wire.ChangeKind.MEMBER, 0)} members, {kinds.get(wire.ChangeKind.RHO, 0) + kinds.get(wire.ChangeKind.RHO_ROW, 0)} rho records"
         )
         for role, status in last_status.items():
             counters = status.counter_dict()

@@ -311,7 +311,7 @@ class ChangeKind:
     RHO = 4
     """rho(set, other) = value."""
     RHO_ROW = 5
-    """Snapshots: rho(set, other + k) = data[k] for k < count."""
+    """rho(set, other + k) = data[k] for k < count (snapshots, and runs of a row in the feed)."""
     REMOVE_MEMBER = 6
     """The member in slot `other` of `set` left it; the set's last member takes that slot."""
 

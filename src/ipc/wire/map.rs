@@ -18,7 +18,8 @@ pub mod change {
     pub const MEMBER: u32 = 3;
     /// rho(set, other) = value (Eq. 14).
     pub const RHO: u32 = 4;
-    /// Snapshots: rho(set, other + k) = `data[k]` for k < count.
+    /// rho(set, other + k) = `data[k]` for k < count (snapshots, and runs of one row's changed
+    /// entries in the feed).
     pub const RHO_ROW: u32 = 5;
     /// The member in slot `other` of `set` left it; the set's last member takes that slot.
     pub const REMOVE_MEMBER: u32 = 6;

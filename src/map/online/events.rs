@@ -1,5 +1,7 @@
 //! The change feed: every change of the map as a [`MapEvent`], kept (when asked for) until it is
-//! drained, so that another process can follow the map without a snapshot.
+//! drained, so that another process can follow the map without a snapshot. A rho entry that
+//! changed is noted once and drained with its last value (the calibration's replay alone lowers
+//! ~10^6 entries, most of them several times).
 
 use crate::motor::JOINTS;
 
@@ -25,12 +27,35 @@ impl OnlineMapper {
         self.record_events = on;
         if !on {
             self.events.clear();
+            for &(i, j) in &self.rho_changed {
+                self.rho_change_noted[i as usize * self.rho.n + j as usize] = false;
+            }
+            self.rho_changed.clear();
         }
     }
 
-    /// Takes the changes since the last call.
+    /// Notes that rho(i, j) changed, for the next drain.
+    pub(super) fn note_rho_change(&mut self, i: usize, j: usize) {
+        let (a, b) = (i.min(j), i.max(j));
+        let n = self.rho.n;
+        if self.rho_change_noted.len() != n * n {
+            self.rho_change_noted = vec![false; n * n];
+        }
+        if !std::mem::replace(&mut self.rho_change_noted[a * n + b], true) {
+            self.rho_changed.push((a as u32, b as u32));
+        }
+    }
+
+    /// Takes the changes since the last call: targets and members in order, then each rho entry
+    /// that changed, with its value now.
     pub fn drain_events(&mut self) -> Vec<MapEvent> {
-        std::mem::take(&mut self.events)
+        let mut events = std::mem::take(&mut self.events);
+        let n = self.rho.n;
+        for (i, j) in std::mem::take(&mut self.rho_changed) {
+            self.rho_change_noted[i as usize * n + j as usize] = false;
+            events.push(MapEvent::Rho { i, j, value: self.rho.get(i as usize, j as usize) });
+        }
+        events
     }
 }
 

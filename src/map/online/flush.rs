@@ -8,7 +8,7 @@ use crate::map::cells::Entry;
 use crate::metric::closest_pair;
 use crate::motor::CHORDAL;
 
-use super::{MapEvent, OnlineMapper, TILDE_INCREMENTAL_EDGES};
+use super::{OnlineMapper, TILDE_INCREMENTAL_EDGES};
 
 impl OnlineMapper {
     pub(super) fn set_rho(&mut self, i: usize, j: usize, d2: f32, a: u32, b: u32) {
@@ -22,13 +22,17 @@ impl OnlineMapper {
                 self.tilde_lowered.push((i as u32, j as u32));
             }
         }
+        #[cfg(test)]
+        if value >= self.rho.get(i, j) {
+            self.updates_not_lowering += 1;
+        }
         self.cells.rho_changed(i, j, self.rho.get(i, j), value);
         self.rho.set_sym(i, j, value);
         self.closest[i * n + j] = a;
         self.closest[j * n + i] = b;
         self.stats.rho_updates += 1;
         if self.record_events {
-            self.events.push(MapEvent::Rho { i: i as u32, j: j as u32, value });
+            self.note_rho_change(i, j);
         }
     }
 

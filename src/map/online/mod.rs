@@ -147,6 +147,12 @@ pub struct OnlineMapper {
     stats: OnlineStats,
     events: Vec<MapEvent>,
     record_events: bool,
+    /// rho entries (i < j) changed since the last drain, and the flags that keep them unique.
+    rho_changed: Vec<(u32, u32)>,
+    rho_change_noted: Vec<bool>,
+    /// `set_rho` calls that did not lower their entry (tests: without a cap there are none).
+    #[cfg(test)]
+    updates_not_lowering: u64,
     /// Sets with pending slots since the last flush.
     touched: Vec<u32>,
     /// rho~ as [`OnlineMapper::rho_tilde`] last returned it, the rho entries lowered since, and
@@ -194,6 +200,10 @@ impl OnlineMapper {
             stats: OnlineStats::default(),
             events: Vec::new(),
             record_events: true,
+            rho_changed: Vec::new(),
+            rho_change_noted: Vec::new(),
+            #[cfg(test)]
+            updates_not_lowering: 0,
             touched: Vec::new(),
             tilde: None,
             tilde_lowered: Vec::new(),

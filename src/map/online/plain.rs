@@ -141,23 +141,22 @@ mod tests {
             });
             assert!(!m.cells.is_built());
             assert_eq!(m.most_plain_threads, threads, "the most threads a plain pass ran on");
+            assert_eq!(m.updates_not_lowering, 0, "an update that did not lower rho");
             (bytes, events, m.stats().rho_updates, m.rho())
         };
         let one = snapshot(1);
         assert!(one.2 > 0);
-        // No cap, so no entry rises: every rho event lowers its entry strictly, one event per
-        // update (as setting rho set by set does; a pass that let equal pairs through would
-        // emit more).
-        let mut last = std::collections::HashMap::new();
-        let mut events = 0u64;
+        // No cap, so no entry rises: every update lowers its entry strictly (as setting rho set
+        // by set does; a pass that let equal pairs through would not), and the feed carries
+        // each changed entry once, with its value now.
+        let mut seen = std::collections::HashSet::new();
         for e in &one.1 {
             if let MapEvent::Rho { i, j, value } = *e {
-                let before = last.insert((i.min(j), i.max(j)), value).unwrap_or(f32::INFINITY);
-                assert!(value < before, "rho({i}, {j}) went from {before} to {value}");
-                events += 1;
+                assert!(seen.insert((i, j)) && i < j, "rho({i}, {j}) twice or unordered");
+                assert_eq!(value, one.3.get(i as usize, j as usize));
             }
         }
-        assert_eq!(events, one.2);
+        assert!(!seen.is_empty() && seen.len() as u64 <= one.2);
         // Exact: the rho of the members, by brute force.
         let mut m = OnlineMapper::new(&config).unwrap();
         m.set_cell_index_min_members(usize::MAX);

@@ -15,14 +15,16 @@ use crate::process::replica::encode_target;
 use crate::process::Runtime;
 
 /// Encodes the mapper's change events as feed records: new targets first, then members in
-/// order, then the last value of each rho entry that changed.
+/// order, then the last value of each rho entry that changed, in row order, runs of up to six
+/// entries of one row in one `RHO_ROW` record (after the calibration nearly every entry changes
+/// at once: ~5·10^5 entries at N = 1000, a sixth as many records).
 pub fn encode_events(events: &[MapEvent], out: &mut Vec<MapChange>) {
     for e in events {
         if let MapEvent::NewTarget { set, sensation, delta } = e {
             encode_target(*set, sensation, *delta, [f32::NAN; JOINTS], out);
         }
     }
-    let mut rho: HashMap<(u32, u32), f32> = HashMap::new();
+    let mut rho: HashMap<(u32, u32), f32> = HashMap::with_capacity(events.len());
     for e in events {
         match e {
             MapEvent::NewMember { set, motor, replaced } => out.push(MapChange {
@@ -44,8 +46,24 @@ pub fn encode_events(events: &[MapEvent], out: &mut Vec<MapChange>) {
     }
     let mut entries: Vec<((u32, u32), f32)> = rho.into_iter().collect();
     entries.sort_unstable_by_key(|e| e.0);
-    for ((i, j), value) in entries {
-        out.push(MapChange { kind: change::RHO, set: i, other: j, count: 0, value: value as f64, data: [0.0; 6] });
+    let mut k = 0;
+    while k < entries.len() {
+        let ((i, j0), _) = entries[k];
+        let mut run = 1;
+        while run < 6 && k + run < entries.len() && entries[k + run].0 == (i, j0 + run as u32) {
+            run += 1;
+        }
+        if run == 1 {
+            let value = entries[k].1 as f64;
+            out.push(MapChange { kind: change::RHO, set: i, other: j0, count: 0, value, data: [0.0; 6] });
+        } else {
+            let mut data = [0.0; 6];
+            for (d, e) in data.iter_mut().zip(&entries[k..k + run]) {
+                *d = e.1;
+            }
+            out.push(MapChange { kind: change::RHO_ROW, set: i, other: j0, count: run as u32, value: 0.0, data });
+        }
+        k += run;
     }
 }
 
