@@ -184,8 +184,13 @@ fn a_stranger_flooding_the_stream_changes_nothing() {
     let agent = agent_name("hostile-flood");
     let run = launch(&agent, "flooded");
     // The stranger joins once the mapper follows the body's stream (a publisher there before
-    // the body's first batch would be taken for the body: see docs/choices.md).
+    // the body's first batch would be taken for the body: see docs/choices.md). The statuses are
+    // read only once run.sh has started the body: a reader there before its check of the agent
+    // name would be taken for another launch's process.
     let until = std::time::Instant::now() + Duration::from_secs(20);
+    while std::time::Instant::now() < until && !dir.path().join("flooded/agent/body.log").exists() {
+        std::thread::sleep(Duration::from_millis(5));
+    }
     while std::time::Instant::now() < until && counter(&statuses(&agent), "mapper", "batches_received") == 0 {
         std::thread::sleep(Duration::from_millis(5));
     }
