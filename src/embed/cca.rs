@@ -7,6 +7,7 @@ use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
 use super::mds::classical_mds;
+use crate::isa::{isa, Isa};
 
 /// Learning rate at the first and at the last step.
 const CCA_ALPHA_START: f64 = 0.5;
@@ -43,11 +44,11 @@ pub fn cca(dist: &[f64], n: usize, dim: usize, init: &[f64], epochs: usize, seed
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
     let sched = Schedule::new(epochs * n, lambda_start, lambda_end);
     match dim {
-        1 => cca_fixed::<1>(dist, n, &mut y, epochs, &sched, &mut rng),
-        2 => cca_fixed::<2>(dist, n, &mut y, epochs, &sched, &mut rng),
-        3 => cca_fixed::<3>(dist, n, &mut y, epochs, &sched, &mut rng),
-        4 => cca_fixed::<4>(dist, n, &mut y, epochs, &sched, &mut rng),
-        6 => cca_fixed::<6>(dist, n, &mut y, epochs, &sched, &mut rng),
+        1 => cca_fixed::<1>(isa(), dist, n, &mut y, epochs, &sched, &mut rng),
+        2 => cca_fixed::<2>(isa(), dist, n, &mut y, epochs, &sched, &mut rng),
+        3 => cca_fixed::<3>(isa(), dist, n, &mut y, epochs, &sched, &mut rng),
+        4 => cca_fixed::<4>(isa(), dist, n, &mut y, epochs, &sched, &mut rng),
+        6 => cca_fixed::<6>(isa(), dist, n, &mut y, epochs, &sched, &mut rng),
         _ => cca_dyn(dist, n, dim, &mut y, epochs, &sched, &mut rng),
     }
     y
@@ -109,7 +110,13 @@ impl Schedule {
     }
 }
 
+/// Output points in blocks of [`LANES`], coordinate by coordinate, so that one visit moves
+/// [`LANES`] points per vector instruction.
+const LANES: usize = 8;
+type Block<const D: usize> = [[f64; LANES]; D];
+
 fn cca_fixed<const D: usize>(
+    isa: Isa,
     dist: &[f64],
     n: usize,
     flat: &mut [f64],
@@ -117,14 +124,12 @@ fn cca_fixed<const D: usize>(
     sched: &Schedule,
     rng: &mut Xoshiro256PlusPlus,
 ) {
-    let mut y: Vec<[f64; D]> = flat
-        .chunks_exact(D)
-        .map(|c| {
-            let mut a = [0.0; D];
-            a.copy_from_slice(c);
-            a
-        })
-        .collect();
+    let mut blocks: Vec<Block<D>> = vec![[[0.0; LANES]; D]; n.div_ceil(LANES)];
+    for (j, p) in flat.chunks_exact(D).enumerate() {
+        for c in 0..D {
+            blocks[j / LANES][c][j % LANES] = p[c];
+        }
+    }
     let mut order: Vec<usize> = (0..n).collect();
     let mut step = 0;
     for _ in 0..epochs {
@@ -132,29 +137,68 @@ fn cca_fixed<const D: usize>(
         for &i in &order {
             let (alpha, lambda2) = sched.at(step);
             step += 1;
-            let yi = y[i];
+            let yi: [f64; D] = std::array::from_fn(|c| blocks[i / LANES][c][i % LANES]);
             let row = &dist[i * n..(i + 1) * n];
-            for (yj, &dij) in y.iter_mut().zip(row) {
-                let mut diff = [0.0; D];
-                let mut s = 0.0;
-                for c in 0..D {
-                    diff[c] = yj[c] - yi[c];
-                    s += diff[c] * diff[c];
-                }
-                // Also skips j == i (s == 0), coincident points and NaN/inf D.
-                if s > lambda2 || s == 0.0 || !dij.is_finite() {
-                    continue;
-                }
-                let d = s.sqrt();
-                let g = alpha * (dij - d) / d;
-                for c in 0..D {
-                    yj[c] += g * diff[c];
-                }
+            match isa {
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx512 => unsafe { visit_avx512(&mut blocks, row, yi, alpha, lambda2) },
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx2 => unsafe { visit_avx2(&mut blocks, row, yi, alpha, lambda2) },
+                _ => visit(&mut blocks, row, yi, alpha, lambda2),
             }
         }
     }
-    for (dst, src) in flat.chunks_exact_mut(D).zip(&y) {
-        dst.copy_from_slice(src);
+    for (j, dst) in flat.chunks_exact_mut(D).enumerate() {
+        for c in 0..D {
+            dst[c] = blocks[j / LANES][c][j % LANES];
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn visit_avx512<const D: usize>(blocks: &mut [Block<D>], row: &[f64], yi: [f64; D], alpha: f64, lambda2: f64) {
+    visit(blocks, row, yi, alpha, lambda2)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn visit_avx2<const D: usize>(blocks: &mut [Block<D>], row: &[f64], yi: [f64; D], alpha: f64, lambda2: f64) {
+    visit(blocks, row, yi, alpha, lambda2)
+}
+
+/// One visit of point i (at `yi`, its row of D `row`): every other point j within λ moves by
+/// `α (D_ij - d_ij) / d_ij · (y_j - y_i)`, lane by lane, in the order of operations of the scalar
+/// rule (no fused multiply-adds), so every instruction set gives the same numbers.
+#[inline(always)]
+fn visit<const D: usize>(blocks: &mut [Block<D>], row: &[f64], yi: [f64; D], alpha: f64, lambda2: f64) {
+    for (b, block) in blocks.iter_mut().enumerate() {
+        // Lanes past the last point read NaN: they never move.
+        let mut dij = [f64::NAN; LANES];
+        let part = &row[b * LANES..row.len().min((b + 1) * LANES)];
+        dij[..part.len()].copy_from_slice(part);
+        let mut diff = [[0.0; LANES]; D];
+        let mut s = [0.0; LANES];
+        for c in 0..D {
+            for l in 0..LANES {
+                diff[c][l] = block[c][l] - yi[c];
+                s[l] += diff[c][l] * diff[c][l];
+            }
+        }
+        let mut g = [0.0; LANES];
+        let mut moves = [false; LANES];
+        for l in 0..LANES {
+            // Also skips j == i (s == 0), coincident points and NaN/inf D.
+            moves[l] = ((s[l] <= lambda2) | s[l].is_nan()) & (s[l] != 0.0) & (dij[l].abs() < f64::INFINITY);
+            let d = s[l].sqrt();
+            g[l] = alpha * (dij[l] - d) / d;
+        }
+        for c in 0..D {
+            for l in 0..LANES {
+                let moved = block[c][l] + g[l] * diff[c][l];
+                block[c][l] = if moves[l] { moved } else { block[c][l] };
+            }
+        }
     }
 }
 
@@ -364,8 +408,9 @@ mod tests {
 
     #[test]
     fn cca_generic_dimension_matches_fixed() {
-        // dim 5 runs the generic kernel; embedding 3-D data with two zero axes must match the
-        // fixed dim-3 kernel on the first three axes (the extra axes never move).
+        // dim 5 runs the generic (scalar) kernel; embedding 3-D data with two zero axes must
+        // match the fixed dim-3 (vector) kernel on the first three axes, bit for bit (the extra
+        // axes never move).
         let n = 120;
         let d = distance_matrix(&fibonacci_sphere(n, 1.0), n, 3);
         let init3 = uniform(n * 3, 13);
@@ -373,8 +418,34 @@ mod tests {
         let a = cca(&d, n, 3, &init3, 8, 7);
         let b = cca(&d, n, 5, &init5, 8, 7);
         let b3: Vec<f64> = b.chunks_exact(5).flat_map(|r| [r[0], r[1], r[2]]).collect();
-        assert!(max_abs_diff(&a, &b3) < 1e-12);
+        assert_eq!(a, b3);
         assert!(b.chunks_exact(5).all(|r| r[3] == 0.0 && r[4] == 0.0));
+        // An n that is not a multiple of the lanes, with a NaN distance.
+        let n = 61;
+        let mut d = distance_matrix(&fibonacci_sphere(n, 1.0), n, 3);
+        d[5 * n + 7] = f64::NAN;
+        let init3 = uniform(n * 3, 17);
+        let init5: Vec<f64> = init3.chunks_exact(3).flat_map(|r| [r[0], r[1], r[2], 0.0, 0.0]).collect();
+        let b: Vec<f64> = cca(&d, n, 5, &init5, 8, 7).chunks_exact(5).flat_map(|r| [r[0], r[1], r[2]]).collect();
+        assert_eq!(cca(&d, n, 3, &init3, 8, 7), b);
+    }
+
+    #[test]
+    fn every_instruction_set_moves_the_points_alike() {
+        let n = 77;
+        let d = distance_matrix(&fibonacci_sphere(n, 1.0), n, 3);
+        let init = uniform(n * 3, 19);
+        let sched = Schedule::new(6 * n, 2.0, 0.1);
+        let run = |level: Isa| {
+            let mut y = init.clone();
+            cca_fixed::<3>(level, &d, n, &mut y, 6, &sched, &mut Xoshiro256PlusPlus::seed_from_u64(3));
+            y
+        };
+        let portable = run(Isa::Portable);
+        assert_ne!(portable, init);
+        for level in crate::isa::available() {
+            assert_eq!(run(level), portable, "{level:?}");
+        }
     }
 
     #[test]
