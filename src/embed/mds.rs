@@ -8,6 +8,7 @@ use nalgebra::DMatrix;
 use super::distances::distance_matrix;
 use super::eigen::{dense_top, top_eigenpairs, SymOp};
 use super::rows::par_rows;
+use crate::isa::{isa, Isa};
 
 /// Up to this size the double-centred matrix is decomposed densely.
 const MDS_DENSE_MAX: usize = 128;
@@ -152,11 +153,11 @@ impl SymOp for CentredOp<'_> {
         let x = qt.as_slice();
         let mut y = vec![0.0; n * p];
         match p {
-            4 => sq_dist_product::<4>(self.dist, n, self.far, x, &mut y),
-            8 => sq_dist_product::<8>(self.dist, n, self.far, x, &mut y),
-            12 => sq_dist_product::<12>(self.dist, n, self.far, x, &mut y),
-            16 => sq_dist_product::<16>(self.dist, n, self.far, x, &mut y),
-            20 => sq_dist_product::<20>(self.dist, n, self.far, x, &mut y),
+            4 => sq_dist_product::<4>(isa(), self.dist, n, self.far, x, &mut y),
+            8 => sq_dist_product::<8>(isa(), self.dist, n, self.far, x, &mut y),
+            12 => sq_dist_product::<12>(isa(), self.dist, n, self.far, x, &mut y),
+            16 => sq_dist_product::<16>(isa(), self.dist, n, self.far, x, &mut y),
+            20 => sq_dist_product::<20>(isa(), self.dist, n, self.far, x, &mut y),
             _ => sq_dist_product_dyn(self.dist, n, p, self.far, x, &mut y),
         }
         // Centring: B x = -1/2 (D² x - r (1ᵀx) - 1 (rᵀx) + g 1 (1ᵀx)).
@@ -176,23 +177,74 @@ impl SymOp for CentredOp<'_> {
     }
 }
 
-/// y = D² x for x, y n x P row-major (P a compile-time block width, so the P accumulators stay
-/// in registers); rows on up to two threads.
-fn sq_dist_product<const P: usize>(dist: &[f64], n: usize, far: f64, x: &[f64], y: &mut [f64]) {
-    par_rows(y, P, n * n * P, |first, rows| {
-        for (r, out) in rows.chunks_exact_mut(P).enumerate() {
-            let i = first + r;
-            let mut acc = [0.0; P];
-            for (&d, xj) in dist[i * n..(i + 1) * n].iter().zip(x.chunks_exact(P)) {
+/// y = D² x for x, y n x P row-major (P a compile-time block width, so the accumulators stay in
+/// registers); rows on up to two threads, a few rows at a time so that each row of x read serves
+/// them all. Every element is summed over j in order, without fused multiply-adds, so every
+/// instruction set gives the same numbers.
+fn sq_dist_product<const P: usize>(isa: Isa, dist: &[f64], n: usize, far: f64, x: &[f64], y: &mut [f64]) {
+    par_rows(y, P, n * n * P, |first, rows| match isa {
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { sq_dist_rows_avx512::<P>(dist, n, far, x, first, rows) },
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { sq_dist_rows_avx2::<P>(dist, n, far, x, first, rows) },
+        _ => sq_dist_rows::<P, 2>(dist, n, far, x, first, rows),
+    });
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn sq_dist_rows_avx512<const P: usize>(dist: &[f64], n: usize, far: f64, x: &[f64], first: usize, rows: &mut [f64]) {
+    sq_dist_rows::<P, 4>(dist, n, far, x, first, rows)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn sq_dist_rows_avx2<const P: usize>(dist: &[f64], n: usize, far: f64, x: &[f64], first: usize, rows: &mut [f64]) {
+    sq_dist_rows::<P, 2>(dist, n, far, x, first, rows)
+}
+
+/// Rows `first..` of y = D² x into `rows`, R rows at a time.
+#[inline(always)]
+fn sq_dist_rows<const P: usize, const R: usize>(
+    dist: &[f64],
+    n: usize,
+    far: f64,
+    x: &[f64],
+    first: usize,
+    rows: &mut [f64],
+) {
+    let mut blocks = rows.chunks_exact_mut(R * P);
+    let mut i = first;
+    for out in &mut blocks {
+        let d: [&[f64]; R] = std::array::from_fn(|r| &dist[(i + r) * n..(i + r + 1) * n]);
+        let mut acc = [[0.0; P]; R];
+        for (j, xj) in x[..n * P].chunks_exact(P).enumerate() {
+            for r in 0..R {
+                let d = d[r][j];
                 let d = if d.is_finite() { d } else { far };
                 let w = d * d;
                 for c in 0..P {
-                    acc[c] += w * xj[c];
+                    acc[r][c] += w * xj[c];
                 }
             }
-            out.copy_from_slice(&acc);
         }
-    });
+        for (o, a) in out.chunks_exact_mut(P).zip(&acc) {
+            o.copy_from_slice(a);
+        }
+        i += R;
+    }
+    for out in blocks.into_remainder().chunks_exact_mut(P) {
+        let mut acc = [0.0; P];
+        for (&d, xj) in dist[i * n..(i + 1) * n].iter().zip(x.chunks_exact(P)) {
+            let d = if d.is_finite() { d } else { far };
+            let w = d * d;
+            for c in 0..P {
+                acc[c] += w * xj[c];
+            }
+        }
+        out.copy_from_slice(&acc);
+        i += 1;
+    }
 }
 
 fn sq_dist_product_dyn(dist: &[f64], n: usize, p: usize, far: f64, x: &[f64], y: &mut [f64]) {
@@ -215,6 +267,31 @@ mod tests {
     use super::*;
     use crate::embed::test_support::{max_abs_diff, random_rotation, transform, uniform};
     use crate::eval::align_similarity;
+
+    /// The blocked products of every instruction set against the plain sum over j in order,
+    /// bit for bit, with a non-finite distance and a row count no block width divides.
+    #[test]
+    fn every_instruction_set_gives_the_plain_product() {
+        let n = 131;
+        let mut d = distance_matrix(&uniform(n * 3, 21), n, 3);
+        d[3 * n + 9] = f64::INFINITY;
+        let x = uniform(n * 12, 22);
+        let far = 2.5;
+        let mut plain = vec![0.0; n * 12];
+        for i in 0..n {
+            for j in 0..n {
+                let v = if d[i * n + j].is_finite() { d[i * n + j] } else { far };
+                for c in 0..12 {
+                    plain[i * 12 + c] += v * v * x[j * 12 + c];
+                }
+            }
+        }
+        for level in crate::isa::available() {
+            let mut y = vec![0.0; n * 12];
+            sq_dist_product::<12>(level, &d, n, far, &x, &mut y);
+            assert_eq!(y, plain, "{level:?}");
+        }
+    }
 
     #[test]
     fn mds_recovers_3d_cloud() {
