@@ -65,13 +65,14 @@ impl KernelMap {
     /// The same map with at most `cap` members per set, spread by farthest-point selection in
     /// motor space (the members rho was computed over, with `map.rho_members`).
     pub fn spread_capped(&self, cap: usize) -> KernelMap {
-        let sets: Vec<Vec<[f32; JOINTS]>> = (0..self.len())
-            .map(|i| {
-                let set = self.set(i);
-                let coords: Vec<_> = set.iter().map(crate::motor::chordal).collect();
-                crate::metric::spread_indices(&coords, cap).into_iter().map(|m| set[m]).collect()
-            })
-            .collect();
+        // Sets claimed one at a time by the worker threads.
+        let mut sets: Vec<Vec<[f32; JOINTS]>> = vec![Vec::new(); self.len()];
+        let threads = crate::threads::default_threads();
+        crate::threads::for_each_chunk("spread-capped", threads, &mut sets, 1, |i, slot| {
+            let set = self.set(i);
+            let coords: Vec<_> = set.iter().map(crate::motor::chordal).collect();
+            slot[0] = crate::metric::spread_indices(&coords, cap).into_iter().map(|m| set[m]).collect();
+        });
         KernelMap::from_sets(self.fields, self.delta, self.targets.clone(), self.target_motor.clone(), &sets)
     }
 

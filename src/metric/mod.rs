@@ -58,17 +58,17 @@ pub struct Metric {
 /// minimum, and the sets are long thin tubes in motor space (one fingertip leaves q6 free) whose
 /// bounding boxes prune almost nothing: branch and bound between per-set k-d trees measured
 /// slower than this vectorised kernel (3.2 s against 0.3 s at 10^7 samples).
-pub fn compute(map: &impl MemberSets, rho_members: Option<usize>, threads: usize) -> Metric {
+pub fn compute(map: &(impl MemberSets + Sync), rho_members: Option<usize>, threads: usize) -> Metric {
     let n = map.len();
-    let sets: Vec<SetColumns> = (0..n)
-        .map(|i| {
-            let coords: Vec<[f32; CHORDAL]> = map.set(i).iter().map(chordal).collect();
-            SetColumns::new(match rho_members {
-                Some(cap) if coords.len() > cap => spread_subsample(&coords, cap),
-                _ => coords,
-            })
-        })
-        .collect();
+    // The sets' members in columns (spread first where capped), sets claimed by the threads.
+    let mut sets = vec![SetColumns::default(); n];
+    crate::threads::for_each_chunk("metric-sets", threads, &mut sets, 1, |i, slot| {
+        let coords: Vec<[f32; CHORDAL]> = map.set(i).iter().map(chordal).collect();
+        slot[0] = SetColumns::new(match rho_members {
+            Some(cap) if coords.len() > cap => spread_subsample(&coords, cap),
+            _ => coords,
+        });
+    });
     let members_used = sets.iter().map(SetColumns::len).sum();
     let mut rho = SquareMatrix::filled(n, f32::INFINITY);
     // Upper triangle, row by row (rows are claimed dynamically: their lengths differ).
@@ -100,12 +100,21 @@ pub fn spread_indices(points: &[[f32; CHORDAL]], k: usize) -> Vec<usize> {
     }
     let mut chosen = vec![0];
     let mut d: Vec<f32> = points.iter().map(|p| chordal_distance2(p, &points[0])).collect();
+    // The farthest point (the first of equals), found in the pass that brings d up to date.
+    let farthest =
+        |d: &[f32]| d.iter().enumerate().fold((0, -1.0f32), |best, (i, &v)| if v > best.1 { (i, v) } else { best });
+    let mut next = farthest(&d).0;
     while chosen.len() < k {
-        let (i, _) = d.iter().enumerate().fold((0, -1.0f32), |best, (i, &v)| if v > best.1 { (i, v) } else { best });
+        let i = next;
         chosen.push(i);
-        for (dj, p) in d.iter_mut().zip(points) {
+        let mut best = (0, -1.0f32);
+        for (j, (dj, p)) in d.iter_mut().zip(points).enumerate() {
             *dj = dj.min(chordal_distance2(p, &points[i]));
+            if *dj > best.1 {
+                best = (j, *dj);
+            }
         }
+        next = best.0;
     }
     chosen
 }
