@@ -124,27 +124,28 @@ impl MemberGraph {
                 fill[j as usize] += 1;
             }
         }
-        let mut graph = MemberGraph {
-            metric,
-            kernel,
-            k,
-            offsets: vec![0; n + 1],
-            edges: Vec::with_capacity(edges.len()),
-            experience: Vec::new(),
-        };
+        let mut graph =
+            MemberGraph { metric, kernel, k, offsets: vec![0; n + 1], edges: Vec::new(), experience: Vec::new() };
+        // Each member's neighbours once, by neighbour; then every hop's cost, on the threads.
+        let mut hops: Vec<(u32, u32, f32)> = Vec::with_capacity(edges.len());
         for i in 0..n {
             let list = &mut edges[offsets[i]..offsets[i + 1]];
             list.sort_unstable_by_key(|e| e.0);
             let mut last = u32::MAX;
             for &(j, _) in list.iter() {
                 if j != last {
-                    let cost = graph.hop_cost(map, i, j as usize);
-                    graph.edges.push(Edge { to: j, cost: AtomicU32::new(cost.to_bits()) });
+                    hops.push((i as u32, j, 0.0));
                     last = j;
                 }
             }
-            graph.offsets[i + 1] = graph.edges.len();
+            graph.offsets[i + 1] = hops.len();
         }
+        for_each_chunk("plan-hops", default_threads(), &mut hops, 4096, |_, chunk| {
+            for (i, j, cost) in chunk.iter_mut() {
+                *cost = graph.hop_cost(map, *i as usize, *j as usize);
+            }
+        });
+        graph.edges = hops.iter().map(|&(_, to, cost)| Edge { to, cost: AtomicU32::new(cost.to_bits()) }).collect();
         graph.experience = (0..graph.edges.len()).map(|_| AtomicU8::new(HopExperience::Untried as u8)).collect();
         Some(graph)
     }
