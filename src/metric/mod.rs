@@ -100,21 +100,12 @@ pub fn spread_indices(points: &[[f32; CHORDAL]], k: usize) -> Vec<usize> {
     }
     let mut chosen = vec![0];
     let mut d: Vec<f32> = points.iter().map(|p| chordal_distance2(p, &points[0])).collect();
-    // The farthest point (the first of equals), found in the pass that brings d up to date.
-    let farthest =
-        |d: &[f32]| d.iter().enumerate().fold((0, -1.0f32), |best, (i, &v)| if v > best.1 { (i, v) } else { best });
-    let mut next = farthest(&d).0;
     while chosen.len() < k {
-        let i = next;
+        let (i, _) = d.iter().enumerate().fold((0, -1.0f32), |best, (i, &v)| if v > best.1 { (i, v) } else { best });
         chosen.push(i);
-        let mut best = (0, -1.0f32);
-        for (j, (dj, p)) in d.iter_mut().zip(points).enumerate() {
+        for (dj, p) in d.iter_mut().zip(points) {
             *dj = dj.min(chordal_distance2(p, &points[i]));
-            if *dj > best.1 {
-                best = (j, *dj);
-            }
         }
-        next = best.0;
     }
     chosen
 }
