@@ -58,17 +58,17 @@ pub struct Metric {
 /// minimum, and the sets are long thin tubes in motor space (one fingertip leaves q6 free) whose
 /// bounding boxes prune almost nothing: branch and bound between per-set k-d trees measured
 /// slower than this vectorised kernel (3.2 s against 0.3 s at 10^7 samples).
-pub fn compute(map: &impl MemberSets, rho_members: Option<usize>, threads: usize) -> Metric {
+pub fn compute(map: &(impl MemberSets + Sync), rho_members: Option<usize>, threads: usize) -> Metric {
     let n = map.len();
-    let sets: Vec<SetColumns> = (0..n)
-        .map(|i| {
-            let coords: Vec<[f32; CHORDAL]> = map.set(i).iter().map(chordal).collect();
-            SetColumns::new(match rho_members {
-                Some(cap) if coords.len() > cap => spread_subsample(&coords, cap),
-                _ => coords,
-            })
-        })
-        .collect();
+    // The sets' members in columns (spread first where capped), sets claimed by the threads.
+    let mut sets = vec![SetColumns::default(); n];
+    crate::threads::for_each_chunk("metric-sets", threads, &mut sets, 1, |i, slot| {
+        let coords: Vec<[f32; CHORDAL]> = map.set(i).iter().map(chordal).collect();
+        slot[0] = SetColumns::new(match rho_members {
+            Some(cap) if coords.len() > cap => spread_subsample(&coords, cap),
+            _ => coords,
+        });
+    });
     let members_used = sets.iter().map(SetColumns::len).sum();
     let mut rho = SquareMatrix::filled(n, f32::INFINITY);
     // Upper triangle, row by row (rows are claimed dynamically: their lengths differ).
