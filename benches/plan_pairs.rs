@@ -11,6 +11,12 @@
 //! non-empty kernel sets drawn at random (xorshift from `--seed`). The map is the batch mapper's
 //! (Algorithm 1 on the whole exploration) and the planner sees the capped map, as in sm-batch.
 //! Truth (fingertip positions) is used for the measures only.
+//!
+//! With `--snapshot FILE` (a mapper's snapshot, e.g. `RUN/agent/mapper.snapshot` of a process
+//! set), the map is that one instead, and with `--goals N --goal-seed S` the pairs are those
+//! `sm-goal --random N --seed S` sends (drawn over the map's kernel sets), executed one after
+//! the other on one index, as the planner process does: what `sm-batch`'s closed loop reaches
+//! on the map the process set planned on.
 
 use std::path::PathBuf;
 use std::sync::atomic::AtomicU64;
@@ -41,6 +47,31 @@ struct Args {
     /// ones, which then plan on what their hops showed.
     #[arg(long, default_value_t = 0)]
     practice: usize,
+    /// Plan on this mapper snapshot's map instead of the batch mapper's.
+    #[arg(long)]
+    snapshot: Option<PathBuf>,
+    /// The pairs `sm-goal --random GOALS --seed GOAL_SEED` sends (instead of `--pairs`).
+    #[arg(long)]
+    goals: Option<usize>,
+    #[arg(long, default_value_t = 1)]
+    goal_seed: u64,
+}
+
+/// The pairs `sm-goal --random count --seed seed` sends to a planner whose map has `sets` kernel
+/// sets (`process::goal`).
+fn sm_goal_pairs(sets: usize, count: usize, seed: u64) -> Vec<(usize, usize)> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed);
+    (0..count)
+        .map(|_| {
+            let a = rng.random_range(0..sets as u32);
+            let mut b = rng.random_range(0..sets as u32);
+            if b == a {
+                b = (a + 1) % sets as u32;
+            }
+            (a as usize, b as usize)
+        })
+        .collect()
 }
 
 /// One executed move.
@@ -94,10 +125,19 @@ fn main() -> anyhow::Result<()> {
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |t| t.get()));
     let body = Body::new(&config);
     let t = std::time::Instant::now();
-    let mut contacts = world::explore(&body, config.seed, &config.explore, threads, &AtomicU64::new(0));
-    pipeline::perceive_contacts(&config, &mut contacts);
-    let full = map::build_kernel_sets(&contacts, config.map.targets, config.map.delta);
-    let rho = metric::compute(&full, config.map.rho_members, threads).rho;
+    let (full, rho) = match &args.snapshot {
+        Some(path) => {
+            let mapper = map::online::OnlineMapper::load(path, &config)?;
+            (mapper.to_kernel_map(), mapper.rho())
+        }
+        None => {
+            let mut contacts = world::explore(&body, config.seed, &config.explore, threads, &AtomicU64::new(0));
+            pipeline::perceive_contacts(&config, &mut contacts);
+            let full = map::build_kernel_sets(&contacts, config.map.targets, config.map.delta);
+            let rho = metric::compute(&full, config.map.rho_members, threads).rho;
+            (full, rho)
+        }
+    };
     let (farthest_start, farthest_goal) = pipeline::farthest_targets(&body, &full);
     let planning = pipeline::planning_map(&config, &full);
     let index = plan::Index::new(&planning, &rho, &config.plan);
@@ -118,8 +158,11 @@ fn main() -> anyhow::Result<()> {
         state ^= state << 17;
         (state % n as u64) as usize
     };
-    let mut pairs = vec![(farthest_start, farthest_goal)];
-    while pairs.len() < args.pairs && usable.len() >= 2 {
+    let mut pairs = match args.goals {
+        Some(n) => sm_goal_pairs(planning.len(), n, args.goal_seed),
+        None => vec![(farthest_start, farthest_goal)],
+    };
+    while args.goals.is_none() && pairs.len() < args.pairs && usable.len() >= 2 {
         let (s, g) = (usable[next(usable.len())], usable[next(usable.len())]);
         if s != g {
             pairs.push((s, g));

@@ -42,6 +42,8 @@ pub struct Monitored {
     pub recoveries: usize,
     /// Commands of those moves back (in `executed.commands`, counted like any other).
     pub retreat_commands: usize,
+    /// Hops of the member graph executed (each felt in contact or not; 0 for an open-loop run).
+    pub hops: usize,
 }
 
 impl Index<'_> {
@@ -68,6 +70,7 @@ impl Index<'_> {
                 execution: execute(plan, map, goal, world),
                 recoveries: 0,
                 retreat_commands: 0,
+                hops: 0,
             };
         };
         let steps = self.spec.interpolation + 1;
@@ -130,6 +133,7 @@ impl Index<'_> {
             }
             hop += 1;
         }
+        let hops = felt.len();
         if self.spec.remember_hops {
             for (u, v, what) in felt {
                 graph.remember(u, v, what);
@@ -150,7 +154,7 @@ impl Index<'_> {
             max_set_jump,
             commands,
         };
-        Monitored { executed, execution: observer.finish(), recoveries, retreat_commands }
+        Monitored { executed, execution: observer.finish(), recoveries, retreat_commands, hops }
     }
 }
 

@@ -183,6 +183,19 @@ impl MemberGraph {
         }
     }
 
+    /// Every hop executed so far, in both directions, with what it showed.
+    pub(super) fn tried(&self) -> impl Iterator<Item = (usize, usize, HopExperience)> + '_ {
+        (0..self.kernel.len()).flat_map(move |u| {
+            (self.offsets[u]..self.offsets[u + 1]).filter_map(move |e| {
+                match self.experience[e].load(Ordering::Relaxed) {
+                    1 => Some((u, self.edges[e].to as usize, HopExperience::Felt)),
+                    2 => Some((u, self.edges[e].to as usize, HopExperience::Lost)),
+                    _ => None,
+                }
+            })
+        })
+    }
+
     /// The cost of the hop between members `u` and `v` (see the module doc).
     fn hop_cost(&self, map: &KernelMap, u: usize, v: usize) -> f32 {
         let motor = self.metric.distance(&map.members[u], &map.members[v]);

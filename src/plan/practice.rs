@@ -1,15 +1,21 @@
 //! Learning what hops show before a move that counts: practice moves between random kernel sets
 //! executed closed loop ([`Index::practice`], `plan.practice_moves`: goal babbling), and the
 //! answers of an open-loop execution recorded hop by hop ([`Index::remember_open_loop`]). Both
-//! write the member graph's hop memory (`plan.remember_hops`).
+//! write the member graph's hop memory (`plan.remember_hops`), which an index of a newer map can
+//! take over ([`Index::adopt_experience`]).
 
+use std::collections::HashMap;
 use std::sync::atomic::Ordering;
 
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
 use super::member_graph::HopExperience;
-use super::{Index, Plan, World};
+use super::{Index, Monitored, Plan, World};
+
+/// Mixed into the scenario's seed for the practice moves' goals (`plan.practice_moves`): the
+/// in-process pipeline and the planner process draw the same goals from the same seed.
+pub const PRACTICE_SEED: u64 = 0x7072_6163_7469_6365;
 
 /// What [`Index::practice`] did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -25,47 +31,108 @@ pub struct Practice {
     pub hops_lost: usize,
 }
 
+impl Practice {
+    /// Counts one practice move (`run`: None when it could not be planned).
+    pub fn add(&mut self, run: Option<&Monitored>) {
+        self.moves += 1;
+        if let Some(run) = run {
+            self.commands += run.execution.contact.len();
+            self.out_of_contact += run.execution.contact.iter().filter(|&&c| !c).count();
+            self.reached += run.execution.reached as usize;
+        }
+    }
+}
+
+/// The practice moves' goals: pairs of distinct non-empty kernel sets drawn from a xoshiro256++
+/// stream, one move after the other ([`Index::practice_move`]); [`Index::practice`] draws from
+/// one such stream, and so does whoever practises move by move with the same seed.
+#[derive(Debug, Clone)]
+pub struct PracticeDraw {
+    rng: Xoshiro256PlusPlus,
+}
+
+impl PracticeDraw {
+    pub fn new(seed: u64) -> PracticeDraw {
+        PracticeDraw { rng: Xoshiro256PlusPlus::seed_from_u64(seed) }
+    }
+}
+
+/// One practice move: its start and goal sets, and the move as executed (None: no plan).
+pub type PracticeMove = (usize, usize, Option<Monitored>);
+
 impl Index<'_> {
     /// Practice ("goal babbling"): `moves` moves between kernel sets drawn at random (a
-    /// xoshiro256++ stream from `seed`), each planned and executed closed loop in `world` as
+    /// [`PracticeDraw`] from `seed`), each planned and executed closed loop in `world` as
     /// [`Index::plan`] and [`Index::execute`] do, so that what their hops showed is remembered
     /// for the moves that follow (`plan.remember_hops`). Member-path only (nothing is done for
     /// the published variant or without `remember_hops`). The agent picks the goals from its own
     /// map; nothing but its commands and sensations is involved.
     pub fn practice(&self, moves: usize, seed: u64, world: &mut dyn World) -> Practice {
         let mut out = Practice::default();
-        let Some(graph) = self.memory() else {
-            return out;
-        };
+        let mut draw = PracticeDraw::new(seed);
+        while out.moves < moves {
+            let Some((_, _, run)) = self.practice_move(&mut draw, world) else { return out };
+            out.add(run.as_ref());
+        }
+        (out.hops_felt, out.hops_lost) = self.hops_known();
+        out
+    }
+
+    /// The next practice move of `draw`, planned and executed closed loop in `world`. None when
+    /// there is nothing to practise: no hop memory (published variant, or `plan.remember_hops`
+    /// off) or fewer than two non-empty kernel sets.
+    pub fn practice_move(&self, draw: &mut PracticeDraw, world: &mut dyn World) -> Option<PracticeMove> {
+        self.memory()?;
         let map = &*self.map;
         let usable: Vec<usize> = (0..map.len()).filter(|&i| map.set_size(i) > 0).collect();
         if usable.len() < 2 {
-            return out;
+            return None;
         }
-        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-        while out.moves < moves {
-            let (start, goal) = (usable[rng.random_range(0..usable.len())], usable[rng.random_range(0..usable.len())]);
-            if start == goal {
-                continue;
+        let (start, goal) = loop {
+            let n = usable.len();
+            let (start, goal) = (usable[draw.rng.random_range(0..n)], usable[draw.rng.random_range(0..n)]);
+            if start != goal {
+                break (start, goal);
             }
-            out.moves += 1;
-            let Ok(planned) = self.plan(start, goal, 1) else { continue };
-            let run = self.execute(&planned, goal, world);
-            out.commands += run.execution.contact.len();
-            out.out_of_contact += run.execution.contact.iter().filter(|&&c| !c).count();
-            out.reached += run.execution.reached as usize;
-        }
+        };
+        let run = self.plan(start, goal, 1).ok().map(|planned| self.execute(&planned, goal, world));
+        Some((start, goal, run))
+    }
+
+    /// Hops of the member graph known to keep contact and to lose it (0, 0 without hop memory).
+    pub fn hops_known(&self) -> (usize, usize) {
+        let Some(graph) = self.memory() else { return (0, 0) };
+        let (mut felt, mut lost) = (0, 0);
         for seen in &graph.experience {
             match seen.load(Ordering::Relaxed) {
-                x if x == HopExperience::Felt as u8 => out.hops_felt += 1,
-                x if x == HopExperience::Lost as u8 => out.hops_lost += 1,
+                x if x == HopExperience::Felt as u8 => felt += 1,
+                x if x == HopExperience::Lost as u8 => lost += 1,
                 _ => {}
             }
         }
         // Each hop is stored in both directions.
-        out.hops_felt /= 2;
-        out.hops_lost /= 2;
-        out
+        (felt / 2, lost / 2)
+    }
+
+    /// Takes over what `older` (an index of an earlier version of the map) learned of its hops:
+    /// each hop it tried whose two members are members of this map too, and linked here, is
+    /// remembered here as it was there. Returns the hops whose members both remain. Nothing for
+    /// indexes without hop memory.
+    pub fn adopt_experience(&self, older: &Index) -> usize {
+        let (Some(graph), Some(old)) = (self.memory(), older.memory()) else { return 0 };
+        let bits = |m: &[f32; crate::motor::JOINTS]| m.map(f32::to_bits);
+        let here: HashMap<[u32; crate::motor::JOINTS], usize> =
+            self.map.members.iter().enumerate().map(|(i, m)| (bits(m), i)).collect();
+        let mut adopted = 0;
+        for (u, v, what) in old.tried().filter(|&(u, v, _)| u < v) {
+            if let (Some(&a), Some(&b)) =
+                (here.get(&bits(&older.map.members[u])), here.get(&bits(&older.map.members[v])))
+            {
+                graph.remember(a, b, what);
+                adopted += 1;
+            }
+        }
+        adopted
     }
 
     /// Records what an open-loop execution of `plan` (a member-path plan of this index) showed:

@@ -30,10 +30,11 @@ pub enum GoalSpec {
     },
 }
 
-/// One answered goal.
-#[derive(Debug, Clone, Copy)]
+/// One answered goal: the result's header and every command executed.
+#[derive(Debug, Clone)]
 pub struct Answer {
     pub header: PlanResultHeader,
+    pub steps: Vec<PlanStep>,
     pub round_trip: Duration,
 }
 
@@ -141,7 +142,7 @@ pub fn run(
             if let Ok(Some(s)) = results.receive() {
                 let h = *s.user_header();
                 if h.envelope.check(Kind::PlanResult, fingerprint).is_ok() && h.request_id == g.request_id {
-                    break Some(Answer { header: h, round_trip: sent.elapsed() });
+                    break Some(Answer { header: h, steps: s.payload().to_vec(), round_trip: sent.elapsed() });
                 }
             }
             if sent.elapsed() > timeout {

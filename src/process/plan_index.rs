@@ -1,9 +1,11 @@
 //! The planner process's planning index: `plan::Index` (the graphs `plan::plan` needs — the member
 //! k-NN graph of the member-path variant, the set k-NN graphs of the published one — built once
 //! per version of the map) tagged with the version of the map copy it was built from, so the
-//! planner knows when it is stale and can build the next one on another thread.
+//! planner knows when it is stale and can build the next one on another thread. The index is
+//! shared (`Arc`) with the thread that executes the planner's moves closed loop; what the moves'
+//! hops showed is kept on it (atomics) and taken over by the index of the next map version.
 
-use crate::config::PlanSpec;
+use crate::config::{Config, PlanSpec, PlanVariant};
 use crate::map::KernelMap;
 use crate::metric::SquareMatrix;
 use crate::plan::{self, Plan, PlanError};
@@ -28,6 +30,16 @@ impl PlanIndex {
         self.index.map()
     }
 
+    /// The planning index itself (closed-loop execution, practice).
+    pub fn index(&self) -> &plan::Index<'static> {
+        &self.index
+    }
+
+    /// Takes over what `older` learned of its hops (`plan::Index::adopt_experience`).
+    pub fn adopt_experience(&self, older: &PlanIndex) -> usize {
+        self.index.adopt_experience(&older.index)
+    }
+
     /// Plans from kernel set `start` to kernel set `goal`, as `plan::plan` does.
     pub fn plan(&self, start: usize, goal: usize, starts: usize) -> Result<Plan, PlanError> {
         self.index.plan(start, goal, starts)
@@ -37,6 +49,21 @@ impl PlanIndex {
     /// (`plan::Index::remember_open_loop`): the next goals on this index plan on it.
     pub fn remember_open_loop(&self, plan: &Plan, contact: &[bool]) -> usize {
         self.index.remember_open_loop(plan, contact)
+    }
+}
+
+/// The map the planner plans on: at most `plan::PLANNING_MEMBERS` members per kernel set for the
+/// member-path variant (or `map.rho_members` if more), at most `map.rho_members` for the published
+/// one, spread by farthest-point selection (`KernelMap::spread_capped`): the rule of the
+/// in-process pipeline's planning map, so that both plan on the same members.
+pub fn planning_map(config: &Config, map: KernelMap) -> KernelMap {
+    let cap = match config.plan.variant {
+        PlanVariant::Published => config.map.rho_members,
+        PlanVariant::MemberPath => config.map.rho_members.map(|c| c.max(plan::PLANNING_MEMBERS)),
+    };
+    match cap {
+        Some(cap) if (0..map.len()).any(|i| map.set_size(i) > cap) => map.spread_capped(cap),
+        _ => map,
     }
 }
 

@@ -12,7 +12,7 @@ use super::plan_run::{plan_run_of, plan_status_name};
 use super::step::{CollectState, Ports};
 use crate::config::Delta;
 use crate::ipc::service::Role;
-use crate::ipc::wire::{plan_status, state, Status};
+use crate::ipc::wire::{plan_status, state, Status, TruthRecord};
 use crate::metric::{self, Metric};
 use crate::pipeline;
 use crate::process::ledger::Ledger;
@@ -69,8 +69,8 @@ impl CollectState<'_> {
             .as_ref()
             .filter(|(h, _)| h.status == plan_status::REACHED || h.status == plan_status::NOT_REACHED)
             .map(|(h, steps)| {
-                let records = plan_truth.get(&(h.request_id, h.command_sequence));
-                plan_run_of(config, &body, h, steps, records)
+                let records = move_truth(&plan_truth, h.request_id, h.command_sequence, steps.len());
+                plan_run_of(config, &body, h, steps, records.as_ref())
             });
 
         // From the first body's first babbling batch (a body restarted later starts its own clock).
@@ -223,4 +223,22 @@ pub(super) fn counters_json(s: Option<&Status>) -> Value {
             Value::Object(m)
         }
     }
+}
+
+/// The truth of a planned move: the truth batches of `request_id` up to the move's last command
+/// batch (`last`), in order, each record's index counted from the move's first command. A move
+/// executed closed loop sends its `commands` one batch each; an open-loop one, one batch.
+fn move_truth(
+    plan_truth: &BTreeMap<(u64, u64), Vec<TruthRecord>>,
+    request_id: u64,
+    last: u64,
+    commands: usize,
+) -> Option<Vec<TruthRecord>> {
+    let first = last.saturating_sub(commands.saturating_sub(1) as u64);
+    let mut records: Vec<TruthRecord> = Vec::new();
+    for batch in plan_truth.range((request_id, first)..=(request_id, last)).map(|(_, b)| b) {
+        let offset = records.len() as u32;
+        records.extend(batch.iter().map(|r| TruthRecord { index: r.index + offset, ..*r }));
+    }
+    (!records.is_empty()).then_some(records)
 }

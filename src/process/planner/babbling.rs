@@ -17,7 +17,7 @@ impl PlannerState<'_> {
     pub(super) fn babble(&mut self, rt: &Runtime, ports: &Ports) -> bool {
         let mut busy = false;
         let outstanding = self.outstanding();
-        if self.active.is_none()
+        if self.arm_free()
             && self.queue.is_empty()
             && self.body_ready
             && outstanding < flow::COMMAND_WINDOW

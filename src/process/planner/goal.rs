@@ -1,14 +1,19 @@
 //! Goals: taking them from the goal service (checked, queued), and planning the next one when the
 //! arm is free — the start (a kernel set, or the one nearest the last command), the target (a set,
-//! or the one nearest a sensation), Algorithm 2 on the planning index — then sending its commands
-//! to the body as the planned move ([`Active`]) that waits for the body's answer.
+//! or the one nearest a sensation), Algorithm 2 on the planning index in use, whatever its age —
+//! then executing it: a member-path plan closed loop on the mover's thread (`closed::Moving`), a
+//! published plan open loop, its commands sent in one batch as the planned move ([`Active`]) that
+//! waits for the body's answer.
 
 use std::time::Instant;
 
+use super::closed::{GoalMove, Moving};
+use super::mover::Job;
 use super::result::publish_no_plan;
 use super::state::PlannerState;
 use super::step::Ports;
 use crate::agent_log;
+use crate::config::PlanVariant;
 use crate::ipc::service::{self, flow};
 use crate::ipc::wire::{goal, CommandHeader, Goal, Kind, MotorCommand, Origin};
 use crate::map::KernelMap;
@@ -16,7 +21,7 @@ use crate::motor::{motor_distance, Motor};
 use crate::plan::Plan;
 use crate::process::{Runtime, DEBUG, WARN};
 
-/// A planned move waiting for the body's answer.
+/// An open-loop planned move waiting for the body's answer.
 pub(super) struct Active {
     pub(super) goal: Goal,
     pub(super) map: KernelMap,
@@ -68,10 +73,10 @@ impl PlannerState<'_> {
         }
     }
 
-    /// Next goal: planned and sent when no planned move uses the arm, the credits allow and the
-    /// body is there; a goal without a map waits (up to `map_timeout`). True if a goal was taken.
+    /// Next goal: planned and sent when no move uses the arm, the credits allow and the body is
+    /// there; a goal without a map waits (up to `map_timeout`). True if a goal was taken.
     pub(super) fn next_goal(&mut self, rt: &Runtime, ports: &Ports, outstanding: u64) -> bool {
-        if !(self.active.is_none() && outstanding < flow::COMMAND_WINDOW && self.body_ready) {
+        if !(self.arm_free() && outstanding < flow::COMMAND_WINDOW && self.body_ready) {
             return false;
         }
         let Some((g, received)) = self.queue.front().copied() else { return false };
@@ -87,11 +92,14 @@ impl PlannerState<'_> {
         }
         self.queue.pop_front();
         let version = replica.version;
-        self.index_for_goal(version);
-        let Some(ix) = self.index.as_ref() else { return true };
-        let map = ix.map().clone();
+        self.index_for_goal();
+        let Some(ix) = self.index.clone() else { return true };
+        if ix.version != version {
+            self.counters.stale_plans += 1;
+        }
+        let map = ix.map();
         let start = match g.start_set {
-            goal::FROM_CURRENT => self.last_commanded.and_then(|q| nearest_set(&map, &q)),
+            goal::FROM_CURRENT => self.last_commanded.and_then(|q| nearest_set(map, &q)),
             s => Some(s as usize),
         };
         let target = match g.kind {
@@ -108,6 +116,35 @@ impl PlannerState<'_> {
         };
         let plan_ns = received.elapsed().as_nanos() as u64;
         match planned {
+            Ok((s, t, p)) if self.config.plan.variant == PlanVariant::MemberPath => {
+                let goal_move = GoalMove {
+                    goal: g,
+                    start: s,
+                    target: t,
+                    received,
+                    plan_ns,
+                    first_command_ns: 0,
+                    first_sent: None,
+                    map_kernel_sets: map.len(),
+                    map_members: map.members.len(),
+                    planned_commands: p.commands.len(),
+                };
+                let index_version = ix.version;
+                if self.mover.start(Job::Goal { index: ix, plan: p, goal: t }) {
+                    self.moving = Some(Moving {
+                        goal: Some(goal_move),
+                        waiting: None,
+                        last_sequence: self.sequence,
+                        index_version,
+                    });
+                    // The first command, at once.
+                    self.drive_move(rt, ports);
+                } else {
+                    agent_log!(WARN, "planner", "goal {}: the mover's thread is busy", g.request_id);
+                    publish_no_plan(rt, &g, &ports.results, &mut self.result_sequence, &mut self.counters);
+                    ports.wake_collect.notify();
+                }
+            }
             Ok((s, t, p)) => {
                 let header = CommandHeader {
                     envelope: rt.envelope(Kind::Commands, self.sequence),
@@ -134,7 +171,7 @@ impl PlannerState<'_> {
                     );
                     self.active = Some(Active {
                         goal: g,
-                        map,
+                        map: map.clone(),
                         plan: p,
                         start: s,
                         target: t,

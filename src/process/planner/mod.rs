@@ -18,8 +18,11 @@
 //! (`babbling`) and publishes the status.
 
 mod babbling;
+mod closed;
 mod goal;
 mod index;
+mod mover;
+mod practice;
 mod result;
 mod resume;
 mod state;
@@ -80,6 +83,23 @@ pub struct PlannerCounters {
     pub failed_sends: u64,
     pub index_builds: u64,
     pub last_index_build_ns: u64,
+    /// Goals planned on an index older than the map (never waiting for a build).
+    pub stale_plans: u64,
+    /// Hops of an index's experience taken over by the index of the next map version.
+    pub hops_adopted: u64,
+    /// Goals' moves executed closed loop, their commands, losses of contact recovered from and
+    /// the commands of the moves back.
+    pub closed_loop_moves: u64,
+    pub plan_commands: u64,
+    pub plan_commands_out_of_contact: u64,
+    pub recoveries: u64,
+    pub retreat_commands: u64,
+    /// Practice moves (`plan.practice_moves`), their commands, those out of contact, and the
+    /// moves that reached their goal.
+    pub practice_moves: u64,
+    pub practice_commands: u64,
+    pub practice_out_of_contact: u64,
+    pub practice_reached: u64,
     /// Time spent generating babbling batches and following the map.
     pub babble_ns: u64,
     pub map_ns: u64,
@@ -93,7 +113,9 @@ pub struct PlannerCounters {
 pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters, AgentError> {
     let (mut rt, mut peers) = startup::join(Role::Planner, config, &options.common)?;
     let (ports, follower) = step::Ports::open(&rt.node, config, rt.incarnation, options.batch_steps)?;
-    let mut planner = state::PlannerState::new(config, options, follower);
+    let mover = mover::Mover::spawn(config.fields(), config.seed ^ crate::plan::PRACTICE_SEED)
+        .map_err(|source| AgentError::Thread { thread: "plan-move", source })?;
+    let mut planner = state::PlannerState::new(config, options, follower, mover);
     startup::announce_ready(&rt, if options.explore { "explore mode" } else { "goals only" });
     let stop = loop {
         if let Some(stop) = rt.should_stop() {

@@ -1,12 +1,14 @@
-//! The result of a goal: a planned move the body answered (or did not answer in time) replayed
-//! through `plan::execute` over the sensations the body sent back, published with its timings,
-//! and what it showed of each hop remembered on the index that planned it; a goal that could not
-//! be planned gets a "no plan" result.
+//! The result of a goal: a closed-loop move ([`publish_closed_loop`]: every command executed,
+//! moves back included, as `plan::Index::execute` returned them), or an open-loop one (published
+//! variant) the body answered (or did not answer in time) replayed through `plan::execute` over
+//! the sensations the body sent back, published with its timings; a goal that could not be
+//! planned gets a "no plan" result.
 
 use std::collections::VecDeque;
 
 use iceoryx2::port::publisher::Publisher;
 
+use super::closed::GoalMove;
 use super::goal::Active;
 use super::state::PlannerState;
 use super::step::Ports;
@@ -16,7 +18,7 @@ use crate::config::{Config, PlanVariant};
 use crate::ipc::service::{self, Srv};
 use crate::ipc::wire::{self, plan_status, Goal, Kind, PlanResultHeader, PlanStep};
 use crate::motor::Motor;
-use crate::plan::{self, Plan, World};
+use crate::plan::{self, Monitored, Plan, World};
 use crate::process::{Runtime, INFO, WARN};
 
 /// The sensations the body sent back, replayed command by command to `plan::execute`.
@@ -92,8 +94,98 @@ pub(super) fn publish_no_plan(
     }
 }
 
+/// Publishes the result of a goal's closed-loop move: the commands `run` executed (the last of
+/// them in command batch `last_batch`, (incarnation, sequence)) and what the body answered.
+/// `answered`: false if the planner gave up waiting for the body (the result then says no
+/// feedback).
 #[allow(clippy::too_many_arguments)]
-/// Publishes the result of a planned move; returns the plan and the contact flag of each of its
+pub(super) fn publish_closed_loop(
+    rt: &Runtime,
+    config: &Config,
+    g: &GoalMove,
+    run: &Monitored,
+    answered: bool,
+    last_batch: (u64, u64),
+    results: &Publisher<Srv, [PlanStep], PlanResultHeader>,
+    result_sequence: &mut u64,
+    c: &mut PlannerCounters,
+) {
+    let (executed, execution) = (&run.executed, &run.execution);
+    let status = match (answered, execution.reached) {
+        (false, _) => plan_status::NO_FEEDBACK,
+        (true, true) => plan_status::REACHED,
+        (true, false) => plan_status::NOT_REACHED,
+    };
+    let header = PlanResultHeader {
+        envelope: rt.envelope(Kind::PlanResult, *result_sequence),
+        request_id: g.goal.request_id,
+        status,
+        start_set: g.start as u32,
+        goal_set: g.target as u32,
+        variant: variant_code(config.plan.variant),
+        neighbors: executed.neighbors as u32,
+        route_sets: executed.route.len() as u32,
+        route_rho: executed.route_rho,
+        max_motor_jump: executed.max_jump,
+        contact_fraction: execution.contact_fraction,
+        final_sensation_distance: execution.final_sensation_distance,
+        map_kernel_sets: g.map_kernel_sets as u32,
+        map_members: g.map_members as u64,
+        plan_ns: g.plan_ns,
+        first_command_ns: g.first_command_ns,
+        execute_ns: g.first_sent.map_or(0, |t| t.elapsed().as_nanos() as u64),
+        command_incarnation: last_batch.0,
+        command_sequence: last_batch.1,
+        ..Default::default()
+    };
+    *result_sequence += 1;
+    c.plans += 1;
+    match status {
+        plan_status::REACHED => c.reached += 1,
+        plan_status::NO_FEEDBACK => c.no_feedback += 1,
+        _ => {}
+    }
+    let steps: Vec<PlanStep> = executed
+        .commands
+        .iter()
+        .zip(&execution.contact)
+        .zip(&execution.goal_distance)
+        .map(|((cmd, &contact), &d)| PlanStep {
+            kernel: cmd.kernel as u32,
+            q: cmd.q,
+            contact: contact as u32,
+            goal_distance: d as f32,
+            ..Default::default()
+        })
+        .collect();
+    agent_log!(
+        INFO,
+        "planner",
+        "goal {}: {} -> {}, {} commands ({} planned, {} recoveries, {} moving back), {:.0}% in contact, final distance {:.4} ({}), planned in {:.1} ms, first command after {:.1} ms",
+        g.goal.request_id,
+        g.start,
+        g.target,
+        steps.len(),
+        g.planned_commands,
+        run.recoveries,
+        run.retreat_commands,
+        100.0 * execution.contact_fraction,
+        execution.final_sensation_distance,
+        match status {
+            plan_status::REACHED => "reached",
+            plan_status::NO_FEEDBACK => "given up",
+            _ => "not reached",
+        },
+        g.plan_ns as f64 / 1e6,
+        g.first_command_ns as f64 / 1e6
+    );
+    if !service::send_slice(results, header, &steps) {
+        c.failed_sends += 1;
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+/// Publishes the result of an open-loop planned move; returns the plan and the contact flag of each of its
 /// commands when the body answered.
 fn finish_plan(
     rt: &Runtime,

@@ -102,6 +102,7 @@ impl PlannerState<'_> {
             self.outstanding()
         );
         self.answered = self.sequence;
+        self.give_up_move("the body restarted");
         if self.options.explore {
             self.babbler = None;
             self.pending_babble = None;

@@ -1,12 +1,15 @@
 //! Everything the planner keeps from one loop turn to the next ([`PlannerState`]): the babbling
 //! thread and the batch it could not send yet, the map follower and the planning index, the
-//! command stream's position and the body's answers to it, the goals waiting and the planned move
-//! waiting for the body.
+//! command stream's position and the body's answers to it, the goals waiting, the planned move
+//! waiting for the body (open loop) or being executed closed loop, and the closed loop's thread.
 
 use std::collections::VecDeque;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use super::closed::Moving;
 use super::goal::Active;
+use super::mover::Mover;
 use super::resume::Resume;
 use super::{PlannerCounters, PlannerOptions};
 use crate::config::Config;
@@ -33,18 +36,28 @@ pub(super) struct PlannerState<'a> {
     pub(super) last_commanded: Option<Motor>,
     /// Goals waiting, with the time each arrived.
     pub(super) queue: VecDeque<(Goal, Instant)>,
+    /// An open-loop planned move (published variant) waiting for the body's answer.
     pub(super) active: Option<Active>,
+    /// A move executed closed loop on the mover's thread (a goal's, or a practice move).
+    pub(super) moving: Option<Moving>,
+    /// The closed loop's thread.
+    pub(super) mover: Mover,
     pub(super) last_babble: Instant,
     pub(super) body_ready: bool,
     pub(super) result_sequence: u64,
     /// (plan_ns, first_command_ns) of the last planned move.
     pub(super) last_plan: (u64, u64),
     pub(super) warned_refusal: bool,
-    pub(super) index: Option<PlanIndex>,
+    /// The planning index in use (shared with the mover's thread).
+    pub(super) index: Option<Arc<PlanIndex>>,
     /// A planning index being built in the background.
     pub(super) building: Option<crossbeam_channel::Receiver<PlanIndex>>,
-    /// Since when the index is older than the map.
-    pub(super) diverged_since: Option<Instant>,
+    /// A planning index built, swapped in once no move uses the one in use.
+    pub(super) ready: Option<PlanIndex>,
+    /// When the last background build ended.
+    pub(super) last_build_end: Instant,
+    /// The index version on which there was nothing to practise.
+    pub(super) nothing_to_practise: Option<u64>,
     pub(super) last_version: u64,
     pub(super) last_change: Instant,
     pub(super) pending_babble: Option<(BatchInfo, Vec<MotorCommand>)>,
@@ -56,7 +69,12 @@ pub(super) struct PlannerState<'a> {
 
 impl<'a> PlannerState<'a> {
     /// The state at start; starts the babbling thread in explore mode.
-    pub(super) fn new(config: &'a Config, options: &'a PlannerOptions, follower: MapFollower) -> PlannerState<'a> {
+    pub(super) fn new(
+        config: &'a Config,
+        options: &'a PlannerOptions,
+        follower: MapFollower,
+        mover: Mover,
+    ) -> PlannerState<'a> {
         let fields = config.fields();
         PlannerState {
             config,
@@ -70,6 +88,8 @@ impl<'a> PlannerState<'a> {
             last_commanded: None,
             queue: VecDeque::new(),
             active: None,
+            moving: None,
+            mover,
             last_babble: Instant::now(),
             body_ready: false,
             result_sequence: 0,
@@ -77,7 +97,9 @@ impl<'a> PlannerState<'a> {
             warned_refusal: false,
             index: None,
             building: None,
-            diverged_since: None,
+            ready: None,
+            last_build_end: Instant::now(),
+            nothing_to_practise: None,
             last_version: 0,
             last_change: Instant::now(),
             pending_babble: None,
@@ -91,12 +113,17 @@ impl<'a> PlannerState<'a> {
         self.sequence - self.answered.min(self.sequence)
     }
 
-    /// How long a turn without work sleeps (shorter while babbling at a set interval).
     /// Every walk issued (and none left to resume).
     pub(super) fn babbling_done(&self) -> bool {
         self.resume.is_none() && self.babbler.as_ref().is_none_or(|b| b.done()) && self.pending_babble.is_none()
     }
 
+    /// No move uses the arm (neither an open-loop one nor a closed-loop one).
+    pub(super) fn arm_free(&self) -> bool {
+        self.active.is_none() && self.moving.is_none()
+    }
+
+    /// How long a turn without work sleeps (shorter while babbling at a set interval).
     pub(super) fn idle_timeout(&self) -> Duration {
         if self.babbler.as_ref().is_some_and(|b| !b.done()) && !self.options.babble_interval.is_zero() {
             self.options.babble_interval.min(Duration::from_millis(20))

@@ -1,6 +1,6 @@
 //! One turn of the planner's loop: take the body's answers, follow the map and its planning index,
-//! take the goals, see whether the body is there, finish the planned move that was answered, plan
-//! the next goal, babble, publish the status. [`PlannerState::step`] reads top to bottom in that
+//! take the goals, see whether the body is there, drive the closed-loop move, finish the open-loop
+//! move that was answered, plan the next goal, practise, babble, publish the status. [`PlannerState::step`] reads top to bottom in that
 //! order.
 
 use std::time::Duration;
@@ -65,8 +65,10 @@ impl PlannerState<'_> {
         self.watch_body(rt, peers);
         self.resume_babbling(peers)?;
         let outstanding = self.outstanding();
+        busy |= self.drive_move(rt, ports);
         busy |= self.finish_active(rt, ports);
         busy |= self.next_goal(rt, ports, outstanding);
+        busy |= self.practise(outstanding);
         busy |= self.babble(rt, ports);
         self.publish_status(rt, peers);
         Ok(busy)
@@ -93,6 +95,15 @@ impl PlannerState<'_> {
             if h.command_sequence + 1 > self.answered {
                 self.counters.answered_batches += h.command_sequence + 1 - self.answered;
                 self.answered = h.command_sequence + 1;
+            }
+            if self.moving.as_ref().is_some_and(|m| m.waiting.is_some_and(|(s, _)| s == h.command_sequence)) {
+                // The closed-loop move's command (a batch of one): its contact, if any.
+                let sensation = sample.payload().iter().find(|r| r.index == 0 && h.executed > 0).map(|r| {
+                    let mut s = r.sensation[..self.fields].to_vec();
+                    crate::map::perceive(&mut s, self.config.map.sensation_exponent);
+                    s
+                });
+                self.answer_move(h.command_sequence, sensation);
             }
             if let Some(a) = self.active.as_mut() {
                 if h.command_sequence == a.command_sequence && a.feedback.is_none() {
@@ -135,7 +146,7 @@ impl PlannerState<'_> {
         rt.publish_status(
             if !self.body_ready {
                 state::READY
-            } else if babbling_done && outstanding == 0 && self.active.is_none() && self.queue.is_empty() {
+            } else if babbling_done && outstanding == 0 && self.arm_free() && self.queue.is_empty() {
                 state::DONE
             } else {
                 state::RUNNING
@@ -159,6 +170,17 @@ impl PlannerState<'_> {
                 ("failed_sends", c.failed_sends),
                 ("last_plan_ns", self.last_plan.0),
                 ("index_builds", c.index_builds),
+                ("stale_plans", c.stale_plans),
+                ("hops_adopted", c.hops_adopted),
+                ("closed_loop_moves", c.closed_loop_moves),
+                ("plan_commands", c.plan_commands),
+                ("plan_commands_out_of_contact", c.plan_commands_out_of_contact),
+                ("recoveries", c.recoveries),
+                ("retreat_commands", c.retreat_commands),
+                ("practice_moves", c.practice_moves),
+                ("practice_commands", c.practice_commands),
+                ("practice_out_of_contact", c.practice_out_of_contact),
+                ("practice_reached", c.practice_reached),
                 ("hops_remembered", c.hops_remembered),
                 ("babble_ns", c.babble_ns),
                 ("map_ns", c.map_ns),
