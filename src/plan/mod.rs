@@ -83,7 +83,7 @@ pub use closed_loop::{Monitored, MAX_RECOVERIES, MAX_RECOVERIES_WITHOUT_PROGRESS
 pub use execution::{execute, Execution, World};
 pub use learned_metric::MotorMetric;
 pub use member_graph::{FELT_HOP_FACTOR, MEMBER_NEIGHBOURS, PLANNING_MEMBERS};
-pub use practice::{Practice, PracticeDraw, PracticeMove, PRACTICE_SEED};
+pub use practice::{MemberLookup, Practice, PracticeDraw, PracticeMove, PRACTICE_SEED};
 pub use published::{knn_graph, route};
 
 use member_graph::MemberGraph;

@@ -12,6 +12,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 
 use super::member_graph::HopExperience;
 use super::{Index, Monitored, Plan, World};
+use crate::motor::JOINTS;
 
 /// Mixed into the scenario's seed for the practice moves' goals (`plan.practice_moves`): the
 /// in-process pipeline and the planner process draw the same goals from the same seed.
@@ -56,6 +57,10 @@ impl PracticeDraw {
         PracticeDraw { rng: Xoshiro256PlusPlus::seed_from_u64(seed) }
     }
 }
+
+/// The members of a map by their motor configuration ([`Index::member_lookup`]).
+#[derive(Debug, Clone, Default)]
+pub struct MemberLookup(HashMap<[u32; JOINTS], usize>);
 
 /// One practice move: its start and goal sets, and the move as executed (None: no plan).
 pub type PracticeMove = (usize, usize, Option<Monitored>);
@@ -114,20 +119,22 @@ impl Index<'_> {
         (felt / 2, lost / 2)
     }
 
+    /// The members of this index's map by their motor configuration (bit for bit), for
+    /// [`Index::adopt_experience`]; built once per index (beside it, on the thread that builds it).
+    pub fn member_lookup(&self) -> MemberLookup {
+        MemberLookup(self.map.members.iter().enumerate().map(|(i, m)| (m.map(f32::to_bits), i)).collect())
+    }
+
     /// Takes over what `older` (an index of an earlier version of the map) learned of its hops:
-    /// each hop it tried whose two members are members of this map too, and linked here, is
-    /// remembered here as it was there. Returns the hops whose members both remain. Nothing for
-    /// indexes without hop memory.
-    pub fn adopt_experience(&self, older: &Index) -> usize {
+    /// each hop it tried whose two members are members of this map too (`here`: this index's
+    /// [`Index::member_lookup`]), and linked here, is remembered here as it was there. Returns the
+    /// hops whose members both remain. Nothing for indexes without hop memory.
+    pub fn adopt_experience(&self, older: &Index, here: &MemberLookup) -> usize {
         let (Some(graph), Some(old)) = (self.memory(), older.memory()) else { return 0 };
-        let bits = |m: &[f32; crate::motor::JOINTS]| m.map(f32::to_bits);
-        let here: HashMap<[u32; crate::motor::JOINTS], usize> =
-            self.map.members.iter().enumerate().map(|(i, m)| (bits(m), i)).collect();
+        let find = |m: &[f32; JOINTS]| here.0.get(&m.map(f32::to_bits)).copied();
         let mut adopted = 0;
         for (u, v, what) in old.tried().filter(|&(u, v, _)| u < v) {
-            if let (Some(&a), Some(&b)) =
-                (here.get(&bits(&older.map.members[u])), here.get(&bits(&older.map.members[v])))
-            {
+            if let (Some(a), Some(b)) = (find(&older.map.members[u]), find(&older.map.members[v])) {
                 graph.remember(a, b, what);
                 adopted += 1;
             }

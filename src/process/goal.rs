@@ -186,10 +186,15 @@ pub fn report(answers: &[Answer]) -> String {
     let contact: f64 = answers.iter().map(|a| a.header.contact_fraction).sum::<f64>() / answers.len().max(1) as f64;
     let sets = answers.first().map_or(0, |a| a.header.map_kernel_sets);
     let members = answers.first().map_or(0, |a| a.header.map_members);
+    let moved: Vec<f64> = answers.iter().filter(|a| !a.steps.is_empty()).map(|a| a.header.contact_fraction).collect();
+    let worst = moved.iter().copied().fold(f64::INFINITY, f64::min);
+    let commands: usize = answers.iter().map(|a| a.steps.len()).sum();
     out.push_str(&format!(
-        "{} goals on a map of {sets} kernel sets, {members} members: {reached} reached, mean contact fraction {:.3}\n",
+        "{} goals on a map of {sets} kernel sets, {members} members: {reached} reached, mean contact fraction {:.3}, worst {:.3}, {} at 0.95 or more; {commands} commands\n",
         answers.len(),
-        contact
+        contact,
+        if moved.is_empty() { 0.0 } else { worst },
+        moved.iter().filter(|&&c| c >= 0.95).count()
     ));
     if answers.len() >= 8 {
         // The planner remembers what its hops felt (`plan.remember_hops`): later goals on the

@@ -17,13 +17,20 @@ pub struct PlanIndex {
     pub version: u64,
     /// How long building it took, ns.
     pub build_ns: u64,
+    /// Its members by motor configuration, for taking over an older index's experience.
+    members: plan::MemberLookup,
 }
 
 impl PlanIndex {
     pub fn build(map: KernelMap, rho: SquareMatrix, spec: &PlanSpec, version: u64) -> PlanIndex {
         let t = std::time::Instant::now();
         let index = plan::Index::owned(map, rho, spec);
-        PlanIndex { index, version, build_ns: t.elapsed().as_nanos() as u64 }
+        let members = if spec.remember_hops && spec.variant == PlanVariant::MemberPath {
+            index.member_lookup()
+        } else {
+            plan::MemberLookup::default()
+        };
+        PlanIndex { index, version, build_ns: t.elapsed().as_nanos() as u64, members }
     }
 
     pub fn map(&self) -> &KernelMap {
@@ -37,7 +44,7 @@ impl PlanIndex {
 
     /// Takes over what `older` learned of its hops (`plan::Index::adopt_experience`).
     pub fn adopt_experience(&self, older: &PlanIndex) -> usize {
-        self.index.adopt_experience(&older.index)
+        self.index.adopt_experience(&older.index, &self.members)
     }
 
     /// Plans from kernel set `start` to kernel set `goal`, as `plan::plan` does.

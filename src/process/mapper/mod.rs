@@ -110,7 +110,7 @@ pub fn run(config: &Config, options: &MapperOptions) -> Result<MapperCounters, A
 
 /// Sets the niceness of the calling thread only (Linux: a thread is a task with its own nice
 /// value); elsewhere, and on failure, nothing changes.
-fn lower_this_thread_priority(nice: i32) {
+pub(crate) fn lower_this_thread_priority(nice: i32) {
     #[cfg(target_os = "linux")]
     {
         // SAFETY: plain system calls on the calling thread's own id; no memory is passed.

@@ -34,6 +34,10 @@ pub(super) struct GoalMove {
     pub(super) map_kernel_sets: usize,
     pub(super) map_members: usize,
     pub(super) planned_commands: usize,
+    /// Of `plan_ns`: goal received -> taken up (the loop busy with other work), and taking up
+    /// the planning index (a swap; the first goal's build).
+    pub(super) waited_ns: u64,
+    pub(super) index_ns: u64,
 }
 
 /// A move executed closed loop.

@@ -92,7 +92,9 @@ impl PlannerState<'_> {
         }
         self.queue.pop_front();
         let version = replica.version;
+        let waited_ns = received.elapsed().as_nanos() as u64;
         self.index_for_goal();
+        let index_ns = received.elapsed().as_nanos() as u64 - waited_ns;
         let Some(ix) = self.index.clone() else { return true };
         if ix.version != version {
             self.counters.stale_plans += 1;
@@ -128,6 +130,8 @@ impl PlannerState<'_> {
                     map_kernel_sets: map.len(),
                     map_members: map.members.len(),
                     planned_commands: p.commands.len(),
+                    waited_ns,
+                    index_ns,
                 };
                 let index_version = ix.version;
                 if self.mover.start(Job::Goal { index: ix, plan: p, goal: t }) {

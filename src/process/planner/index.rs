@@ -20,6 +20,9 @@ const SETTLED: Duration = Duration::from_millis(200);
 /// most about half of one core from the mapper and the body while the agent babbles).
 const MIN_REBUILD_PAUSE: Duration = Duration::from_secs(1);
 
+/// The niceness of a background build.
+const BUILD_NICE: i32 = 10;
+
 impl PlannerState<'_> {
     /// The map, and its planning index. True if the map copy changed.
     pub(super) fn follow_map(&mut self) -> bool {
@@ -76,6 +79,9 @@ impl PlannerState<'_> {
         let (map, rho, version) = (replica.to_kernel_map(), replica.rho(), replica.version);
         let config = self.config.clone();
         let spawned = std::thread::Builder::new().name("plan-index".into()).spawn(move || {
+            // Below the loop, the mover, the body and the mapper: a build takes what they leave
+            // (its worker threads inherit the niceness).
+            crate::process::mapper::lower_this_thread_priority(BUILD_NICE);
             let _ = tx.send(PlanIndex::build(planning_map(&config, map), rho, &config.plan, version));
         });
         if spawned.is_ok() {

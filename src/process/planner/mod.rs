@@ -3,9 +3,11 @@
 //! mapper's change feed ([`MapFollower`](crate::process::replica::MapFollower)); on a goal (a kernel-set id or a target sensation, from
 //! the run script's evaluation side or from `sm-goal`) it plans with Algorithm 2 on the current map
 //! — which may still be growing — through a planning index (`plan::Index`, the same plans as
-//! `plan::plan` with the graphs built once per map version, in the background once the map has
-//! settled), streams the commands to the body, watches the resulting sensations (`plan::execute`
-//! over the sensations the body sent back) and publishes the result. It never reads truth.
+//! `plan::plan`, rebuilt beside the one in use and swapped in when ready: a goal never waits for
+//! a build but the first), executes a member-path plan closed loop (`plan::Index::execute` on the
+//! mover's thread, one command per round trip to the body, moves back included) and a published
+//! one open loop (`plan::execute` over the sensations the body sent back), and publishes the
+//! result. While it has no goal it practises (`plan.practice_moves`). It never reads truth.
 //!
 //! Commands are credited: at most `flow::COMMAND_WINDOW` batches are sent and not yet answered by
 //! a sample batch, so the body's queue never overflows and, if the body (or, behind it, the mapper)
@@ -13,9 +15,10 @@
 //!
 //! The loop: [`run`] joins the agent, opens the ports (`step::Ports`), makes the state
 //! (`state::PlannerState`) and turns `PlannerState::step` until told to stop. A turn takes the
-//! body's answers, follows the map and its planning index (`index`), takes the goals, finishes the
-//! planned move that was answered (`result`), plans and sends the next goal (`goal`), babbles
-//! (`babbling`) and publishes the status.
+//! body's answers, follows the map and its planning index (`index`), takes the goals, drives the
+//! closed-loop move (`closed`, `mover`), finishes the open-loop move that was answered (`result`),
+//! plans and starts the next goal (`goal`), practises (`practice`), babbles (`babbling`) and
+//! publishes the status.
 
 mod babbling;
 mod closed;

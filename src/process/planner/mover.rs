@@ -11,7 +11,7 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender};
+use crossbeam_channel::{bounded, Receiver, Sender};
 
 use crate::motor::Motor;
 use crate::plan::{Monitored, Plan, PracticeDraw, PracticeMove, World};
@@ -112,10 +112,7 @@ impl Mover {
     /// What the thread says next, waiting at most `timeout` (it answers within microseconds,
     /// a replanned route within milliseconds).
     pub(super) fn next(&self, timeout: Duration) -> Option<Said> {
-        match self.said.recv_timeout(timeout) {
-            Ok(s) => Some(s),
-            Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => None,
-        }
+        self.said.recv_timeout(timeout).ok()
     }
 
     /// The body's sensation of the last command (None: no answer is coming; the job then ends

@@ -161,7 +161,7 @@ pub(super) fn publish_closed_loop(
     agent_log!(
         INFO,
         "planner",
-        "goal {}: {} -> {}, {} commands ({} planned, {} recoveries, {} moving back), {:.0}% in contact, final distance {:.4} ({}), planned in {:.1} ms, first command after {:.1} ms",
+        "goal {}: {} -> {}, {} commands ({} planned, {} recoveries, {} moving back), {:.0}% in contact, final distance {:.4} ({}), planned in {:.1} ms (taken up after {:.1} ms, index {:.1} ms), first command after {:.1} ms",
         g.goal.request_id,
         g.start,
         g.target,
@@ -177,6 +177,8 @@ pub(super) fn publish_closed_loop(
             _ => "not reached",
         },
         g.plan_ns as f64 / 1e6,
+        g.waited_ns as f64 / 1e6,
+        g.index_ns as f64 / 1e6,
         g.first_command_ns as f64 / 1e6
     );
     if !service::send_slice(results, header, &steps) {
