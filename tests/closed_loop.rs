@@ -47,7 +47,10 @@ fn the_planner_moves_back_on_a_lost_contact_and_practises() {
     let body = Body::new(&config);
     let mut world = BodyWorld::new(&config, &body);
     let (mut commands, mut lost, mut moves_back) = (0u64, 0u64, 0usize);
-    for a in &answers {
+    // A goal between sets the map links by no route gets "no plan" (and no command).
+    let moved: Vec<&goal::Answer> = answers.iter().filter(|a| a.header.status != plan_status::NO_PLAN).collect();
+    assert!(moved.len() >= 8, "{} moves of 12", moved.len());
+    for a in &moved {
         let h = &a.header;
         assert!(h.status == plan_status::REACHED || h.status == plan_status::NOT_REACHED, "{h:?}");
         assert!(!a.steps.is_empty());
@@ -66,11 +69,11 @@ fn the_planner_moves_back_on_a_lost_contact_and_practises() {
     }
     assert!(moves_back > 0, "no move back over {commands} commands ({lost} out of contact)");
     let st = wait_until(&p, "the last result counted", Duration::from_secs(10), |s| {
-        counter(s, "planner", "closed_loop_moves") >= 12
+        counter(s, "planner", "plans") + counter(s, "planner", "no_plan") >= 12
     });
-    assert_eq!(counter(&st, "planner", "closed_loop_moves"), 12);
+    assert_eq!(counter(&st, "planner", "closed_loop_moves"), moved.len() as u64);
     assert_eq!(counter(&st, "planner", "plan_commands"), commands);
-    assert_eq!(counter(&st, "planner", "plan_commands_out_of_contact"), lost);
+    assert_eq!(counter(&st, "planner", "plan_commands_lost"), lost);
     assert!(counter(&st, "planner", "recoveries") >= 1 && counter(&st, "planner", "retreat_commands") >= 1, "{st:?}");
     // Practice stops at plan.practice_moves.
     assert_eq!(counter(&st, "planner", "practice_moves"), 6);

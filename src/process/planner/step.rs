@@ -174,7 +174,7 @@ impl PlannerState<'_> {
                 ("hops_adopted", c.hops_adopted),
                 ("closed_loop_moves", c.closed_loop_moves),
                 ("plan_commands", c.plan_commands),
-                ("plan_commands_out_of_contact", c.plan_commands_out_of_contact),
+                ("plan_commands_lost", c.plan_commands_out_of_contact),
                 ("recoveries", c.recoveries),
                 ("retreat_commands", c.retreat_commands),
                 ("practice_moves", c.practice_moves),
