@@ -177,8 +177,12 @@ fn main() -> anyhow::Result<()> {
     }
     let (mut open, mut closed) = (Vec::new(), Vec::new());
     let mut failed = 0;
+    let mut plan_ms: Vec<f64> = Vec::new();
     for &(s, g) in &pairs {
-        let planned = match index.plan(s, g, 16) {
+        let t = std::time::Instant::now();
+        let planned = index.plan(s, g, 16);
+        plan_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        let planned = match planned {
             Ok(p) => p,
             Err(e) => {
                 eprintln!("{s} -> {g}: {e}");
@@ -216,5 +220,8 @@ fn main() -> anyhow::Result<()> {
     );
     summary("open loop", &open);
     summary("closed loop", &closed);
+    plan_ms.sort_by(f64::total_cmp);
+    let q = |f: f64| plan_ms.get(((plan_ms.len() as f64 - 1.0) * f).round() as usize).copied().unwrap_or(0.0);
+    println!("planning (Index::plan) p50 {:.2} ms  p99 {:.2} ms  max {:.2} ms", q(0.5), q(0.99), q(1.0));
     Ok(())
 }

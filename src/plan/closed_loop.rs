@@ -88,13 +88,17 @@ impl Index<'_> {
         // this move keep the costs they started with).
         let mut felt: Vec<(usize, usize, HopExperience)> = Vec::new();
         let mut hop = 0;
-        'route: while hop + 1 < chain.len() {
+        'route: while hop + 1 < chain.len() && world.answers() {
             let (from, to) = (chain[hop], chain[hop + 1]);
             max_set_jump = max_set_jump.max(distance(&motor(from), &motor(to)));
             let mut lost = false;
             for s in 1..=steps {
                 let contact = observer
                     .send(world, Command { q: interpolated(&motor(from), &motor(to), s, steps), kernel: kernel(to) });
+                if !world.answers() {
+                    // No answer came: nothing was felt, nothing more is sent.
+                    break 'route;
+                }
                 lost |= !contact;
                 if contact || recoveries >= MAX_RECOVERIES || without_progress >= MAX_RECOVERIES_WITHOUT_PROGRESS {
                     continue;
@@ -134,7 +138,7 @@ impl Index<'_> {
             hop += 1;
         }
         let hops = felt.len();
-        if self.spec.remember_hops {
+        if self.spec.remember_hops && world.answers() {
             for (u, v, what) in felt {
                 graph.remember(u, v, what);
             }

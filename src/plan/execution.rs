@@ -11,6 +11,12 @@ use crate::motor::Motor;
 pub trait World {
     /// Executes `q` and returns the sensation (all zeros: no contact).
     fn execute(&mut self, q: &Motor) -> Vec<f32>;
+
+    /// False once the world no longer answers (a body gone silent): the last sensation was not
+    /// felt, and a closed-loop move ends there ([`Index::execute`](super::Index::execute)).
+    fn answers(&self) -> bool {
+        true
+    }
 }
 
 /// What execution observed, command by command.

@@ -2,7 +2,9 @@
 //! the mover's thread (`mover`), each command it asks for sent to the body as a batch of one and
 //! the body's answer handed back; once the thread is done, a goal's result describes the
 //! commands actually executed, moves back included (`result::publish_closed_loop`), and a
-//! practice move is counted.
+//! practice move is counted. A goal's first command is the plan's first (the member the chain
+//! starts from, where `Index::execute` begins): the loop sends it at once, before the thread asks
+//! for it, so that the goal's first command does not wait for the thread to be scheduled.
 
 use std::time::{Duration, Instant};
 
@@ -13,6 +15,7 @@ use super::step::Ports;
 use crate::agent_log;
 use crate::ipc::service;
 use crate::ipc::wire::{CommandHeader, Goal, Kind, MotorCommand, Origin};
+use crate::motor::Motor;
 use crate::process::{Runtime, DEBUG, WARN};
 
 /// How long a turn waits for the mover's thread to say what it sends next (it answers within
@@ -46,10 +49,21 @@ pub(super) struct Moving {
     pub(super) goal: Option<GoalMove>,
     /// The command batch of one waiting for the body's answer, and when it went out.
     pub(super) waiting: Option<(u64, Instant)>,
+    /// A command sent ahead of the thread's asking (a goal's first), and its answer if the body
+    /// gave it before the thread asked.
+    pub(super) ahead: Option<Motor>,
+    pub(super) early: Option<Vec<f32>>,
     /// The last command batch of the move.
     pub(super) last_sequence: u64,
     /// The version of the planning index the move runs on.
     pub(super) index_version: u64,
+}
+
+impl Moving {
+    /// A move on index `index_version`, its first batch the next to go out (`sequence`).
+    pub(super) fn new(goal: Option<GoalMove>, sequence: u64, index_version: u64) -> Moving {
+        Moving { goal, waiting: None, ahead: None, early: None, last_sequence: sequence, index_version }
+    }
 }
 
 impl PlannerState<'_> {
@@ -59,7 +73,12 @@ impl PlannerState<'_> {
         let Some(m) = self.moving.as_mut() else { return };
         if m.waiting.is_some_and(|(s, _)| s == command_sequence) {
             m.waiting = None;
-            self.mover.answer(Some(sensation.unwrap_or_else(|| vec![0.0; self.fields])));
+            let sensation = sensation.unwrap_or_else(|| vec![0.0; self.fields]);
+            if m.ahead.is_some() {
+                m.early = Some(sensation);
+            } else {
+                self.mover.answer(Some(sensation));
+            }
         }
     }
 
@@ -73,6 +92,37 @@ impl PlannerState<'_> {
         }
     }
 
+    /// Sends `q`, the move's next command, to the body as a batch of one. False if it could not
+    /// be sent.
+    pub(super) fn send_move_command(&mut self, rt: &Runtime, ports: &Ports, q: Motor) -> bool {
+        let Some(m) = self.moving.as_mut() else { return false };
+        let header = CommandHeader {
+            envelope: rt.envelope(Kind::Commands, self.sequence),
+            origin: Origin::Plan as u32,
+            _reserved: 0,
+            request_id: m.goal.as_ref().map_or(0, |g| g.goal.request_id),
+            walk: 0,
+            first_step: 0,
+            count: 1,
+        };
+        if !service::send_slice(&ports.commands, header, &[MotorCommand { q }]) {
+            self.counters.failed_sends += 1;
+            agent_log!(WARN, "planner", "a command of a closed-loop move could not be sent");
+            return false;
+        }
+        ports.wake_body.notify();
+        m.waiting = Some((self.sequence, Instant::now()));
+        m.last_sequence = self.sequence;
+        if let Some(g) = m.goal.as_mut().filter(|g| g.first_sent.is_none()) {
+            g.first_command_ns = g.received.elapsed().as_nanos() as u64;
+            g.first_sent = Some(Instant::now());
+        }
+        self.sequence += 1;
+        self.counters.command_batches += 1;
+        self.last_commanded = Some(q);
+        true
+    }
+
     /// The closed-loop move: the next command the thread asks for goes to the body, or, once
     /// it is done, the move's result. True if there was work.
     pub(super) fn drive_move(&mut self, rt: &Runtime, ports: &Ports) -> bool {
@@ -82,38 +132,20 @@ impl PlannerState<'_> {
                 self.give_up_move("the body did not answer in time");
                 return true;
             }
-            return false;
+            if m.ahead.is_none() {
+                return false;
+            }
         }
         match self.mover.next(MOVER_WAIT) {
             None => true,
             Some(Said::Command(q)) => {
-                let request_id = m.goal.as_ref().map_or(0, |g| g.goal.request_id);
-                let header = CommandHeader {
-                    envelope: rt.envelope(Kind::Commands, self.sequence),
-                    origin: Origin::Plan as u32,
-                    _reserved: 0,
-                    request_id,
-                    walk: 0,
-                    first_step: 0,
-                    count: 1,
-                };
-                if service::send_slice(&ports.commands, header, &[MotorCommand { q }]) {
-                    ports.wake_body.notify();
-                    let sequence = self.sequence;
-                    self.sequence += 1;
-                    self.counters.command_batches += 1;
-                    self.last_commanded = Some(q);
-                    if let Some(m) = self.moving.as_mut() {
-                        m.waiting = Some((sequence, Instant::now()));
-                        m.last_sequence = sequence;
-                        if let Some(g) = m.goal.as_mut().filter(|g| g.first_sent.is_none()) {
-                            g.first_command_ns = g.received.elapsed().as_nanos() as u64;
-                            g.first_sent = Some(Instant::now());
-                        }
+                let Some(m) = self.moving.as_mut() else { return true };
+                if m.ahead.take() == Some(q) {
+                    // Already sent: its answer, if the body gave it.
+                    if let Some(s) = m.early.take() {
+                        self.mover.answer(Some(s));
                     }
-                } else {
-                    self.counters.failed_sends += 1;
-                    agent_log!(WARN, "planner", "a command of a closed-loop move could not be sent");
+                } else if !self.send_move_command(rt, ports, q) {
                     self.mover.answer(None);
                 }
                 true

@@ -134,15 +134,17 @@ impl PlannerState<'_> {
                     index_ns,
                 };
                 let index_version = ix.version;
+                let first = p.commands.first().map(|c| c.q);
                 if self.mover.start(Job::Goal { index: ix, plan: p, goal: t }) {
-                    self.moving = Some(Moving {
-                        goal: Some(goal_move),
-                        waiting: None,
-                        last_sequence: self.sequence,
-                        index_version,
-                    });
-                    // The first command, at once.
-                    self.drive_move(rt, ports);
+                    self.moving = Some(Moving::new(Some(goal_move), self.sequence, index_version));
+                    // The first command (where `Index::execute` starts), at once.
+                    if let Some(q) = first {
+                        if self.send_move_command(rt, ports, q) {
+                            if let Some(m) = self.moving.as_mut() {
+                                m.ahead = Some(q);
+                            }
+                        }
+                    }
                 } else {
                     agent_log!(WARN, "planner", "goal {}: the mover's thread is busy", g.request_id);
                     publish_no_plan(rt, &g, &ports.results, &mut self.result_sequence, &mut self.counters);

@@ -66,6 +66,10 @@ impl World for Relay {
         self.answered = false;
         vec![0.0; self.fields]
     }
+
+    fn answers(&self) -> bool {
+        self.answered
+    }
 }
 
 /// The closed loop's thread and its channels.
@@ -118,7 +122,8 @@ impl Mover {
     /// The body's sensation of the last command (None: no answer is coming; the job then ends
     /// without sending more).
     pub(super) fn answer(&self, sensation: Option<Vec<f32>>) {
-        let _ = self.answers.send(sensation);
+        // One answer per command: the channel has room (never blocks the loop).
+        let _ = self.answers.try_send(sensation);
     }
 }
 
@@ -237,6 +242,9 @@ mod tests {
             panic!("the move ends at once")
         };
         assert!(!answered && !run.execution.reached);
+        // One command sent, none felt: the move ended there and learned nothing.
+        assert_eq!(run.executed.commands.len(), 1);
+        assert_eq!(ix.index().hops_known(), (0, 0));
     }
 
     #[test]

@@ -28,7 +28,7 @@ impl PlannerState<'_> {
         if self.nothing_to_practise == Some(index_version) || !self.mover.start(Job::Practice { index: ix }) {
             return false;
         }
-        self.moving = Some(Moving { goal: None, waiting: None, last_sequence: self.sequence, index_version });
+        self.moving = Some(Moving::new(None, self.sequence, index_version));
         true
     }
 }
