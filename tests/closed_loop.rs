@@ -75,6 +75,8 @@ fn the_planner_moves_back_on_a_lost_contact_and_practises() {
     assert_eq!(counter(&st, "planner", "plan_commands"), commands);
     assert_eq!(counter(&st, "planner", "plan_commands_lost"), lost);
     assert!(counter(&st, "planner", "recoveries") >= 1 && counter(&st, "planner", "retreat_commands") >= 1, "{st:?}");
+    let recoveries: u64 = moved.iter().map(|a| a.header.recoveries as u64).sum();
+    assert_eq!(counter(&st, "planner", "recoveries"), recoveries);
     // Practice stops at plan.practice_moves.
     assert_eq!(counter(&st, "planner", "practice_moves"), 6);
     assert!(counter(&st, "planner", "practice_commands") > 0);

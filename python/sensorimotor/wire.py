@@ -236,7 +236,7 @@ class PlanResultHeader(_Wire):
         ("contact_fraction", ctypes.c_double),
         ("final_sensation_distance", ctypes.c_double),
         ("map_kernel_sets", ctypes.c_uint32),
-        ("_reserved", ctypes.c_uint32),
+        ("recoveries", ctypes.c_uint32),
         ("map_members", ctypes.c_uint64),
         ("plan_ns", ctypes.c_uint64),
         ("first_command_ns", ctypes.c_uint64),

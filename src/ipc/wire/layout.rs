@@ -209,7 +209,7 @@ fn table() -> Vec<TypeLayout> {
                 contact_fraction,
                 final_sensation_distance,
                 map_kernel_sets,
-                _reserved,
+                recoveries,
                 map_members,
                 plan_ns,
                 first_command_ns,

@@ -94,7 +94,8 @@ pub struct PlanResultHeader {
     pub contact_fraction: f64,
     pub final_sensation_distance: f64,
     pub map_kernel_sets: u32,
-    pub _reserved: u32,
+    /// Contact losses a closed-loop move recovered from (moves back and replanned routes).
+    pub recoveries: u32,
     pub map_members: u64,
     /// Goal received -> plan computed, and goal received -> first command sent.
     pub plan_ns: u64,
@@ -122,7 +123,7 @@ impl Default for PlanResultHeader {
             contact_fraction: 0.0,
             final_sensation_distance: f64::INFINITY,
             map_kernel_sets: 0,
-            _reserved: 0,
+            recoveries: 0,
             map_members: 0,
             plan_ns: 0,
             first_command_ns: 0,

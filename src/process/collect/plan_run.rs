@@ -84,7 +84,7 @@ pub(super) fn plan_run_of(
         max_motor_jump: h.max_motor_jump,
         final_sensation_distance: h.final_sensation_distance,
         reached: h.status == plan_status::REACHED,
-        recoveries: 0,
+        recoveries: h.recoveries as usize,
         retreat_commands: 0,
         ..PlanMetrics::default()
     };

@@ -131,6 +131,7 @@ pub(super) fn publish_closed_loop(
         final_sensation_distance: execution.final_sensation_distance,
         map_kernel_sets: g.map_kernel_sets as u32,
         map_members: g.map_members as u64,
+        recoveries: run.recoveries as u32,
         plan_ns: g.plan_ns,
         first_command_ns: g.first_command_ns,
         execute_ns: g.first_sent.map_or(0, |t| t.elapsed().as_nanos() as u64),
