@@ -137,7 +137,6 @@ pub(super) fn publish_closed_loop(
         execute_ns: g.first_sent.map_or(0, |t| t.elapsed().as_nanos() as u64),
         command_incarnation: last_batch.0,
         command_sequence: last_batch.1,
-        ..Default::default()
     };
     *result_sequence += 1;
     c.plans += 1;
