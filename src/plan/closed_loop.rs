@@ -42,6 +42,8 @@ pub struct Monitored {
     pub recoveries: usize,
     /// Commands of those moves back (in `executed.commands`, counted like any other).
     pub retreat_commands: usize,
+    /// Hops of the member graph executed (each felt in contact or not; 0 for an open-loop run).
+    pub hops: usize,
 }
 
 impl Index<'_> {
@@ -68,6 +70,7 @@ impl Index<'_> {
                 execution: execute(plan, map, goal, world),
                 recoveries: 0,
                 retreat_commands: 0,
+                hops: 0,
             };
         };
         let steps = self.spec.interpolation + 1;
@@ -85,13 +88,17 @@ impl Index<'_> {
         // this move keep the costs they started with).
         let mut felt: Vec<(usize, usize, HopExperience)> = Vec::new();
         let mut hop = 0;
-        'route: while hop + 1 < chain.len() {
+        'route: while hop + 1 < chain.len() && world.answers() {
             let (from, to) = (chain[hop], chain[hop + 1]);
             max_set_jump = max_set_jump.max(distance(&motor(from), &motor(to)));
             let mut lost = false;
             for s in 1..=steps {
                 let contact = observer
                     .send(world, Command { q: interpolated(&motor(from), &motor(to), s, steps), kernel: kernel(to) });
+                if !world.answers() {
+                    // No answer came: nothing was felt, nothing more is sent.
+                    break 'route;
+                }
                 lost |= !contact;
                 if contact || recoveries >= MAX_RECOVERIES || without_progress >= MAX_RECOVERIES_WITHOUT_PROGRESS {
                     continue;
@@ -130,7 +137,8 @@ impl Index<'_> {
             }
             hop += 1;
         }
-        if self.spec.remember_hops {
+        let hops = felt.len();
+        if self.spec.remember_hops && world.answers() {
             for (u, v, what) in felt {
                 graph.remember(u, v, what);
             }
@@ -150,7 +158,7 @@ impl Index<'_> {
             max_set_jump,
             commands,
         };
-        Monitored { executed, execution: observer.finish(), recoveries, retreat_commands }
+        Monitored { executed, execution: observer.finish(), recoveries, retreat_commands, hops }
     }
 }
 

@@ -3,9 +3,11 @@
 //! mapper's change feed ([`MapFollower`](crate::process::replica::MapFollower)); on a goal (a kernel-set id or a target sensation, from
 //! the run script's evaluation side or from `sm-goal`) it plans with Algorithm 2 on the current map
 //! — which may still be growing — through a planning index (`plan::Index`, the same plans as
-//! `plan::plan` with the graphs built once per map version, in the background once the map has
-//! settled), streams the commands to the body, watches the resulting sensations (`plan::execute`
-//! over the sensations the body sent back) and publishes the result. It never reads truth.
+//! `plan::plan`, rebuilt beside the one in use and swapped in when ready: a goal never waits for
+//! a build but the first), executes a member-path plan closed loop (`plan::Index::execute` on the
+//! mover's thread, one command per round trip to the body, moves back included) and a published
+//! one open loop (`plan::execute` over the sensations the body sent back), and publishes the
+//! result. While it has no goal it practises (`plan.practice_moves`). It never reads truth.
 //!
 //! Commands are credited: at most `flow::COMMAND_WINDOW` batches are sent and not yet answered by
 //! a sample batch, so the body's queue never overflows and, if the body (or, behind it, the mapper)
@@ -13,13 +15,17 @@
 //!
 //! The loop: [`run`] joins the agent, opens the ports (`step::Ports`), makes the state
 //! (`state::PlannerState`) and turns `PlannerState::step` until told to stop. A turn takes the
-//! body's answers, follows the map and its planning index (`index`), takes the goals, finishes the
-//! planned move that was answered (`result`), plans and sends the next goal (`goal`), babbles
-//! (`babbling`) and publishes the status.
+//! body's answers, follows the map and its planning index (`index`), takes the goals, drives the
+//! closed-loop move (`closed`, `mover`), finishes the open-loop move that was answered (`result`),
+//! plans and starts the next goal (`goal`), practises (`practice`), babbles (`babbling`) and
+//! publishes the status.
 
 mod babbling;
+mod closed;
 mod goal;
 mod index;
+mod mover;
+mod practice;
 mod result;
 mod resume;
 mod state;
@@ -80,6 +86,23 @@ pub struct PlannerCounters {
     pub failed_sends: u64,
     pub index_builds: u64,
     pub last_index_build_ns: u64,
+    /// Goals planned on an index older than the map (never waiting for a build).
+    pub stale_plans: u64,
+    /// Hops of an index's experience taken over by the index of the next map version.
+    pub hops_adopted: u64,
+    /// Goals' moves executed closed loop, their commands, losses of contact recovered from and
+    /// the commands of the moves back.
+    pub closed_loop_moves: u64,
+    pub plan_commands: u64,
+    pub plan_commands_out_of_contact: u64,
+    pub recoveries: u64,
+    pub retreat_commands: u64,
+    /// Practice moves (`plan.practice_moves`), their commands, those out of contact, and the
+    /// moves that reached their goal.
+    pub practice_moves: u64,
+    pub practice_commands: u64,
+    pub practice_out_of_contact: u64,
+    pub practice_reached: u64,
     /// Time spent generating babbling batches and following the map.
     pub babble_ns: u64,
     pub map_ns: u64,
@@ -93,7 +116,9 @@ pub struct PlannerCounters {
 pub fn run(config: &Config, options: &PlannerOptions) -> Result<PlannerCounters, AgentError> {
     let (mut rt, mut peers) = startup::join(Role::Planner, config, &options.common)?;
     let (ports, follower) = step::Ports::open(&rt.node, config, rt.incarnation, options.batch_steps)?;
-    let mut planner = state::PlannerState::new(config, options, follower);
+    let mover = mover::Mover::spawn(config.fields(), config.seed ^ crate::plan::PRACTICE_SEED)
+        .map_err(|source| AgentError::Thread { thread: "plan-move", source })?;
+    let mut planner = state::PlannerState::new(config, options, follower, mover);
     startup::announce_ready(&rt, if options.explore { "explore mode" } else { "goals only" });
     let stop = loop {
         if let Some(stop) = rt.should_stop() {
