@@ -5,8 +5,10 @@
 //! (`deny_unknown_fields`, every key defaulted), [`Config`] is the resolved, validated form.
 //!
 //! * `raw`: the file as written; `spec`: the resolved types; `load`: reading a file and its
-//!   overrides; `validate`: the checks between the two; `layouts`: the named field layouts.
+//!   overrides; `validate`: the checks between the two; `layouts`: the named field layouts;
+//!   `changes`: the world's scheduled changes (`[[changes]]`) and those asked for at run time.
 
+mod changes;
 pub mod layouts;
 mod load;
 mod raw;
@@ -18,6 +20,7 @@ mod props;
 #[cfg(test)]
 mod props_fingerprint;
 
+pub use changes::{apply as apply_world_change, parse_assignments, WORLD_KEYS};
 pub use raw::*;
 pub use spec::*;
 
@@ -35,6 +38,8 @@ pub enum ConfigError {
     Key { file: PathBuf, key: String, message: String },
     #[error("--set {arg}: {message}")]
     Override { arg: String, message: String },
+    #[error("change {arg}: {message}")]
+    Change { arg: String, message: String },
 }
 
 impl ConfigError {

@@ -16,6 +16,18 @@ pub struct RawConfig {
     pub map: RawMap,
     pub embed: RawEmbed,
     pub plan: RawPlan,
+    /// Scheduled changes of the world (`[[changes]]`), in sample order.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub changes: Vec<RawChange>,
+}
+
+/// `[[changes]]`: from sample `at_samples` on, the world keys of `set` hold
+/// (`set = { "arm.tool" = 50.0 }`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawChange {
+    pub at_samples: i64,
+    pub set: toml::Table,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -43,6 +55,9 @@ pub struct RawBody {
     pub fields: RawFields,
     pub gain: f64,
     pub skin: f64,
+    /// Receptive fields (0-based) whose sensation stays 0.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub dead_fields: Vec<i64>,
 }
 
 /// `fields = "icosahedron" | "two-per-face" | [[x, y, z], ...]`.
@@ -123,6 +138,7 @@ impl Default for RawConfig {
             map: RawMap::default(),
             embed: RawEmbed::default(),
             plan: RawPlan::default(),
+            changes: Vec::new(),
         }
     }
 }
@@ -145,6 +161,7 @@ impl Default for RawBody {
             fields: RawFields::Named("icosahedron".into()),
             gain: 5.0,
             skin: 3.0,
+            dead_fields: Vec::new(),
         }
     }
 }

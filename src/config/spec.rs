@@ -50,6 +50,26 @@ pub struct BodySpec {
     pub gain: f64,
     /// Skin thickness e.
     pub skin_mm: f64,
+    /// Receptive fields (indices into `field_centers_mm`, ascending) whose sensation stays 0.
+    pub dead_fields: Vec<usize>,
+}
+
+/// Everything that describes the world the agent meets: the arm, its fingertips and the body.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorldSpec {
+    pub arm: ArmGeometry,
+    pub fingertips: Fingertips,
+    pub body: BodySpec,
+}
+
+/// A scheduled change (`[[changes]]`): from sample position `at_samples` on (walk ×
+/// `explore.steps` + step), the world is `world`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorldChange {
+    pub at_samples: u64,
+    /// The keys the change sets, as written (`arm.tool`).
+    pub keys: Vec<String>,
+    pub world: WorldSpec,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -153,8 +173,22 @@ pub struct Config {
     pub map: MapSpec,
     pub embed: EmbedSpec,
     pub plan: PlanSpec,
+    /// Scheduled changes of the world, `at_samples` increasing (none: the world never changes).
+    pub changes: Vec<WorldChange>,
     /// The raw form with every default filled in, as written to a run's `config.toml`.
     pub raw: RawConfig,
+}
+
+impl Config {
+    /// The world at the start of the run.
+    pub fn world(&self) -> WorldSpec {
+        WorldSpec { arm: self.arm, fingertips: self.fingertips, body: self.body.clone() }
+    }
+
+    /// The world in force at the end of the run (after every scheduled change).
+    pub fn final_world(&self) -> WorldSpec {
+        self.changes.last().map_or_else(|| self.world(), |c| c.world.clone())
+    }
 }
 
 /// The most receptive fields a body may have (sensations are padded to a fixed width on the hot

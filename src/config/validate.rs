@@ -7,40 +7,40 @@ use super::raw::*;
 use super::spec::*;
 use super::{layouts, ConfigError};
 
-struct Checker<'a> {
-    file: &'a Path,
+pub(super) struct Checker<'a> {
+    pub(super) file: &'a Path,
 }
 
 impl Checker<'_> {
-    fn positive(&self, key: &str, value: f64) -> Result<f64, ConfigError> {
+    pub(super) fn positive(&self, key: &str, value: f64) -> Result<f64, ConfigError> {
         if value.is_finite() && value > 0.0 {
             Ok(value)
         } else {
             Err(ConfigError::key(self.file, key, format!("must be a finite number > 0 (got {value})")))
         }
     }
-    fn non_negative(&self, key: &str, value: f64) -> Result<f64, ConfigError> {
+    pub(super) fn non_negative(&self, key: &str, value: f64) -> Result<f64, ConfigError> {
         if value.is_finite() && value >= 0.0 {
             Ok(value)
         } else {
             Err(ConfigError::key(self.file, key, format!("must be a finite number >= 0 (got {value})")))
         }
     }
-    fn finite(&self, key: &str, value: f64) -> Result<f64, ConfigError> {
+    pub(super) fn finite(&self, key: &str, value: f64) -> Result<f64, ConfigError> {
         if value.is_finite() {
             Ok(value)
         } else {
             Err(ConfigError::key(self.file, key, format!("must be a finite number (got {value})")))
         }
     }
-    fn count(&self, key: &str, value: i64, min: i64, max: i64) -> Result<u64, ConfigError> {
+    pub(super) fn count(&self, key: &str, value: i64, min: i64, max: i64) -> Result<u64, ConfigError> {
         if (min..=max).contains(&value) {
             Ok(value as u64)
         } else {
             Err(ConfigError::key(self.file, key, format!("must be an integer in {min}..={max} (got {value})")))
         }
     }
-    fn point(&self, key: &str, value: &[f64]) -> Result<[f64; 3], ConfigError> {
+    pub(super) fn point(&self, key: &str, value: &[f64]) -> Result<[f64; 3], ConfigError> {
         if value.len() != 3 {
             return Err(ConfigError::key(self.file, key, format!("must be [x, y, z] (got {} numbers)", value.len())));
         }
@@ -56,66 +56,8 @@ pub(super) fn validate(raw: RawConfig, file: &Path) -> Result<Config, ConfigErro
     if raw.name.trim().is_empty() {
         return Err(ConfigError::key(file, "name", "must not be empty"));
     }
-    let arm = ArmGeometry {
-        shoulder_height_mm: c.non_negative("arm.shoulder_height", raw.arm.shoulder_height)?,
-        upper_arm_mm: c.positive("arm.upper_arm", raw.arm.upper_arm)?,
-        forearm_mm: c.positive("arm.forearm", raw.arm.forearm)?,
-        tool_mm: c.positive("arm.tool", raw.arm.tool)?,
-    };
-    let fingertips = match raw.end_effector.fingertips {
-        1 => Fingertips::One,
-        2 => Fingertips::Two { spacing_mm: c.positive("end_effector.spacing", raw.end_effector.spacing)? },
-        n => return Err(ConfigError::key(file, "end_effector.fingertips", format!("must be 1 or 2 (got {n})"))),
-    };
-    let shape = match raw.body.shape.as_str() {
-        "sphere" => Shape::Sphere,
-        "cube" => Shape::Cube,
-        other => {
-            return Err(ConfigError::key(
-                file,
-                "body.shape",
-                format!("must be \"sphere\" or \"cube\" (got \"{other}\")"),
-            ))
-        }
-    };
-    let center_mm = c.point("body.center", &raw.body.center)?;
-    let size_mm = c.positive("body.size", raw.body.size)?;
-    let field_centers_mm = match &raw.body.fields {
-        RawFields::Named(name) => match name.as_str() {
-            "icosahedron" => layouts::icosahedron_fields(size_mm / 2.0),
-            "two-per-face" => layouts::two_per_face_fields(size_mm),
-            other => {
-                return Err(ConfigError::key(
-                    file,
-                    "body.fields",
-                    format!("must be \"icosahedron\", \"two-per-face\" or a list of [x, y, z] (got \"{other}\")"),
-                ))
-            }
-        },
-        RawFields::List(list) => {
-            if list.is_empty() || list.len() > MAX_FIELDS {
-                return Err(ConfigError::key(
-                    file,
-                    "body.fields",
-                    format!("must list 1..={MAX_FIELDS} field centres (got {})", list.len()),
-                ));
-            }
-            let mut out = Vec::with_capacity(list.len());
-            for (i, p) in list.iter().enumerate() {
-                out.push(c.point(&format!("body.fields[{i}]"), p)?);
-            }
-            out
-        }
-    };
-    let gain = c.positive("body.gain", raw.body.gain)?;
-    let skin_mm = c.positive("body.skin", raw.body.skin)?;
-    if skin_mm >= size_mm / 2.0 {
-        return Err(ConfigError::key(
-            file,
-            "body.skin",
-            format!("must be smaller than half of body.size (got {skin_mm})"),
-        ));
-    }
+    let world = world(&c, &raw)?;
+    let fingertips = world.fingertips;
     let explore = ExploreSpec {
         walks: c.count("explore.walks", raw.explore.walks, 1, 1 << 40)?,
         steps: c.count("explore.steps", raw.explore.steps, 1, 1 << 40)?,
@@ -187,18 +129,99 @@ pub(super) fn validate(raw: RawConfig, file: &Path) -> Result<Config, ConfigErro
         remember_hops: raw.plan.remember_hops,
         practice_moves: c.count("plan.practice_moves", raw.plan.practice_moves, 0, 1_000_000)? as usize,
     };
+    let changes = super::changes::schedule(&raw, &world, explore.samples(), file)?;
     let mut raw = raw;
     raw.embed.dim = Some(dim as i64);
     Ok(Config {
         name: raw.name.clone(),
         seed: raw.seed,
-        arm,
+        arm: world.arm,
         fingertips,
-        body: BodySpec { shape, center_mm, size_mm, field_centers_mm, gain, skin_mm },
+        body: world.body,
         explore,
         map,
         embed,
         plan,
+        changes,
         raw,
+    })
+}
+
+/// The world keys of `raw` (`arm.*`, `end_effector.*`, `body.*`), checked.
+pub(super) fn world(c: &Checker, raw: &RawConfig) -> Result<WorldSpec, ConfigError> {
+    let file = c.file;
+    let arm = ArmGeometry {
+        shoulder_height_mm: c.non_negative("arm.shoulder_height", raw.arm.shoulder_height)?,
+        upper_arm_mm: c.positive("arm.upper_arm", raw.arm.upper_arm)?,
+        forearm_mm: c.positive("arm.forearm", raw.arm.forearm)?,
+        tool_mm: c.positive("arm.tool", raw.arm.tool)?,
+    };
+    let fingertips = match raw.end_effector.fingertips {
+        1 => Fingertips::One,
+        2 => Fingertips::Two { spacing_mm: c.positive("end_effector.spacing", raw.end_effector.spacing)? },
+        n => return Err(ConfigError::key(file, "end_effector.fingertips", format!("must be 1 or 2 (got {n})"))),
+    };
+    let shape = match raw.body.shape.as_str() {
+        "sphere" => Shape::Sphere,
+        "cube" => Shape::Cube,
+        other => {
+            return Err(ConfigError::key(
+                file,
+                "body.shape",
+                format!("must be \"sphere\" or \"cube\" (got \"{other}\")"),
+            ))
+        }
+    };
+    let center_mm = c.point("body.center", &raw.body.center)?;
+    let size_mm = c.positive("body.size", raw.body.size)?;
+    let field_centers_mm = match &raw.body.fields {
+        RawFields::Named(name) => match name.as_str() {
+            "icosahedron" => layouts::icosahedron_fields(size_mm / 2.0),
+            "two-per-face" => layouts::two_per_face_fields(size_mm),
+            other => {
+                return Err(ConfigError::key(
+                    file,
+                    "body.fields",
+                    format!("must be \"icosahedron\", \"two-per-face\" or a list of [x, y, z] (got \"{other}\")"),
+                ))
+            }
+        },
+        RawFields::List(list) => {
+            if list.is_empty() || list.len() > MAX_FIELDS {
+                return Err(ConfigError::key(
+                    file,
+                    "body.fields",
+                    format!("must list 1..={MAX_FIELDS} field centres (got {})", list.len()),
+                ));
+            }
+            let mut out = Vec::with_capacity(list.len());
+            for (i, p) in list.iter().enumerate() {
+                out.push(c.point(&format!("body.fields[{i}]"), p)?);
+            }
+            out
+        }
+    };
+    let gain = c.positive("body.gain", raw.body.gain)?;
+    let skin_mm = c.positive("body.skin", raw.body.skin)?;
+    if skin_mm >= size_mm / 2.0 {
+        return Err(ConfigError::key(
+            file,
+            "body.skin",
+            format!("must be smaller than half of body.size (got {skin_mm})"),
+        ));
+    }
+    let mut dead_fields = Vec::with_capacity(raw.body.dead_fields.len());
+    for &i in &raw.body.dead_fields {
+        let index = c.count("body.dead_fields", i, 0, field_centers_mm.len() as i64 - 1)? as usize;
+        if dead_fields.contains(&index) {
+            return Err(ConfigError::key(file, "body.dead_fields", format!("lists field {index} twice")));
+        }
+        dead_fields.push(index);
+    }
+    dead_fields.sort_unstable();
+    Ok(WorldSpec {
+        arm,
+        fingertips,
+        body: BodySpec { shape, center_mm, size_mm, field_centers_mm, gain, skin_mm, dead_fields },
     })
 }

@@ -6,7 +6,7 @@
 //! receives sensations from it and never a position; positions leave it only as *truth*, for
 //! evaluation and pictures.
 
-use crate::config::{ArmGeometry, BodySpec, Config, Fingertips, Shape};
+use crate::config::{ArmGeometry, BodySpec, Config, Fingertips, Shape, WorldSpec};
 use crate::lanes::F64s;
 use crate::motor::Motor;
 
@@ -41,11 +41,19 @@ pub struct Body {
     gain: f64,
     /// Receptive-field centres C_i in the base frame.
     fields_in_base: Vec<[f64; 3]>,
+    /// Fields whose sensation stays 0 (`body.dead_fields`).
+    dead_fields: Vec<usize>,
 }
 
 impl Body {
+    /// The body at the start of the run.
     pub fn new(config: &Config) -> Body {
         Body::from_parts(config.arm, config.fingertips, &config.body)
+    }
+
+    /// The body a world describes (one of a scenario's scheduled changes, or one made at run time).
+    pub fn of_world(world: &WorldSpec) -> Body {
+        Body::from_parts(world.arm, world.fingertips, &world.body)
     }
 
     pub fn from_parts(arm: ArmGeometry, fingertips: Fingertips, spec: &BodySpec) -> Body {
@@ -66,6 +74,7 @@ impl Body {
             skin_mm: spec.skin_mm,
             gain: spec.gain,
             fields_in_base: spec.field_centers_mm.iter().map(|f| [c[0] + f[0], c[1] + f[1], c[2] + f[2]]).collect(),
+            dead_fields: spec.dead_fields.clone(),
         }
     }
 
@@ -235,6 +244,9 @@ impl Body {
                 }
             }
         }
+        for &i in &self.dead_fields {
+            sensation[i] = 0.0;
+        }
         true
     }
 }
@@ -330,6 +342,26 @@ mod tests {
         }
         let half = Tips { count: 2, tip_in_base: [top, [0.0; 3]] };
         assert!(!b.sense_tips(&half, &mut s));
+    }
+
+    #[test]
+    fn dead_fields_sense_nothing() {
+        let mut c = Config::default();
+        let alive = Body::new(&c);
+        c.body.dead_fields = vec![3, 7];
+        let b = Body::new(&c);
+        let ctr = b.center_mm();
+        let tips = Tips { count: 1, tip_in_base: [[ctr[0], ctr[1], ctr[2] + 49.0], [0.0; 3]] };
+        let (mut s, mut t) = (vec![0f32; 20], vec![0f32; 20]);
+        assert!(b.sense_tips(&tips, &mut s) && alive.sense_tips(&tips, &mut t));
+        for i in 0..20 {
+            if i == 3 || i == 7 {
+                assert_eq!(s[i], 0.0);
+                assert!(t[i] > 0.0);
+            } else {
+                assert_eq!(s[i], t[i]);
+            }
+        }
     }
 
     #[test]

@@ -19,6 +19,7 @@ use crate::lanes::{F64s, LANES};
 use crate::motor::{wrap_angle, Motor, JOINTS};
 use crate::rng::{LaneRngs, Ziggurat};
 use crate::world::body::{Body, TrigLanes};
+use crate::world::schedule::BodySchedule;
 
 /// Exact sin/cos recomputation period of the incremental update. Between two, the pose error
 /// grows by at most ~1e-11 (relative) a step: 256 steps stay far inside [`NEAR_SKIN_MARGIN_MM`].
@@ -80,7 +81,7 @@ const CHUNK_CONTACTS: usize = 8192;
 /// `AVX2` only where the processor has AVX2.
 #[inline(always)]
 unsafe fn run_walks_lanes<const AVX2: bool>(
-    body: &Body,
+    world: &BodySchedule,
     seed: u64,
     walks: &[u64],
     spec: &ExploreSpec,
@@ -101,12 +102,19 @@ unsafe fn run_walks_lanes<const AVX2: bool>(
     }
     let sigma_rad = spec.sigma_rad;
     let mut trig = TrigLanes::of(&q);
-    let mut sensation = vec![0f32; body.fields()];
+    let mut sensation = vec![0f32; world.fields()];
     let base_index: [u64; LANES] = std::array::from_fn(|l| walks[l.min(active - 1)] * spec.steps);
-    let axis_tip = body.single_axis_tip_mm();
-    let pair_tips = body.symmetric_pair_tips_mm();
+    // The form of each body's fingertips (one on the tool axis, a symmetric pair, other).
+    let forms: Vec<(Option<f64>, Option<(f64, f64)>)> =
+        (0..world.len()).map(|b| (world.body(b).single_axis_tip_mm(), world.body(b).symmetric_pair_tips_mm())).collect();
     // One tip on the tool axis does not move with q6: its sine and cosine wait for the resync.
-    let spin_matters = axis_tip.is_none();
+    let spin_matters = forms.iter().any(|(axis_tip, _)| axis_tip.is_none());
+    // The body of each lane's sample (a scheduled change may fall inside a walk, and lanes run
+    // different walks): `groups` holds each body in force with its lanes, recomputed at the
+    // step `next_switch` where some lane meets a change.
+    let mut lane_body = [0usize; LANES];
+    let mut groups: Vec<(usize, u32)> = Vec::with_capacity(LANES);
+    let mut next_switch = 0u64;
     let (pi, two_pi) = (F64s::splat(PI), F64s::splat(2.0 * PI));
     let mut since_report = 0u64;
     for step in 0..spec.steps {
@@ -159,34 +167,34 @@ unsafe fn run_walks_lanes<const AVX2: bool>(
                 trig = TrigLanes::of(&q);
             }
         }
-        // Cheap test on the approximate poses; exact evaluation only near the skin.
-        let mut maybe = match (axis_tip, pair_tips) {
-            (Some(z_mm), _) => body.near_skin_lanes(&body.axis_point_in_base_lanes(&trig, z_mm), NEAR_SKIN_MARGIN_MM),
-            (None, Some((z_mm, half_mm))) => {
-                // Two tips m ± (spacing/2)·x: both must be near.
-                let m = body.axis_point_in_base_lanes(&trig, z_mm);
-                let e = body.tool_x_axis_in_base_lanes(&trig);
-                let a = [m[0] + e[0] * half_mm, m[1] + e[1] * half_mm, m[2] + e[2] * half_mm];
-                let b = [m[0] - e[0] * half_mm, m[1] - e[1] * half_mm, m[2] - e[2] * half_mm];
-                body.near_skin_lanes(&a, NEAR_SKIN_MARGIN_MM) & body.near_skin_lanes(&b, NEAR_SKIN_MARGIN_MM)
-            }
-            (None, None) => {
-                let mut mask = 0u32;
-                for l in 0..LANES {
-                    let tips = body.tips_trig(&trig.lane(l));
-                    if tips.tips().iter().all(|tip| body.near_skin(tip, NEAR_SKIN_MARGIN_MM)) {
-                        mask |= 1 << l;
-                    }
+        if step == next_switch {
+            next_switch = u64::MAX;
+            groups.clear();
+            for l in 0..active {
+                let position = base_index[l] + step;
+                let b = world.index_at(position);
+                lane_body[l] = b;
+                let next = world.next_change_after(position);
+                if next != u64::MAX {
+                    next_switch = next_switch.min(next - base_index[l]);
                 }
-                mask
+                match groups.iter_mut().find(|g| g.0 == b) {
+                    Some(g) => g.1 |= 1 << l,
+                    None => groups.push((b, 1 << l)),
+                }
             }
+        }
+        // Cheap test on the approximate poses; exact evaluation only near the skin.
+        let mut maybe = match groups.as_slice() {
+            [(b, _)] => near_skin_mask(world.body(*b), forms[*b], &trig),
+            _ => groups.iter().fold(0, |m, &(b, lanes)| m | (near_skin_mask(world.body(b), forms[b], &trig) & lanes)),
         };
         maybe &= (1u32 << active) - 1;
         while maybe != 0 {
             let l = maybe.trailing_zeros() as usize;
             maybe &= maybe - 1;
             let ql: Motor = std::array::from_fn(|p| q[p].0[l]);
-            if body.sense(&ql, &mut sensation) {
+            if world.body(lane_body[l]).sense(&ql, &mut sensation) {
                 outs[l].push(ql.map(|v| v as f32), &sensation, base_index[l] + step);
                 if outs[l].len() >= CHUNK_CONTACTS {
                     emit(l, &mut outs[l]);
@@ -205,11 +213,37 @@ unsafe fn run_walks_lanes<const AVX2: bool>(
     }
 }
 
+/// Which lanes' poses might touch `body` (bit l: lane l), `form` its fingertips' form.
+#[inline(always)]
+fn near_skin_mask(body: &Body, form: (Option<f64>, Option<(f64, f64)>), trig: &TrigLanes) -> u32 {
+    match form {
+        (Some(z_mm), _) => body.near_skin_lanes(&body.axis_point_in_base_lanes(trig, z_mm), NEAR_SKIN_MARGIN_MM),
+        (None, Some((z_mm, half_mm))) => {
+            // Two tips m ± (spacing/2)·x: both must be near.
+            let m = body.axis_point_in_base_lanes(trig, z_mm);
+            let e = body.tool_x_axis_in_base_lanes(trig);
+            let a = [m[0] + e[0] * half_mm, m[1] + e[1] * half_mm, m[2] + e[2] * half_mm];
+            let b = [m[0] - e[0] * half_mm, m[1] - e[1] * half_mm, m[2] - e[2] * half_mm];
+            body.near_skin_lanes(&a, NEAR_SKIN_MARGIN_MM) & body.near_skin_lanes(&b, NEAR_SKIN_MARGIN_MM)
+        }
+        (None, None) => {
+            let mut mask = 0u32;
+            for l in 0..LANES {
+                let tips = body.tips_trig(&trig.lane(l));
+                if tips.tips().iter().all(|tip| body.near_skin(tip, NEAR_SKIN_MARGIN_MM)) {
+                    mask |= 1 << l;
+                }
+            }
+            mask
+        }
+    }
+}
+
 /// [`run_walks_lanes`] compiled for AVX2 (four f64 lanes per instruction).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn run_walks_avx2(
-    body: &Body,
+    world: &BodySchedule,
     seed: u64,
     walks: &[u64],
     spec: &ExploreSpec,
@@ -218,14 +252,14 @@ fn run_walks_avx2(
     emit: &mut dyn FnMut(usize, &mut Contacts),
 ) {
     // SAFETY: this function is compiled for AVX2 and FMA and runs only where they are present.
-    unsafe { run_walks_lanes::<true>(body, seed, walks, spec, outs, progress, emit) }
+    unsafe { run_walks_lanes::<true>(world, seed, walks, spec, outs, progress, emit) }
 }
 
 /// Runs `walks` (at most [`LANES`], consecutive) in lock step with the best instructions this
 /// processor has; the result does not depend on which are used (no fused multiply-adds: the
 /// compiler does not contract, so every lane rounds as scalar code does).
 fn run_walks(
-    body: &Body,
+    world: &BodySchedule,
     seed: u64,
     walks: &[u64],
     spec: &ExploreSpec,
@@ -236,25 +270,50 @@ fn run_walks(
     #[cfg(target_arch = "x86_64")]
     if crate::isa::isa() >= crate::isa::Isa::Avx2 {
         // SAFETY: the processor has AVX2 and FMA (`isa` checked both): the dispatch.
-        return unsafe { run_walks_avx2(body, seed, walks, spec, outs, progress, emit) };
+        return unsafe { run_walks_avx2(world, seed, walks, spec, outs, progress, emit) };
     }
     // SAFETY: `AVX2` is false: no AVX2 instruction is used.
-    unsafe { run_walks_lanes::<false>(body, seed, walks, spec, outs, progress, emit) }
+    unsafe { run_walks_lanes::<false>(world, seed, walks, spec, outs, progress, emit) }
 }
 
 /// Explores with `threads` threads; `progress` counts motor samples done.
 pub fn explore(body: &Body, seed: u64, spec: &ExploreSpec, threads: usize, progress: &AtomicU64) -> Contacts {
-    let mut all = Contacts::new(body.fields());
-    explore_each(body, seed, spec, threads, progress, |_, mut chunk, _| all.append(&mut chunk));
+    explore_world(&BodySchedule::single(body.clone()), seed, spec, threads, progress)
+}
+
+/// [`explore`] in a world that changes: each sample is executed by the body in force at its
+/// position ([`BodySchedule::body_at`]), whatever the thread count.
+pub fn explore_world(
+    world: &BodySchedule,
+    seed: u64,
+    spec: &ExploreSpec,
+    threads: usize,
+    progress: &AtomicU64,
+) -> Contacts {
+    let mut all = Contacts::new(world.fields());
+    explore_each_world(world, seed, spec, threads, progress, |_, mut chunk, _| all.append(&mut chunk));
     all
+}
+
+/// [`explore_each_world`] with one body for the whole run.
+pub fn explore_each(
+    body: &Body,
+    seed: u64,
+    spec: &ExploreSpec,
+    threads: usize,
+    progress: &AtomicU64,
+    sink: impl FnMut(u64, Contacts, bool),
+) {
+    explore_each_world(&BodySchedule::single(body.clone()), seed, spec, threads, progress, sink)
 }
 
 /// Explores with `threads` threads and hands the contacts to `sink` in arrival order (walk by
 /// walk, chunk by chunk, on the calling thread), so that a consumer such as the online mapper
 /// sees the order of the experience while memory holds only what is in flight: the walk being
 /// consumed streams through, walks that finish early wait whole. `sink(walk, chunk, last)`.
-pub fn explore_each(
-    body: &Body,
+/// Each sample is executed by the body in force at its position.
+pub fn explore_each_world(
+    world: &BodySchedule,
     seed: u64,
     spec: &ExploreSpec,
     threads: usize,
@@ -271,15 +330,15 @@ pub fn explore_each(
             break;
         }
         let walks: Vec<u64> = (first..spec.walks.min(first + LANES as u64)).collect();
-        let mut outs: Vec<Contacts> = walks.iter().map(|_| Contacts::new(body.fields())).collect();
+        let mut outs: Vec<Contacts> = walks.iter().map(|_| Contacts::new(world.fields())).collect();
         let mut open = true;
         let mut emit = |l: usize, c: &mut Contacts| {
             if open && !c.is_empty() {
-                open = sender.send((walks[l], std::mem::replace(c, Contacts::new(body.fields())), false)).is_ok();
+                open = sender.send((walks[l], std::mem::replace(c, Contacts::new(world.fields())), false)).is_ok();
             }
         };
-        run_walks(body, seed, &walks, spec, &mut outs, progress, &mut emit);
-        if !open || walks.iter().any(|&w| sender.send((w, Contacts::new(body.fields()), true)).is_err()) {
+        run_walks(world, seed, &walks, spec, &mut outs, progress, &mut emit);
+        if !open || walks.iter().any(|&w| sender.send((w, Contacts::new(world.fields()), true)).is_err()) {
             break;
         }
     };
@@ -302,9 +361,9 @@ pub fn explore_each(
         if handles.is_empty() {
             let (sender, receiver) = crossbeam_channel::unbounded();
             work(sender);
-            deliver_in_walk_order(body, receiver, &mut sink);
+            deliver_in_walk_order(world.fields(), receiver, &mut sink);
         } else {
-            deliver_in_walk_order(body, receiver, &mut sink);
+            deliver_in_walk_order(world.fields(), receiver, &mut sink);
         }
         for h in handles {
             if let Err(panic) = h.join() {
@@ -317,7 +376,7 @@ pub fn explore_each(
 /// Hands the chunks arriving on `receiver` to `sink` in walk order: the walk due streams through;
 /// chunks of later walks wait in order.
 fn deliver_in_walk_order(
-    body: &Body,
+    fields: usize,
     receiver: crossbeam_channel::Receiver<(u64, Contacts, bool)>,
     sink: &mut impl FnMut(u64, Contacts, bool),
 ) {
@@ -336,7 +395,7 @@ fn deliver_in_walk_order(
                     }
                     if finished {
                         if n == 0 {
-                            sink(due, Contacts::new(body.fields()), true);
+                            sink(due, Contacts::new(fields), true);
                         }
                         due += 1;
                     } else {
@@ -371,11 +430,16 @@ mod tests {
 
     /// The reference: every configuration of the plain walks through `Body::sense`.
     fn plain_walk_contacts(body: &Body, seed: u64, spec: &ExploreSpec) -> Contacts {
-        let mut slow = Contacts::new(body.fields());
-        let mut s = vec![0f32; body.fields()];
+        plain_walk_contacts_world(&BodySchedule::single(body.clone()), seed, spec)
+    }
+
+    /// The same in a changing world: each sample through the body in force at its position.
+    fn plain_walk_contacts_world(world: &BodySchedule, seed: u64, spec: &ExploreSpec) -> Contacts {
+        let mut slow = Contacts::new(world.fields());
+        let mut s = vec![0f32; world.fields()];
         for w in 0..spec.walks {
             for (step, q) in Walk::new(seed, w, spec).enumerate() {
-                if body.sense(&q, &mut s) {
+                if world.body_at(w * spec.steps + step as u64).sense(&q, &mut s) {
                     slow.push(q.map(|v| v as f32), &s, w * spec.steps + step as u64);
                 }
             }
@@ -436,6 +500,61 @@ mod tests {
         assert_ne!(a, c);
     }
 
+    fn changing(text: &str) -> Config {
+        let base = "[explore]\nwalks = 5\nsteps = 200_000\n";
+        Config::from_toml_str(&format!("{base}{text}"), std::path::Path::new("t.toml"), &[]).unwrap()
+    }
+
+    /// A change inside a walk: lanes of one group run different bodies at the same step; the
+    /// result is the plain walk through the body in force at each position, on any thread count.
+    #[test]
+    fn a_changing_world_is_explored_sample_by_sample() {
+        let config = changing(
+            "[[changes]]\nat_samples = 290_000\nset = { \"arm.tool\" = 50.0 }\n             [[changes]]\nat_samples = 610_000\nset = { \"body.center\" = [45.0, 50.0, 100.0] }\n",
+        );
+        let world = BodySchedule::new(&config);
+        let one = explore_world(&world, 7, &config.explore, 1, &AtomicU64::new(0));
+        let two = explore_world(&world, 7, &config.explore, 2, &AtomicU64::new(0));
+        let plain = plain_walk_contacts_world(&world, 7, &config.explore);
+        assert!(one.len() > 1000, "{} contacts", one.len());
+        assert_eq!(one, two);
+        assert_eq!(one, plain);
+        let unchanged = explore(&Body::new(&config), 7, &config.explore, 2, &AtomicU64::new(0));
+        let before = |c: &Contacts, p: u64| c.sample_index.partition_point(|&i| i < p);
+        // Identical before the first change, different after.
+        assert_eq!(before(&one, 290_000), before(&unchanged, 290_000));
+        assert_eq!(one.prefix(before(&one, 290_000)), unchanged.prefix(before(&unchanged, 290_000)));
+        assert_ne!(one, unchanged);
+    }
+
+    /// By hand: two consecutive contacts, a field killed between them: the first still feels it,
+    /// the second does not, everything else as without the change.
+    #[test]
+    fn a_change_applies_exactly_at_its_sample() {
+        let plain = changing("");
+        let reference = explore(&Body::new(&plain), 7, &plain.explore, 2, &AtomicU64::new(0));
+        let fields = plain.fields();
+        let k = (1..reference.len())
+            .find(|&k| reference.sample_index[k] == reference.sample_index[k - 1] + 1)
+            .expect("two consecutive contacts");
+        let at = reference.sample_index[k];
+        let row = |c: &Contacts, i: usize| c.sensation[i * fields..(i + 1) * fields].to_vec();
+        let felt = row(&reference, k);
+        let dead = (0..fields).max_by(|&a, &b| felt[a].total_cmp(&felt[b])).unwrap();
+        let config = changing(&format!("[[changes]]\nat_samples = {at}\nset = {{ \"body.dead_fields\" = [{dead}] }}\n"));
+        let changed = explore_world(&BodySchedule::new(&config), 7, &config.explore, 2, &AtomicU64::new(0));
+        assert_eq!(changed.len(), reference.len());
+        assert_eq!(changed.sample_index, reference.sample_index);
+        assert_eq!(row(&changed, k - 1), row(&reference, k - 1));
+        assert!(row(&changed, k - 1)[dead] > 0.0);
+        let mut expected = felt.clone();
+        expected[dead] = 0.0;
+        assert_eq!(row(&changed, k), expected);
+        for i in k..changed.len() {
+            assert_eq!(changed.sensation[i * fields + dead], 0.0);
+        }
+    }
+
     /// Every build of the lock-step walks this processor runs (portable, AVX2) finds the same
     /// contacts.
     #[test]
@@ -445,6 +564,7 @@ mod tests {
             let mut config = Config { fingertips: tips, ..Config::default() };
             config.explore.steps = 300_000;
             let body = Body::new(&config);
+            let world = BodySchedule::single(body.clone());
             let walks = [4u64, 5, 6];
             let run = |isa: Isa| {
                 let mut outs: Vec<Contacts> = walks.iter().map(|_| Contacts::new(body.fields())).collect();
@@ -454,11 +574,11 @@ mod tests {
                 #[cfg(target_arch = "x86_64")]
                 if isa >= Isa::Avx2 {
                     // SAFETY: `available` lists AVX2 (with FMA) only where the processor has it.
-                    unsafe { run_walks_avx2(&body, 9, &walks, &config.explore, &mut outs, &progress, &mut emit) };
+                    unsafe { run_walks_avx2(&world, 9, &walks, &config.explore, &mut outs, &progress, &mut emit) };
                     return got;
                 }
                 // SAFETY: `AVX2` is false: no AVX2 instruction is used.
-                unsafe { run_walks_lanes::<false>(&body, 9, &walks, &config.explore, &mut outs, &progress, &mut emit) };
+                unsafe { run_walks_lanes::<false>(&world, 9, &walks, &config.explore, &mut outs, &progress, &mut emit) };
                 got
             };
             let portable = run(Isa::Portable);
