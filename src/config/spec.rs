@@ -185,6 +185,32 @@ impl Config {
         WorldSpec { arm: self.arm, fingertips: self.fingertips, body: self.body.clone() }
     }
 
+    /// The sample counts at which `sm-batch` records the map's growth: those of
+    /// [`ExploreSpec::growth_milestones`], and for each scheduled change its position and
+    /// 1, 2 and 5 × 10^k samples after it (k ≥ 5), so that the curve shows the map meeting the
+    /// changed body.
+    pub fn growth_milestones(&self) -> Vec<u64> {
+        let total = self.explore.samples();
+        let mut out = self.explore.growth_milestones();
+        for change in &self.changes {
+            out.push(change.at_samples);
+            let mut decade = 100_000u64;
+            'decades: loop {
+                for k in [1, 2, 5] {
+                    let m = change.at_samples.saturating_add(decade.saturating_mul(k));
+                    if m >= total {
+                        break 'decades;
+                    }
+                    out.push(m);
+                }
+                decade = decade.saturating_mul(10);
+            }
+        }
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+
     /// The world in force at the end of the run (after every scheduled change).
     pub fn final_world(&self) -> WorldSpec {
         self.changes.last().map_or_else(|| self.world(), |c| c.world.clone())

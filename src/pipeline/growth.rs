@@ -12,7 +12,7 @@ use crate::eval;
 use crate::map::{self, online::OnlineMapper, KernelMap};
 use crate::metric;
 use crate::world;
-use crate::world::Body;
+use crate::world::{Body, BodySchedule};
 
 use super::{perceive_contacts, target_truth, PipelineError, Progress};
 
@@ -28,6 +28,9 @@ pub struct GrowthPoint {
     /// Of the MDS embedding of rho~ against the truth (k = 10).
     pub trustworthiness: f64,
     pub continuity: f64,
+    /// The body the point was measured against, the one in force: 0 the first, k after the
+    /// k-th scheduled change.
+    pub body: usize,
 }
 
 /// Measures a map for growth.csv (MDS only: it is the cheap one).
@@ -73,6 +76,7 @@ pub fn growth_point_with_mds(
         rho_edges,
         trustworthiness: f64::NAN,
         continuity: f64::NAN,
+        body: 0,
     };
     if n <= 25 {
         return (point, None);
@@ -105,10 +109,27 @@ pub struct BuiltMap {
     pub contacts: usize,
 }
 
-/// Algorithm 1 on the whole exploration, with growth points on its prefixes.
-pub fn build_batch(config: &Config, body: &Body, contacts: &Contacts, threads: usize) -> BuiltMap {
+/// [`growth_point`] against the body in force once `samples` samples are executed (the truth of
+/// a changing world is the current body's), marked with that body.
+pub fn growth_point_in_world(
+    config: &Config,
+    world: &BodySchedule,
+    map: &KernelMap,
+    rho: &metric::SquareMatrix,
+    samples: u64,
+    contacts: usize,
+    threads: usize,
+) -> GrowthPoint {
+    let mut point = growth_point(config, world.body_after(samples), map, rho, samples, contacts, threads);
+    point.body = world.index_at(samples.saturating_sub(1));
+    point
+}
+
+/// Algorithm 1 on the whole exploration, with growth points on its prefixes (each against the
+/// body in force at its milestone).
+pub fn build_batch(config: &Config, world: &BodySchedule, contacts: &Contacts, threads: usize) -> BuiltMap {
     let mut growth = Vec::new();
-    for m in config.explore.growth_milestones() {
+    for m in config.growth_milestones() {
         // Contacts are in arrival order: a prefix is the exploration up to m samples.
         let c = contacts.sample_index.partition_point(|&i| i < m);
         if c < 2 || m == config.explore.samples() {
@@ -118,7 +139,7 @@ pub fn build_batch(config: &Config, body: &Body, contacts: &Contacts, threads: u
         let map = map::build_kernel_sets(&prefix, config.map.targets, config.map.delta);
         // A growth point is a picture of the trend: rho over at most 16 members per set.
         let rho = metric::compute(&map, Some(GROWTH_RHO_MEMBERS), threads).rho;
-        growth.push(growth_point(config, body, &map, &rho, m, c, threads));
+        growth.push(growth_point_in_world(config, world, &map, &rho, m, c, threads));
     }
     let map = map::build_kernel_sets(contacts, config.map.targets, config.map.delta);
     let delta_rule = match config.map.delta {
@@ -134,10 +155,12 @@ pub fn build_batch(config: &Config, body: &Body, contacts: &Contacts, threads: u
 
 /// Explores and maps at once: each walk's contacts go to the online mapper as soon as the walk
 /// is done, in walk order, so memory holds the map and the walks in flight, not the exploration.
-/// With `snapshot`, the final state of the mapper is saved there (a restartable map).
+/// With `snapshot`, the final state of the mapper is saved there (a restartable map). A growth
+/// point is taken at the end of the walk that holds its milestone, against the body in force
+/// then.
 pub fn explore_online(
     config: &Config,
-    body: &Body,
+    world: &BodySchedule,
     threads: usize,
     progress: &Progress,
     snapshot: Option<&Path>,
@@ -146,12 +169,12 @@ pub fn explore_online(
     let mut online = OnlineMapper::new(config)?;
     online.set_record_events(false);
     online.set_threads(threads);
-    let milestones = config.explore.growth_milestones();
+    let milestones = config.growth_milestones();
     let mut next_milestone = 0;
     let mut growth = Vec::new();
     let mut contacts = 0usize;
     let mut failure = None;
-    world::explore_each(body, config.seed, &config.explore, threads, &progress.samples_done, |walk, mut c, last| {
+    world::explore_each_world(world, config.seed, &config.explore, threads, &progress.samples_done, |walk, mut c, last| {
         if failure.is_some() {
             return;
         }
@@ -168,7 +191,17 @@ pub fn explore_online(
         while next_milestone < milestones.len() && milestones[next_milestone] <= done {
             let m = milestones[next_milestone];
             if m < config.explore.samples() && online.len() >= 2 {
-                growth.push(growth_point(config, body, &online.to_kernel_map(), &online.rho(), m, contacts, threads));
+                let mut point = growth_point(
+                    config,
+                    world.body_after(done),
+                    &online.to_kernel_map(),
+                    &online.rho(),
+                    m,
+                    contacts,
+                    threads,
+                );
+                point.body = world.index_at(done - 1);
+                growth.push(point);
             }
             next_milestone += 1;
         }

@@ -21,7 +21,7 @@ use crate::map;
 use crate::metric::{self, Metric};
 use crate::report::{self, figures, Metrics};
 use crate::world;
-use crate::world::Body;
+use crate::world::BodySchedule;
 
 pub mod evaluate;
 pub mod execute;
@@ -34,7 +34,7 @@ pub use evaluate::{
 };
 pub use execute::{largest_step_mm, plan_and_execute, plan_and_execute_with, planning_map, BodyWorld, PlanRun};
 pub use growth::{
-    build_batch, explore_online, growth_point, growth_point_with_mds, BuiltMap, GrowthMds, GrowthPoint,
+    build_batch, explore_online, growth_point, growth_point_in_world, growth_point_with_mds, BuiltMap, GrowthMds, GrowthPoint,
     GROWTH_RHO_MEMBERS,
 };
 pub use run_folder::{map_metrics, write_figures, write_growth, write_representation, write_tables};
@@ -133,7 +133,10 @@ pub fn run(config: &Config, options: &RunOptions, progress: &Progress) -> Result
 
 fn run_prepared(config: &Config, options: &RunOptions, progress: &Progress) -> Result<Metrics, PipelineError> {
     report::write_atomic(&options.out.join("config.toml"), config.to_toml().as_bytes())?;
-    let body = Body::new(config);
+    // The body in force at each sample (the scenario's scheduled changes); what is measured at the
+    // end is measured against the body as it is then.
+    let world = BodySchedule::new(config);
+    let body = world.last().clone();
     let mut timer = Timer::default();
     let started = Instant::now();
 
@@ -142,21 +145,21 @@ fn run_prepared(config: &Config, options: &RunOptions, progress: &Progress) -> R
         Mapper::Batch => {
             progress.stage("explore");
             let mut contacts = timer.time("explore", || {
-                world::explore(&body, config.seed, &config.explore, options.threads, &progress.samples_done)
+                world::explore_world(&world, config.seed, &config.explore, options.threads, &progress.samples_done)
             });
             perceive_contacts(config, &mut contacts);
             if contacts.len() < 2 {
                 return Err(PipelineError::TooFewContacts(contacts.len()));
             }
             progress.stage("kernel sets");
-            timer.time("kernel_sets", || build_batch(config, &body, &contacts, options.threads))
+            timer.time("kernel_sets", || build_batch(config, &world, &contacts, options.threads))
         }
         Mapper::Online => {
             progress.stage("explore+map");
             let built = timer.time("explore_and_online_map", || {
                 explore_online(
                     config,
-                    &body,
+                    &world,
                     options.threads,
                     progress,
                     Some(&options.out.join("map.snapshot")),
@@ -179,7 +182,15 @@ fn run_prepared(config: &Config, options: &RunOptions, progress: &Progress) -> R
         }
         None => metric::compute(&map, config.map.rho_members, options.threads),
     });
-    growth.push(growth_point(config, &body, &map, &metric.rho, config.explore.samples(), contacts, options.threads));
+    growth.push(growth_point_in_world(
+        config,
+        &world,
+        &map,
+        &metric.rho,
+        config.explore.samples(),
+        contacts,
+        options.threads,
+    ));
     progress.stage("embedding");
     let evaluation = evaluate(config, &body, &map, &metric, &mut timer.timings);
     progress.stage("plan");

@@ -94,10 +94,12 @@ pub fn write_tables(
     Ok(())
 }
 
-/// growth.csv and growth.png.
+/// growth.csv and growth.png. The quality of a row is measured against the body in force at its
+/// milestone (column `body`: 0 the first, k after the k-th scheduled change); each change is a
+/// dashed line on the figure.
 pub fn write_growth(config: &Config, out: &Path, growth: &[GrowthPoint]) -> Result<(), PipelineError> {
     let header: Vec<String> =
-        ["samples", "contacts", "kernel_sets", "members", "rho_edges", "trustworthiness", "continuity"]
+        ["samples", "contacts", "kernel_sets", "members", "rho_edges", "trustworthiness", "continuity", "body"]
             .map(String::from)
             .to_vec();
     let mut csv = Csv::new(&header);
@@ -110,6 +112,7 @@ pub fn write_growth(config: &Config, out: &Path, growth: &[GrowthPoint]) -> Resu
             g.rho_edges.to_string(),
             report::num(g.trustworthiness),
             report::num(g.continuity),
+            g.body.to_string(),
         ]);
     }
     csv.write(&out.join("growth.csv"))?;
@@ -121,32 +124,36 @@ pub fn write_growth(config: &Config, out: &Path, growth: &[GrowthPoint]) -> Resu
         ("trustworthiness (MDS)", growth.iter().map(|g| g.trustworthiness).collect()),
         ("continuity (MDS)", growth.iter().map(|g| g.continuity).collect()),
     ];
-    figures::growth(&out.join("growth.png"), &format!("{}: growth of the map", config.name), &samples, &series)?;
+    let changes: Vec<f64> = config.changes.iter().map(|c| c.at_samples as f64).collect();
+    let title = if changes.is_empty() {
+        format!("{}: growth of the map", config.name)
+    } else {
+        let keys: Vec<String> =
+            config.changes.iter().map(|c| format!("{} at {:.3e}", c.keys.join(", "), c.at_samples as f64)).collect();
+        format!("{}: growth of the map; the world changes: {}", config.name, keys.join("; "))
+    };
+    figures::growth(&out.join("growth.png"), &title, &samples, &series, &changes)?;
     Ok(())
 }
 
-fn outline(config: &Config) -> figures::BodyOutline {
-    match config.body.shape {
-        Shape::Sphere => {
-            figures::BodyOutline::Sphere { center: config.body.center_mm, radius: config.body.size_mm / 2.0 }
-        }
-        Shape::Cube => {
-            figures::BodyOutline::Cube { center: config.body.center_mm, half_edge: config.body.size_mm / 2.0 }
-        }
+/// The outline of the body as it is (at the end of a run whose world changed).
+fn outline(body: &Body) -> figures::BodyOutline {
+    match body.shape() {
+        Shape::Sphere => figures::BodyOutline::Sphere { center: body.center_mm(), radius: body.size_mm() / 2.0 },
+        Shape::Cube => figures::BodyOutline::Cube { center: body.center_mm(), half_edge: body.size_mm() / 2.0 },
     }
 }
 
 /// representation.png alone (Fig. 5 / 6): `aligned` (the embedding aligned over the truth) laid
 /// over `truth` (n × 3 · tips, in the order matched).
 pub fn write_representation(
-    config: &Config,
     body: &Body,
     out: &Path,
     truth: &[f64],
     aligned: &[f64],
     title: &str,
 ) -> Result<(), PipelineError> {
-    let outline = outline(config);
+    let outline = outline(body);
     let (t, a) = (truth, aligned);
     let path = out.join("representation.png");
     if body.fingertip_count() == 1 {
@@ -176,7 +183,7 @@ pub fn write_figures(
     metrics: &Metrics,
 ) -> Result<(), PipelineError> {
     let n = map.len();
-    let outline = outline(config);
+    let outline = outline(body);
     let e = &metrics.embedding;
     let title = format!(
         "{}: {} kernel sets, {} embedding, trustworthiness {:.3}, continuity {:.3}, residual {:.3} d_body",
@@ -187,7 +194,7 @@ pub fn write_figures(
         e.continuity,
         e.residual_rms_over_size
     );
-    write_representation(config, body, out, &evaluation.truth, &evaluation.aligned, &title)?;
+    write_representation(body, out, &evaluation.truth, &evaluation.aligned, &title)?;
     let t = &evaluation.truth;
     if let Some(p) = plan_run {
         let m = &p.metrics;

@@ -18,6 +18,7 @@
 mod executor;
 mod step;
 mod stream;
+mod world;
 
 use crate::config::Config;
 use crate::ipc::service::Role;
@@ -25,6 +26,7 @@ use crate::process::startup;
 use crate::process::{AgentError, CommonOptions};
 
 pub use executor::{Executed, Executor, RESYNC_COMMANDS};
+pub use world::WorldState;
 
 /// Options of `sm-body`.
 #[derive(Debug, Clone)]
@@ -75,7 +77,7 @@ pub struct BodyCounters {
 pub fn run(config: &Config, options: &BodyOptions) -> Result<BodyCounters, AgentError> {
     let (mut rt, mut peers) = startup::join(Role::Body, config, &options.common)?;
     let ports = step::Ports::open(&rt.node)?;
-    let mut body = stream::BodyState::new(config, options.retain_contacts, rt.incarnation);
+    let mut body = stream::BodyState::new(config, &options.common.config_source, options.retain_contacts, rt.incarnation);
     startup::announce_ready(&rt, &format!("incarnation {:016x}", rt.incarnation));
     let stop = loop {
         if let Some(stop) = rt.should_stop() {

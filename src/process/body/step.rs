@@ -175,7 +175,8 @@ impl BodyState {
             return true;
         }
         self.out.clear();
-        let refused = self.executor.execute(payload, planned, &mut self.out);
+        let position = (!planned).then(|| header.walk.saturating_mul(self.steps_per_walk).saturating_add(header.first_step));
+        let refused = self.executor.execute(payload, planned, position, &mut self.out);
         if refused > 0 {
             self.counters.malformed_commands += refused as u64;
             agent_log!(WARN, "body", "{refused} commands with a non-finite angle not executed");
@@ -323,6 +324,10 @@ impl BodyState {
                 ("command_gaps", c.command_gaps),
                 ("duplicate_commands", c.duplicate_commands),
                 ("babble_position", self.babble_position),
+                ("world_changes", self.executor.world().version()),
+                ("world_changes_scheduled", self.executor.world().scheduled_applied),
+                ("world_changes_runtime", self.executor.world().runtime_applied),
+                ("world_changes_refused", self.executor.world().refused),
                 ("commands_waiting", commands_waiting as u64),
                 ("refused_acks", c.refused_acks),
                 ("failed_sends", c.failed_sends),

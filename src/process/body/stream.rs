@@ -70,9 +70,9 @@ pub(super) struct BodyState {
 }
 
 impl BodyState {
-    pub(super) fn new(config: &Config, retain_limit: usize, me: u64) -> BodyState {
+    pub(super) fn new(config: &Config, source: &str, retain_limit: usize, me: u64) -> BodyState {
         BodyState {
-            executor: Executor::new(config),
+            executor: Executor::new(config, std::path::Path::new(source)),
             out: Executed::default(),
             retained: VecDeque::new(),
             retained_contacts: 0,

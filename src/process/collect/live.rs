@@ -48,7 +48,7 @@ impl CollectState<'_> {
                     "{}: live at {} samples, {} kernel sets, MDS embedding, trustworthiness {:.3}, continuity {:.3}",
                     self.config.name, now.samples, now.kernel_sets, q.trustworthiness, q.continuity
                 );
-                pipeline::write_representation(self.config, &self.body, &self.options.out, &truth, &aligned, &title)?;
+                pipeline::write_representation(&self.body, &self.options.out, &truth, &aligned, &title)?;
             }
             self.live_refreshes += 1;
             return Ok(());

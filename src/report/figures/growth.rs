@@ -1,16 +1,25 @@
 //! The map's growth with the number of motor samples: one panel per count, one for the quality
-//! measures.
+//! measures, and a dashed vertical line at each change of the world.
 
 use std::path::Path;
 
-use super::lines::{line_panel, y_axis, Axis, Line};
+use super::lines::{marked_line_panel, y_axis, Axis, Line};
 use super::{no_data, render, FigureError, FONT, PALETTE};
 
 /// The map's growth: x = motor samples (log scale), several y series in stacked panels (one per
 /// series, e.g. kernel sets, members, rho edges) and one quality panel (0..1) gathering the series
 /// whose name starts with "trust" or "cont". `series` is a list of (name, values) aligned with
-/// `samples`. Missing values are NaN and skipped.
-pub fn growth(path: &Path, title: &str, samples: &[f64], series: &[(&str, Vec<f64>)]) -> Result<(), FigureError> {
+/// `samples`. Missing values are NaN and skipped. `changes` (motor samples) are drawn as dashed
+/// vertical lines in every panel; with changes the x axis is linear, so that what follows a
+/// change is not squeezed into the last decade.
+pub fn growth(
+    path: &Path,
+    title: &str,
+    samples: &[f64],
+    series: &[(&str, Vec<f64>)],
+    changes: &[f64],
+) -> Result<(), FigureError> {
+    let log = changes.is_empty();
     let is_quality = |name: &str| {
         let n = name.to_ascii_lowercase();
         n.starts_with("trust") || n.starts_with("cont")
@@ -26,23 +35,29 @@ pub fn growth(path: &Path, title: &str, samples: &[f64], series: &[(&str, Vec<f6
             return no_data(area);
         }
         // Start at or below a power of ten: plotters labels the log axis from the first decade on.
-        let (lo, hi) = ((lo / 1.15).min(10f64.powf((lo.log10() + 1e-9).floor())), hi * 1.15);
+        let (lo, hi) = if log {
+            ((lo / 1.15).min(10f64.powf((lo.log10() + 1e-9).floor())), hi * 1.15)
+        } else {
+            (0.0, hi * 1.02)
+        };
         let panels = area.split_evenly((n_panels, 1));
         for (i, panel) in panels.iter().enumerate() {
             let x_desc = if i + 1 == n_panels { "motor samples" } else { "" };
-            let x = Axis { range: lo..hi, log: true, desc: x_desc };
+            let x = Axis { range: lo..hi, log, desc: x_desc };
             if let Some((name, ys)) = counts.get(i) {
                 let Some(y) = y_axis(ys, name, true) else {
                     let panel = panel.titled(name, (FONT, 20))?;
                     no_data(&panel)?;
                     continue;
                 };
-                line_panel(panel, &x, &y, samples, &[Line { name, ys, color: PALETTE[i % PALETTE.len()] }], false)?;
+                let line = [Line { name, ys, color: PALETTE[i % PALETTE.len()] }];
+                marked_line_panel(panel, &x, &y, samples, &line, false, changes)?;
             } else {
                 let color = |k: usize| PALETTE[(k + 2) % PALETTE.len()];
                 let lines: Vec<Line> =
                     quality.iter().enumerate().map(|(k, (name, ys))| Line { name, ys, color: color(k) }).collect();
-                line_panel(panel, &x, &Axis { range: 0.0..1.02, log: false, desc: "quality" }, samples, &lines, true)?;
+                let y = Axis { range: 0.0..1.02, log: false, desc: "quality" };
+                marked_line_panel(panel, &x, &y, samples, &lines, true, changes)?;
             }
         }
         Ok(())
