@@ -108,11 +108,12 @@ pub fn apply(
         }
     }
     // An error inside the changed world names the key of `set` it came from, or the change.
-    let locate = |key: String, message: String| {
-        match set.keys().find(|k| key == **k || key.starts_with(&format!("{k}[")) || key.starts_with(&format!("{k}."))) {
-            Some(k) => ConfigError::key(file, &named(k), message),
-            None => ConfigError::key(file, label, format!("{key}: {message} (the world after this change)")),
-        }
+    let locate = |key: String, message: String| match set
+        .keys()
+        .find(|k| key == **k || key.starts_with(&format!("{k}[")) || key.starts_with(&format!("{k}.")))
+    {
+        Some(k) => ConfigError::key(file, &named(k), message),
+        None => ConfigError::key(file, label, format!("{key}: {message} (the world after this change)")),
     };
     let changed: RawConfig = serde_path_to_error::deserialize(toml::Value::Table(table))
         .map_err(|e| locate(e.path().to_string(), e.into_inner().message().to_string()))?;
@@ -207,7 +208,10 @@ mod tests {
 
     #[test]
     fn bad_changes_name_the_file_and_the_key() {
-        refused(&change("5000", "\"arm.tol\" = 50.0"), &["w.toml", "changes[0].set.\"arm.tol\"", "not a key of the world"]);
+        refused(
+            &change("5000", "\"arm.tol\" = 50.0"),
+            &["w.toml", "changes[0].set.\"arm.tol\"", "not a key of the world"],
+        );
         refused(&change("5000", "\"explore.steps\" = 5"), &["w.toml", "changes[0].set.\"explore.steps\""]);
         refused(
             &format!("{}{}", change("5000", "\"arm.tool\" = 50.0"), change("6000", "\"arm.tool\" = -1.0")),
@@ -223,10 +227,16 @@ mod tests {
         refused(&change("5000", "\"end_effector.fingertips\" = 2"), &["changes[0].set.\"end_effector.fingertips\""]);
         refused(&change("5000", "\"body.dead_fields\" = [20]"), &["changes[0].set.\"body.dead_fields\"", "0..=19"]);
         refused(&change("5000", "\"body.dead_fields\" = [2, 2]"), &["changes[0].set.\"body.dead_fields\"", "twice"]);
-        refused(&change("5000", "\"body.fields\" = \"two-per-face\""), &["changes[0].set.\"body.fields\"", "20 at the start, 12"]);
+        refused(
+            &change("5000", "\"body.fields\" = \"two-per-face\""),
+            &["changes[0].set.\"body.fields\"", "20 at the start, 12"],
+        );
         refused(&change("5000", "\"body.size\" = 5.0"), &["w.toml", "changes[0].set", "body.skin"]);
         refused(&change("5000", ""), &["changes[0].set", "at least one"]);
-        refused("[[changes]]\nat_samples = 5000\nset = { \"arm.tool\" = 5.0 }\nwhen = 3\n", &["w.toml", "changes[0]", "when"]);
+        refused(
+            "[[changes]]\nat_samples = 5000\nset = { \"arm.tool\" = 5.0 }\nwhen = 3\n",
+            &["w.toml", "changes[0]", "when"],
+        );
         refused("[[changes]]\nset = { \"arm.tool\" = 5.0 }\n", &["w.toml", "changes[0]", "at_samples"]);
         refused("[body]\ndead_fields = [-1]\n", &["w.toml", "body.dead_fields"]);
     }

@@ -37,6 +37,35 @@ pub fn target_truth(body: &Body, map: &KernelMap) -> Vec<f64> {
         .collect()
 }
 
+/// How well the map's kernel sets still fit the body as it is (`metrics.json` `world`): of the
+/// targets' motor configurations, the fraction that touches the body now, and the fraction whose
+/// sensation now (as perceived) lies within δ/2 of the target's, i.e. that would still join its
+/// own set. Both are 1 in a world that never changed; after a change they say how much of the map
+/// describes a body that is gone (the truth columns alone cannot: a moved body leaves where a
+/// configuration puts the fingertip unchanged).
+pub fn world_fit(config: &Config, body: &Body, map: &KernelMap) -> serde_json::Value {
+    let n = map.len();
+    let mut sensation = vec![0f32; body.fields()];
+    let (mut touching, mut alike) = (0usize, 0usize);
+    for (i, q) in map.target_motor.iter().enumerate() {
+        if !body.sense(&q.map(|v| v as f64), &mut sensation) {
+            continue;
+        }
+        touching += 1;
+        crate::map::perceive(&mut sensation, config.map.sensation_exponent);
+        let d2: f64 = sensation.iter().zip(map.target(i)).map(|(a, b)| (*a as f64 - *b as f64).powi(2)).sum();
+        if d2.sqrt() <= map.delta / 2.0 {
+            alike += 1;
+        }
+    }
+    let fraction = |k: usize| if n == 0 { f64::NAN } else { k as f64 / n as f64 };
+    serde_json::json!({
+        "changes": config.changes.len(),
+        "targets_touching": fraction(touching),
+        "targets_felt_alike": fraction(alike),
+    })
+}
+
 /// CCA's input space: rho~'s classical MDS in this many times the output dimension (6 for one
 /// tip, 12 for two). CCA reduces points of an input space, and rho~ is far from Euclidean: about
 /// half the eigenvalues of its double-centred matrix are negative, the most negative a tenth of

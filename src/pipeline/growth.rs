@@ -174,38 +174,45 @@ pub fn explore_online(
     let mut growth = Vec::new();
     let mut contacts = 0usize;
     let mut failure = None;
-    world::explore_each_world(world, config.seed, &config.explore, threads, &progress.samples_done, |walk, mut c, last| {
-        if failure.is_some() {
-            return;
-        }
-        perceive_contacts(config, &mut c);
-        contacts += c.len();
-        if let Err(e) = online.ingest_contacts(&c, 4096) {
-            failure = Some(e);
-            return;
-        }
-        if !last {
-            return;
-        }
-        let done = (walk + 1) * config.explore.steps;
-        while next_milestone < milestones.len() && milestones[next_milestone] <= done {
-            let m = milestones[next_milestone];
-            if m < config.explore.samples() && online.len() >= 2 {
-                let mut point = growth_point(
-                    config,
-                    world.body_after(done),
-                    &online.to_kernel_map(),
-                    &online.rho(),
-                    m,
-                    contacts,
-                    threads,
-                );
-                point.body = world.index_at(done - 1);
-                growth.push(point);
+    world::explore_each_world(
+        world,
+        config.seed,
+        &config.explore,
+        threads,
+        &progress.samples_done,
+        |walk, mut c, last| {
+            if failure.is_some() {
+                return;
             }
-            next_milestone += 1;
-        }
-    });
+            perceive_contacts(config, &mut c);
+            contacts += c.len();
+            if let Err(e) = online.ingest_contacts(&c, 4096) {
+                failure = Some(e);
+                return;
+            }
+            if !last {
+                return;
+            }
+            let done = (walk + 1) * config.explore.steps;
+            while next_milestone < milestones.len() && milestones[next_milestone] <= done {
+                let m = milestones[next_milestone];
+                if m < config.explore.samples() && online.len() >= 2 {
+                    let mut point = growth_point(
+                        config,
+                        world.body_after(done),
+                        &online.to_kernel_map(),
+                        &online.rho(),
+                        m,
+                        contacts,
+                        threads,
+                    );
+                    point.body = world.index_at(done - 1);
+                    growth.push(point);
+                }
+                next_milestone += 1;
+            }
+        },
+    );
     if let Some(e) = failure {
         return Err(e.into());
     }

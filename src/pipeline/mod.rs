@@ -29,13 +29,13 @@ pub mod growth;
 pub mod run_folder;
 
 pub use evaluate::{
-    evaluate, evaluate_rho_tilde, farthest_targets, measure_embedding, target_truth, Evaluation,
+    evaluate, evaluate_rho_tilde, farthest_targets, measure_embedding, target_truth, world_fit, Evaluation,
     CCA_INPUT_DIMS_PER_OUTPUT,
 };
 pub use execute::{largest_step_mm, plan_and_execute, plan_and_execute_with, planning_map, BodyWorld, PlanRun};
 pub use growth::{
-    build_batch, explore_online, growth_point, growth_point_in_world, growth_point_with_mds, BuiltMap, GrowthMds, GrowthPoint,
-    GROWTH_RHO_MEMBERS,
+    build_batch, explore_online, growth_point, growth_point_in_world, growth_point_with_mds, BuiltMap, GrowthMds,
+    GrowthPoint, GROWTH_RHO_MEMBERS,
 };
 pub use run_folder::{map_metrics, write_figures, write_growth, write_representation, write_tables};
 
@@ -193,6 +193,9 @@ fn run_prepared(config: &Config, options: &RunOptions, progress: &Progress) -> R
     ));
     progress.stage("embedding");
     let evaluation = evaluate(config, &body, &map, &metric, &mut timer.timings);
+    if !config.changes.is_empty() {
+        extra.insert("world".into(), world_fit(config, &body, &map));
+    }
     progress.stage("plan");
     let (start, goal) = farthest_targets(&body, &map);
     let plan_run = timer.time("plan", || plan_and_execute(config, &body, &map, &metric, start, goal)).ok();

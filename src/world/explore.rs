@@ -105,8 +105,9 @@ unsafe fn run_walks_lanes<const AVX2: bool>(
     let mut sensation = vec![0f32; world.fields()];
     let base_index: [u64; LANES] = std::array::from_fn(|l| walks[l.min(active - 1)] * spec.steps);
     // The form of each body's fingertips (one on the tool axis, a symmetric pair, other).
-    let forms: Vec<(Option<f64>, Option<(f64, f64)>)> =
-        (0..world.len()).map(|b| (world.body(b).single_axis_tip_mm(), world.body(b).symmetric_pair_tips_mm())).collect();
+    let forms: Vec<TipForm> = (0..world.len())
+        .map(|b| (world.body(b).single_axis_tip_mm(), world.body(b).symmetric_pair_tips_mm()))
+        .collect();
     // One tip on the tool axis does not move with q6: its sine and cosine wait for the resync.
     let spin_matters = forms.iter().any(|(axis_tip, _)| axis_tip.is_none());
     // The body of each lane's sample (a scheduled change may fall inside a walk, and lanes run
@@ -213,9 +214,13 @@ unsafe fn run_walks_lanes<const AVX2: bool>(
     }
 }
 
+/// The form of a body's fingertips: one on the tool axis (its z), a symmetric pair (z, half the
+/// spacing), or neither.
+type TipForm = (Option<f64>, Option<(f64, f64)>);
+
 /// Which lanes' poses might touch `body` (bit l: lane l), `form` its fingertips' form.
 #[inline(always)]
-fn near_skin_mask(body: &Body, form: (Option<f64>, Option<(f64, f64)>), trig: &TrigLanes) -> u32 {
+fn near_skin_mask(body: &Body, form: TipForm, trig: &TrigLanes) -> u32 {
     match form {
         (Some(z_mm), _) => body.near_skin_lanes(&body.axis_point_in_base_lanes(trig, z_mm), NEAR_SKIN_MARGIN_MM),
         (None, Some((z_mm, half_mm))) => {
@@ -541,7 +546,8 @@ mod tests {
         let row = |c: &Contacts, i: usize| c.sensation[i * fields..(i + 1) * fields].to_vec();
         let felt = row(&reference, k);
         let dead = (0..fields).max_by(|&a, &b| felt[a].total_cmp(&felt[b])).unwrap();
-        let config = changing(&format!("[[changes]]\nat_samples = {at}\nset = {{ \"body.dead_fields\" = [{dead}] }}\n"));
+        let config =
+            changing(&format!("[[changes]]\nat_samples = {at}\nset = {{ \"body.dead_fields\" = [{dead}] }}\n"));
         let changed = explore_world(&BodySchedule::new(&config), 7, &config.explore, 2, &AtomicU64::new(0));
         assert_eq!(changed.len(), reference.len());
         assert_eq!(changed.sample_index, reference.sample_index);
@@ -578,7 +584,9 @@ mod tests {
                     return got;
                 }
                 // SAFETY: `AVX2` is false: no AVX2 instruction is used.
-                unsafe { run_walks_lanes::<false>(&world, 9, &walks, &config.explore, &mut outs, &progress, &mut emit) };
+                unsafe {
+                    run_walks_lanes::<false>(&world, 9, &walks, &config.explore, &mut outs, &progress, &mut emit)
+                };
                 got
             };
             let portable = run(Isa::Portable);

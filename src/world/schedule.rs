@@ -88,7 +88,10 @@ mod tests {
         let config = Config::from_toml_str(text, Path::new("t.toml"), &[]).unwrap();
         let s = BodySchedule::new(&config);
         assert_eq!(s.len(), 3);
-        assert_eq!((s.index_at(0), s.index_at(149), s.index_at(150), s.index_at(299), s.index_at(300)), (0, 0, 1, 1, 2));
+        assert_eq!(
+            (s.index_at(0), s.index_at(149), s.index_at(150), s.index_at(299), s.index_at(300)),
+            (0, 0, 1, 1, 2)
+        );
         assert_eq!((s.next_change_after(0), s.next_change_after(150), s.next_change_after(300)), (150, 300, u64::MAX));
         assert_eq!(s.body_after(150).single_axis_tip_mm(), Some(30.0));
         assert_eq!(s.body_after(151).single_axis_tip_mm(), Some(50.0));

@@ -77,7 +77,8 @@ pub struct BodyCounters {
 pub fn run(config: &Config, options: &BodyOptions) -> Result<BodyCounters, AgentError> {
     let (mut rt, mut peers) = startup::join(Role::Body, config, &options.common)?;
     let ports = step::Ports::open(&rt.node)?;
-    let mut body = stream::BodyState::new(config, &options.common.config_source, options.retain_contacts, rt.incarnation);
+    let mut body =
+        stream::BodyState::new(config, &options.common.config_source, options.retain_contacts, rt.incarnation);
     startup::announce_ready(&rt, &format!("incarnation {:016x}", rt.incarnation));
     let stop = loop {
         if let Some(stop) = rt.should_stop() {

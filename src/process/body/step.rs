@@ -175,7 +175,8 @@ impl BodyState {
             return true;
         }
         self.out.clear();
-        let position = (!planned).then(|| header.walk.saturating_mul(self.steps_per_walk).saturating_add(header.first_step));
+        let position =
+            (!planned).then(|| header.walk.saturating_mul(self.steps_per_walk).saturating_add(header.first_step));
         let refused = self.executor.execute(payload, planned, position, &mut self.out);
         if refused > 0 {
             self.counters.malformed_commands += refused as u64;

@@ -38,7 +38,13 @@ impl WorldState {
             raw: config.raw.clone(),
             initial: config.world(),
             file: file.to_path_buf(),
-            scheduled: config.raw.changes.iter().zip(&config.changes).map(|(r, c)| (c.at_samples, r.set.clone())).collect(),
+            scheduled: config
+                .raw
+                .changes
+                .iter()
+                .zip(&config.changes)
+                .map(|(r, c)| (c.at_samples, r.set.clone()))
+                .collect(),
             next: 0,
             pending: Vec::new(),
             scheduled_applied: 0,

@@ -27,6 +27,7 @@ impl CollectState<'_> {
             config,
             options,
             started,
+            world,
             body,
             total,
             mut growth,
@@ -55,7 +56,7 @@ impl CollectState<'_> {
         let metric =
             Metric { rho_tilde: metric::shortest_paths(&rho, options.threads), rho, members_used: map.members.len() };
         timings.insert("rho_tilde".into(), t.elapsed().as_secs_f64());
-        growth.push(pipeline::growth_point(
+        let mut last = pipeline::growth_point(
             config,
             &body,
             &map,
@@ -63,7 +64,9 @@ impl CollectState<'_> {
             total,
             snapshot.contacts as usize,
             options.threads,
-        ));
+        );
+        last.body = world.len() - 1;
+        growth.push(last);
         let evaluation = pipeline::evaluate(config, &body, &map, &metric, &mut timings);
         let plan_run = result
             .as_ref()

@@ -28,15 +28,16 @@ impl CollectState<'_> {
             if map.len() < 2 {
                 return Ok(());
             }
-            let (now, mds) = pipeline::growth_point_with_mds(
+            let (mut now, mds) = pipeline::growth_point_with_mds(
                 self.config,
-                &self.body,
+                self.world.body_after(h.samples),
                 &map,
                 &follower.replica().rho(),
                 h.samples,
                 h.contacts as usize,
                 self.options.threads,
             );
+            now.body = self.world.index_at(h.samples.saturating_sub(1));
             let mut rows: Vec<_> = self.growth.iter().filter(|g| g.samples < h.samples).cloned().collect();
             rows.push(now.clone());
             pipeline::write_growth(self.config, &self.options.out, &rows)?;
@@ -48,7 +49,13 @@ impl CollectState<'_> {
                     "{}: live at {} samples, {} kernel sets, MDS embedding, trustworthiness {:.3}, continuity {:.3}",
                     self.config.name, now.samples, now.kernel_sets, q.trustworthiness, q.continuity
                 );
-                pipeline::write_representation(&self.body, &self.options.out, &truth, &aligned, &title)?;
+                pipeline::write_representation(
+                    self.world.body_after(h.samples),
+                    &self.options.out,
+                    &truth,
+                    &aligned,
+                    &title,
+                )?;
             }
             self.live_refreshes += 1;
             return Ok(());

@@ -74,9 +74,9 @@ impl CollectState<'_> {
             if let Some(h) = follower.last_snapshot().copied() {
                 let map = follower.replica().to_kernel_map();
                 if h.request_id == wire::GROWTH_SNAPSHOT | self.next_milestone as u64 && map.len() >= 2 {
-                    self.growth.push(pipeline::growth_point(
+                    self.growth.push(pipeline::growth_point_in_world(
                         self.config,
-                        &self.body,
+                        &self.world,
                         &map,
                         &follower.replica().rho(),
                         h.samples,

@@ -23,7 +23,7 @@ use crate::pipeline::GrowthPoint;
 use crate::process::lives::Lives;
 use crate::process::replica::MapFollower;
 use crate::process::{AgentError, Peers, Runtime, Seen, SequenceTracker, WARN};
-use crate::world::Body;
+use crate::world::{Body, BodySchedule};
 
 /// The collector's ports: the truth (subscribed to right before the planned move: the babbling's
 /// truth is not needed here), the planner's results in, goals out, wake-ups out, and the map (a
@@ -58,7 +58,10 @@ pub(super) struct CollectState<'a> {
     pub(super) config: &'a Config,
     pub(super) options: &'a CollectOptions,
     pub(super) started: Instant,
-    /// The scenario's body model (the task and the evaluation use truth).
+    /// The body in force at each sample (the scenario's scheduled changes): a growth point is
+    /// measured against the body of its milestone.
+    pub(super) world: BodySchedule,
+    /// The body as it is at the end (the task and the evaluation use its truth).
     pub(super) body: Body,
     pub(super) total: u64,
     pub(super) milestones: Vec<u64>,
@@ -88,7 +91,8 @@ impl<'a> CollectState<'a> {
             config,
             options,
             started,
-            body: Body::new(config),
+            world: BodySchedule::new(config),
+            body: BodySchedule::new(config).last().clone(),
             total: config.explore.samples(),
             milestones: config.explore.growth_milestones(),
             next_milestone: 0,

@@ -35,11 +35,8 @@ pub fn growth(
             return no_data(area);
         }
         // Start at or below a power of ten: plotters labels the log axis from the first decade on.
-        let (lo, hi) = if log {
-            ((lo / 1.15).min(10f64.powf((lo.log10() + 1e-9).floor())), hi * 1.15)
-        } else {
-            (0.0, hi * 1.02)
-        };
+        let (lo, hi) =
+            if log { ((lo / 1.15).min(10f64.powf((lo.log10() + 1e-9).floor())), hi * 1.15) } else { (0.0, hi * 1.02) };
         let panels = area.split_evenly((n_panels, 1));
         for (i, panel) in panels.iter().enumerate() {
             let x_desc = if i + 1 == n_panels { "motor samples" } else { "" };
