@@ -33,6 +33,7 @@ class Kind:
     GOAL = 8
     PLAN_RESULT = 9
     STATUS = 10
+    WORLD_CHANGE = 11
 
 
 class _Wire(ctypes.Structure):
@@ -246,6 +247,21 @@ class PlanResultHeader(_Wire):
     ]
 
 
+WORLD_CHANGE_TEXT = 1024
+
+
+class WorldChange(_Wire):
+    """A change of the world asked for at run time: `len` bytes of `text`, TOML of the keys."""
+
+    _fields_ = [
+        ("envelope", Envelope),
+        ("request_id", ctypes.c_uint64),
+        ("len", ctypes.c_uint32),
+        ("_reserved", ctypes.c_uint32),
+        ("text", ctypes.c_uint8 * WORLD_CHANGE_TEXT),
+    ]
+
+
 class Counter(_Wire):
     _fields_ = [("name", ctypes.c_uint8 * COUNTER_NAME), ("value", ctypes.c_uint64)]
 
@@ -295,6 +311,7 @@ ALL = [
     PlanResultHeader,
     Counter,
     Status,
+    WorldChange,
 ]
 """Every wire type, in the order `sm-tap layout` lists them."""
 
@@ -340,6 +357,7 @@ def constants() -> dict:
         "MAX_FIELDS": MAX_FIELDS,
         "MAX_COUNTERS": MAX_COUNTERS,
         "COUNTER_NAME": COUNTER_NAME,
+        "WORLD_CHANGE_TEXT": WORLD_CHANGE_TEXT,
     }
     for prefix, cls in (("kind", Kind), ("change", ChangeKind), ("state", State)):
         for key, value in vars(cls).items():

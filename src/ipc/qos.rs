@@ -99,6 +99,9 @@ pub const SNAPSHOT: Qos =
 pub const GOALS: Qos = Qos { buffer: 16, history: 0, publishers: places(1, 7), subscribers: places(1, 3) };
 /// Own: the planner publishes, the collector subscribes; outside subscribers: `sm-goal`, taps.
 pub const PLAN_RESULTS: Qos = Qos { buffer: 16, history: 1, publishers: places(1, 1), subscribers: places(1, 7) };
+/// Changes of the world asked for at run time. Own: the body and the collector subscribe; outside
+/// publishers: `sm-body change` (no own process publishes: a change comes from outside).
+pub const WORLD_CHANGES: Qos = Qos { buffer: 16, history: 0, publishers: places(0, 2), subscribers: places(2, 3) };
 /// History 1: a late reader gets the last status at once. Own: the role publishes, each of the
 /// other three roles subscribes.
 pub const STATUS: Qos = Qos { buffer: 4, history: 1, publishers: places(1, 1), subscribers: places(3, 6) };
@@ -116,6 +119,7 @@ pub fn of(name: &str) -> Option<Qos> {
         n::SNAPSHOT => SNAPSHOT,
         n::GOALS => GOALS,
         n::PLAN_RESULTS => PLAN_RESULTS,
+        n::WORLD_CHANGES => WORLD_CHANGES,
         s if s.starts_with("sm/status/") => STATUS,
         _ => return None,
     })
@@ -244,6 +248,9 @@ mod tests {
             assert_eq!(of(&names::status(r)), Some(STATUS));
         }
         assert_eq!(of("sm/nothing"), None);
+        assert_eq!(of(names::WORLD_CHANGES), Some(WORLD_CHANGES));
+        let q = of(names::WORLD_CHANGES).unwrap();
+        assert!(q.publishers.outside >= 1 && q.subscribers.own == 2, "{q:?}");
         assert!(is_own("sm-mapper-rx") && !is_own("sm-tap") && !is_own("sm-python"));
     }
 }

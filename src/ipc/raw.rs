@@ -42,6 +42,7 @@ pub fn catalogue() -> Vec<ServiceSpec> {
         spec("snapshot", names::SNAPSHOT, SnapshotHeader::TYPE_NAME, Some(MapChange::TYPE_NAME)),
         spec("goals", names::GOALS, Goal::TYPE_NAME, None),
         spec("results", names::PLAN_RESULTS, PlanResultHeader::TYPE_NAME, Some(PlanStep::TYPE_NAME)),
+        spec("world-changes", names::WORLD_CHANGES, WorldChange::TYPE_NAME, None),
     ];
     for r in Role::ALL {
         out.push(spec(&format!("status/{}", r.name()), &names::status(r), Status::TYPE_NAME, None));
@@ -181,6 +182,7 @@ pub fn subscribe(
         SampleAck::TYPE_NAME => single::<SampleAck>(node, s, buffer),
         SnapshotRequest::TYPE_NAME => single::<SnapshotRequest>(node, s, buffer),
         Goal::TYPE_NAME => single::<Goal>(node, s, buffer),
+        WorldChange::TYPE_NAME => single::<WorldChange>(node, s, buffer),
         _ => single::<Status>(node, s, buffer),
     }
 }
@@ -192,7 +194,7 @@ mod tests {
     #[test]
     fn the_catalogue_names_every_service_once_with_types_of_the_layout_table() {
         let all = catalogue();
-        assert_eq!(all.len(), 13);
+        assert_eq!(all.len(), 14);
         let table = layouts();
         let known = |t: &str| table.iter().any(|l| l.type_name == t);
         for s in &all {

@@ -83,6 +83,7 @@ pub mod names {
     pub const SNAPSHOT: &str = "sm/map/snapshot";
     pub const GOALS: &str = "sm/plan/goals";
     pub const PLAN_RESULTS: &str = "sm/plan/results";
+    pub const WORLD_CHANGES: &str = "sm/body/world-changes";
 
     pub fn status(role: super::Role) -> String {
         format!("sm/status/{}", role.name())

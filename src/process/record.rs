@@ -305,7 +305,7 @@ fn json_view(table: &[crate::ipc::wire::TypeLayout], spec: &ServiceSpec, data: &
                 records.chunks_exact(record_size.max(1)).map(|r| decode(table, record, r)).collect();
             Some(json!({ "header": decode(table, spec.header, header), "steps": steps }))
         }
-        "goals" | "requests" => Some(decode(table, spec.header, header)),
+        "goals" | "requests" | "world-changes" => Some(decode(table, spec.header, header)),
         s if s.starts_with("status/") => Some(decode(table, spec.header, header)),
         _ => None,
     }

@@ -35,7 +35,8 @@ wire_values!(
     PlanStep,
     PlanResultHeader,
     Counter,
-    Status
+    Status,
+    WorldChange
 );
 
 /// The bytes of a slice of wire values, as they lie in shared memory.

@@ -98,6 +98,7 @@ pub fn constants() -> std::collections::BTreeMap<String, u64> {
     put("MAX_FIELDS", crate::config::MAX_FIELDS as u64);
     put("MAX_COUNTERS", MAX_COUNTERS as u64);
     put("COUNTER_NAME", COUNTER_NAME as u64);
+    put("WORLD_CHANGE_TEXT", WORLD_CHANGE_TEXT as u64);
     let kinds = [
         ("COMMANDS", Kind::Commands),
         ("SAMPLES", Kind::Samples),
@@ -109,6 +110,7 @@ pub fn constants() -> std::collections::BTreeMap<String, u64> {
         ("GOAL", Kind::Goal),
         ("PLAN_RESULT", Kind::PlanResult),
         ("STATUS", Kind::Status),
+        ("WORLD_CHANGE", Kind::WorldChange),
     ];
     for (name, kind) in kinds {
         put(&format!("kind::{name}"), kind as u64);
@@ -220,6 +222,7 @@ fn table() -> Vec<TypeLayout> {
         ),
         layout!(Counter, [name, value]),
         layout!(Status, [envelope, pid, state, counters_used, _reserved, started_unix_ns, counters]),
+        layout!(WorldChange, [envelope, request_id, len, _reserved, text]),
     ]
 }
 

@@ -29,6 +29,7 @@ mod plan;
 mod samples;
 mod status;
 mod truth;
+mod world;
 
 pub use commands::*;
 pub use decode::{bytes_of, decode, envelope_of, message_json, to_json, values_from, WireValue};
@@ -39,6 +40,7 @@ pub use plan::*;
 pub use samples::*;
 pub use status::*;
 pub use truth::*;
+pub use world::*;
 
 use std::time::{SystemTime, UNIX_EPOCH};
 
@@ -61,6 +63,7 @@ pub enum Kind {
     Goal = 8,
     PlanResult = 9,
     Status = 10,
+    WorldChange = 11,
 }
 
 /// Why a message was refused.

@@ -14,7 +14,12 @@
 //! Flow control (see `process`): a sample batch is published only within the mapper's credit; every
 //! batch is retained until the mapper reports it durable (in a snapshot on disk) and replayed to a
 //! restarted mapper; without credit the body takes no new command, so the babbler stops too.
+//!
+//! The world may change under the agent (`world.rs`): the scenario's scheduled changes at their
+//! sample positions, and changes asked for while it runs (`change.rs`, `sm-body change`), at the
+//! next batch; the agent is never told.
 
+mod change;
 mod executor;
 mod step;
 mod stream;
@@ -25,6 +30,7 @@ use crate::ipc::service::Role;
 use crate::process::startup;
 use crate::process::{AgentError, CommonOptions};
 
+pub use change::{ask as ask_change, ChangeAnswer};
 pub use executor::{Executed, Executor, RESYNC_COMMANDS};
 pub use world::WorldState;
 

@@ -16,7 +16,7 @@ use crate::ipc::publishers::publisher_node_name;
 use crate::ipc::service::{self, names, qos, IpcError, Role, Srv, Wakers};
 use crate::ipc::wire::{
     self, state, CommandHeader, Kind, MotorCommand, Origin, SampleAck, SampleHeader, SampleRecord, TruthHeader,
-    TruthRecord,
+    TruthRecord, WorldChange,
 };
 use crate::process::{peak_memory_kib, Peers, Runtime, Seen, Stop, DEBUG, INFO, WARN};
 
@@ -27,6 +27,7 @@ pub(super) struct Ports {
     samples: Publisher<Srv, [SampleRecord], SampleHeader>,
     truth: Publisher<Srv, [TruthRecord], TruthHeader>,
     acks: Subscriber<Srv, SampleAck, ()>,
+    world_changes: Subscriber<Srv, WorldChange, ()>,
     wake_readers: Wakers,
     wake_analysis: Wakers,
 }
@@ -42,11 +43,14 @@ impl Ports {
         let truth = service::slice_publisher(node, &truth_factory, names::TRUTH, 512, 2)?;
         let ack_factory = service::open_single::<SampleAck>(node, names::SAMPLE_ACK, qos::SAMPLE_ACK)?;
         let acks = service::subscriber(node, &ack_factory, names::SAMPLE_ACK, qos::SAMPLE_ACK)?;
+        let changes_factory = service::open_single::<WorldChange>(node, names::WORLD_CHANGES, qos::WORLD_CHANGES)?;
+        let world_changes = service::subscriber(node, &changes_factory, names::WORLD_CHANGES, qos::WORLD_CHANGES)?;
         let wake_readers = Wakers::new(node, &[Role::Mapper, Role::Planner])?;
         let wake_analysis = Wakers::new(node, &[Role::Collect])?;
         // Receive once: the subscriber is connected before anyone is told we are ready.
         let _ = commands.has_samples();
-        Ok(Ports { commands_factory, commands, samples, truth, acks, wake_readers, wake_analysis })
+        let _ = world_changes.has_samples();
+        Ok(Ports { commands_factory, commands, samples, truth, acks, world_changes, wake_readers, wake_analysis })
     }
 }
 
@@ -54,6 +58,7 @@ impl BodyState {
     /// One loop turn; true if there was work (the loop then does not sleep).
     pub(super) fn step(&mut self, rt: &mut Runtime, peers: &mut Peers, ports: &Ports) -> bool {
         self.take_credits(rt, ports);
+        self.take_world_changes(rt, ports);
         let mut busy = self.publish_credited(ports);
         if busy {
             ports.wake_readers.notify();
@@ -86,6 +91,28 @@ impl BodyState {
                         self.warned_incarnations.push(ack.envelope.incarnation);
                         agent_log!(WARN, "body", "refused a mapper credit: {e}");
                     }
+                }
+            }
+        }
+    }
+
+    /// Changes of the world asked for at run time (`sm-body change`): checked against the world in
+    /// force and applied at the next batch, or refused and counted.
+    fn take_world_changes(&mut self, rt: &Runtime, ports: &Ports) {
+        while let Ok(Some(sample)) = ports.world_changes.receive() {
+            let change = sample.payload();
+            let asked = match (change.envelope.check(Kind::WorldChange, rt.fingerprint), change.text()) {
+                (Err(e), _) => Err(e.to_string()),
+                (Ok(()), None) => Err("its text is not UTF-8 or longer than the message".to_string()),
+                (Ok(()), Some(text)) => self.executor.world_mut().ask_text(text).map_err(|e| e.to_string()),
+            };
+            match asked {
+                Ok(()) => agent_log!(INFO, "body", "a change of the world asked for: {}", change.text().unwrap_or("")),
+                Err(e) => {
+                    if change.envelope.check(Kind::WorldChange, rt.fingerprint).is_err() {
+                        self.executor.world_mut().refused += 1;
+                    }
+                    agent_log!(WARN, "body", "refused a change of the world: {e}");
                 }
             }
         }
@@ -327,6 +354,7 @@ impl BodyState {
                 ("babble_position", self.babble_position),
                 ("world_changes", self.executor.world().version()),
                 ("world_changes_scheduled", self.executor.world().scheduled_applied),
+                ("world_changes_asked", self.executor.world().runtime_asked),
                 ("world_changes_runtime", self.executor.world().runtime_applied),
                 ("world_changes_refused", self.executor.world().refused),
                 ("commands_waiting", commands_waiting as u64),

@@ -22,9 +22,13 @@ pub struct WorldState {
     /// The scenario's scheduled changes: position and keys; `next` the first not yet applied.
     scheduled: Vec<(u64, toml::Table)>,
     next: usize,
-    /// Changes asked for at run time, applied at the start of the next batch.
+    /// Changes asked for at run time, applied at the start of the next batch, and the world keys
+    /// once they are (what the next change asked for is checked against).
     pending: Vec<toml::Table>,
+    asked_raw: RawConfig,
     pub scheduled_applied: u64,
+    /// Runtime changes received and found to apply (queued for the next batch), and applied.
+    pub runtime_asked: u64,
     pub runtime_applied: u64,
     /// Changes that did not apply to the world in force (a runtime change refused by the body,
     /// or a scheduled change that a runtime change made impossible).
@@ -47,7 +51,9 @@ impl WorldState {
                 .collect(),
             next: 0,
             pending: Vec::new(),
+            asked_raw: config.raw.clone(),
             scheduled_applied: 0,
+            runtime_asked: 0,
             runtime_applied: 0,
             refused: 0,
         }
@@ -67,12 +73,14 @@ impl WorldState {
         self.scheduled.get(self.next).map_or(u64::MAX, |(at, _)| *at)
     }
 
-    /// Checks a change asked for at run time against the world in force and queues it for the
-    /// next batch; refused (and counted) when it does not apply.
+    /// Checks a change asked for at run time against the world in force (with the changes still
+    /// waiting for the next batch) and queues it; refused (and counted) when it does not apply.
     pub fn ask(&mut self, set: toml::Table) -> Result<(), ConfigError> {
-        match apply_world_change(&self.raw, &set, &self.initial, &self.file, "change") {
-            Ok(_) => {
+        match apply_world_change(&self.asked_raw, &set, &self.initial, &self.file, "change") {
+            Ok((raw, _)) => {
+                self.asked_raw = raw;
                 self.pending.push(set);
+                self.runtime_asked += 1;
                 Ok(())
             }
             Err(e) => {
@@ -80,6 +88,15 @@ impl WorldState {
                 Err(e)
             }
         }
+    }
+
+    /// A change asked for at run time, as the message carries it (TOML of the keys it sets).
+    pub fn ask_text(&mut self, text: &str) -> Result<(), ConfigError> {
+        let set = text.parse::<toml::Table>().map_err(|e| {
+            self.refused += 1;
+            ConfigError::Change { arg: text.to_string(), message: format!("not TOML: {}", e.message()) }
+        })?;
+        self.ask(set)
     }
 
     /// Applies the runtime changes asked for since the last batch.
@@ -113,6 +130,13 @@ impl WorldState {
             Ok((raw, world)) => {
                 self.raw = raw;
                 self.body = Body::of_world(&world);
+                // What waits is checked from here on, on top of this.
+                self.asked_raw = self.raw.clone();
+                for p in &self.pending {
+                    if let Ok((raw, _)) = apply_world_change(&self.asked_raw, p, &self.initial, &self.file, "change") {
+                        self.asked_raw = raw;
+                    }
+                }
                 true
             }
             Err(e) => {

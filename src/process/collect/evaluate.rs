@@ -68,6 +68,8 @@ impl CollectState<'_> {
         last.body = world.len() - 1;
         growth.push(last);
         let evaluation = pipeline::evaluate(config, &body, &map, &metric, &mut timings);
+        let world_fit = (!config.changes.is_empty() || counter(body_status.as_ref(), "world_changes") > 0)
+            .then(|| pipeline::world_fit(config, &body, &map));
         let plan_run = result
             .as_ref()
             .filter(|(h, _)| h.status == plan_status::REACHED || h.status == plan_status::NOT_REACHED)
@@ -106,6 +108,9 @@ impl CollectState<'_> {
         extra.insert("agent".into(), json!(rt.agent.name));
         extra.insert("outcome".into(), json!("complete"));
         extra.insert("lost".into(), json!(lost));
+        if let Some(fit) = world_fit {
+            extra.insert("world".into(), fit);
+        }
         extra.insert("restarts".into(), lives.to_json());
         extra.insert("ledger".into(), json!(ledger));
         extra.insert(

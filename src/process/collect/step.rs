@@ -16,13 +16,16 @@ use super::CollectOptions;
 use crate::agent_log;
 use crate::config::Config;
 use crate::ipc::service::{self, names, qos, Role, Srv, Wakers};
-use crate::ipc::wire::{self, state, Goal, Kind, Origin, PlanResultHeader, PlanStep, TruthHeader, TruthRecord};
+use crate::ipc::wire::{
+    self, state, Goal, Kind, Origin, PlanResultHeader, PlanStep, TruthHeader, TruthRecord, WorldChange,
+};
 use crate::map::KernelMap;
 use crate::metric;
 use crate::pipeline::GrowthPoint;
+use crate::process::body::WorldState;
 use crate::process::lives::Lives;
 use crate::process::replica::MapFollower;
-use crate::process::{AgentError, Peers, Runtime, Seen, SequenceTracker, WARN};
+use crate::process::{AgentError, Peers, Runtime, Seen, SequenceTracker, INFO, WARN};
 use crate::world::{Body, BodySchedule};
 
 /// The collector's ports: the truth (subscribed to right before the planned move: the babbling's
@@ -35,6 +38,8 @@ pub(super) struct Ports {
     pub(super) goals: Publisher<Srv, Goal, ()>,
     pub(super) wake_planner: Wakers,
     pub(super) follower: MapFollower,
+    /// Changes of the world asked for at run time (the body's truth follows them).
+    pub(super) world_changes: Subscriber<Srv, WorldChange, ()>,
 }
 
 impl Ports {
@@ -47,8 +52,11 @@ impl Ports {
         let goals = service::single_publisher(node, &goals_factory, names::GOALS)?;
         let wake_planner = Wakers::new(node, &[Role::Planner])?;
         let follower = MapFollower::new(node, config, "collect", incarnation, false)?;
+        let changes_factory = service::open_single::<WorldChange>(node, names::WORLD_CHANGES, qos::WORLD_CHANGES)?;
+        let world_changes = service::subscriber(node, &changes_factory, names::WORLD_CHANGES, qos::WORLD_CHANGES)?;
         let _ = results.has_samples();
-        Ok(Ports { truth_factory, truth: None, results, goals, wake_planner, follower })
+        let _ = world_changes.has_samples();
+        Ok(Ports { truth_factory, truth: None, results, goals, wake_planner, follower, world_changes })
     }
 }
 
@@ -61,8 +69,10 @@ pub(super) struct CollectState<'a> {
     /// The body in force at each sample (the scenario's scheduled changes): a growth point is
     /// measured against the body of its milestone.
     pub(super) world: BodySchedule,
-    /// The body as it is at the end (the task and the evaluation use its truth).
+    /// The body as it is at the end (the task and the evaluation use its truth): the last
+    /// scheduled body, changed by what was asked for at run time.
     pub(super) body: Body,
+    pub(super) world_now: WorldState,
     pub(super) total: u64,
     pub(super) milestones: Vec<u64>,
     /// The next growth milestone to pull from the mapper, and whether its snapshot is on its way.
@@ -93,6 +103,11 @@ impl<'a> CollectState<'a> {
             started,
             world: BodySchedule::new(config),
             body: BodySchedule::new(config).last().clone(),
+            world_now: {
+                let mut w = WorldState::new(config, std::path::Path::new(&options.common.config_source));
+                w.advance_to(u64::MAX);
+                w
+            },
             total: config.explore.samples(),
             milestones: config.explore.growth_milestones(),
             next_milestone: 0,
@@ -118,6 +133,7 @@ impl<'a> CollectState<'a> {
     pub(super) fn step(&mut self, rt: &mut Runtime, peers: &mut Peers, ports: &mut Ports) -> Result<bool, AgentError> {
         peers.poll_mismatch(rt.fingerprint);
         self.take_truth(rt, ports);
+        self.take_world_changes(rt, ports);
         ports.follower.poll();
         let body_status = peers.get_any(Role::Body).copied();
         let mapper_status = peers.get_any(Role::Mapper).copied();
@@ -154,6 +170,27 @@ impl<'a> CollectState<'a> {
             }
             if h.origin == Origin::Plan as u32 {
                 self.plan_truth.insert((h.request_id, h.command_sequence), sample.payload().to_vec());
+            }
+        }
+    }
+
+    /// A change of the world asked for at run time: the body applies it at its next batch, the
+    /// truth of the end is the body's after it (after every scheduled change: when a runtime
+    /// change and a scheduled one set the same key, the body's order is the order of the run).
+    fn take_world_changes(&mut self, rt: &Runtime, ports: &Ports) {
+        while let Ok(Some(sample)) = ports.world_changes.receive() {
+            let change = sample.payload();
+            let Some(text) = change.text().filter(|_| change.envelope.check(Kind::WorldChange, rt.fingerprint).is_ok())
+            else {
+                continue;
+            };
+            match self.world_now.ask_text(text) {
+                Ok(()) => {
+                    self.world_now.apply_pending();
+                    self.body = self.world_now.body().clone();
+                    agent_log!(INFO, "collect", "the world changed at run time: {text}");
+                }
+                Err(e) => agent_log!(WARN, "collect", "a change of the world the body will refuse: {e}"),
             }
         }
     }
