@@ -233,7 +233,7 @@ mod tests {
     #[test]
     fn the_table_covers_each_type_whole_and_in_order() {
         let all = layouts();
-        assert_eq!(all.len(), 17);
+        assert_eq!(all.len(), 18);
         let mut names: Vec<&str> = all.iter().map(|t| t.type_name).collect();
         names.sort();
         names.dedup();
