@@ -125,6 +125,15 @@ pub fn growth_point_in_world(
     point
 }
 
+/// Contacts `start..end` of `c`, in order.
+fn contacts_between(c: &Contacts, start: usize, end: usize) -> Contacts {
+    let mut out = Contacts::new(c.fields);
+    for i in start..end {
+        out.push(c.motor[i], c.sensation_of(i), c.sample_index[i]);
+    }
+    out
+}
+
 /// Algorithm 1 on the whole exploration, with growth points on its prefixes (each against the
 /// body in force at its milestone).
 pub fn build_batch(config: &Config, world: &BodySchedule, contacts: &Contacts, threads: usize) -> BuiltMap {
@@ -156,8 +165,8 @@ pub fn build_batch(config: &Config, world: &BodySchedule, contacts: &Contacts, t
 /// Explores and maps at once: each walk's contacts go to the online mapper as soon as the walk
 /// is done, in walk order, so memory holds the map and the walks in flight, not the exploration.
 /// With `snapshot`, the final state of the mapper is saved there (a restartable map). A growth
-/// point is taken at the end of the walk that holds its milestone, against the body in force
-/// then.
+/// point of a decade milestone is taken at the end of the walk that holds it, one of a change's
+/// milestones at its sample exactly; each against the body in force then.
 pub fn explore_online(
     config: &Config,
     world: &BodySchedule,
@@ -170,10 +179,29 @@ pub fn explore_online(
     online.set_record_events(false);
     online.set_threads(threads);
     let milestones = config.growth_milestones();
+    // The milestones of a change are taken at their sample exactly (the chunk that holds one is
+    // ingested in two parts); the decade ones, as always, at the end of the walk that holds them.
+    let decades = config.explore.growth_milestones();
+    let exact = |m: u64| !decades.contains(&m);
     let mut next_milestone = 0;
     let mut growth = Vec::new();
     let mut contacts = 0usize;
     let mut failure = None;
+    let measure = |online: &OnlineMapper, m: u64, at: u64, contacts: usize, growth: &mut Vec<GrowthPoint>| {
+        if m < config.explore.samples() && online.len() >= 2 {
+            let mut point = growth_point(
+                config,
+                world.body_after(at),
+                &online.to_kernel_map(),
+                &online.rho(),
+                m,
+                contacts,
+                threads,
+            );
+            point.body = world.index_at(at.saturating_sub(1));
+            growth.push(point);
+        }
+    };
     world::explore_each_world(
         world,
         config.seed,
@@ -185,30 +213,34 @@ pub fn explore_online(
                 return;
             }
             perceive_contacts(config, &mut c);
-            contacts += c.len();
-            if let Err(e) = online.ingest_contacts(&c, 4096) {
+            let mut start = 0;
+            while next_milestone < milestones.len() && exact(milestones[next_milestone]) {
+                let m = milestones[next_milestone];
+                let cut = c.sample_index.partition_point(|&i| i < m);
+                if cut == c.len() {
+                    break;
+                }
+                if let Err(e) = online.ingest_contacts(&contacts_between(&c, start, cut), 4096) {
+                    failure = Some(e);
+                    return;
+                }
+                measure(&online, m, m, contacts + cut, &mut growth);
+                start = cut;
+                next_milestone += 1;
+            }
+            let rest = if start == 0 { None } else { Some(contacts_between(&c, start, c.len())) };
+            if let Err(e) = online.ingest_contacts(rest.as_ref().unwrap_or(&c), 4096) {
                 failure = Some(e);
                 return;
             }
+            contacts += c.len();
             if !last {
                 return;
             }
             let done = (walk + 1) * config.explore.steps;
             while next_milestone < milestones.len() && milestones[next_milestone] <= done {
                 let m = milestones[next_milestone];
-                if m < config.explore.samples() && online.len() >= 2 {
-                    let mut point = growth_point(
-                        config,
-                        world.body_after(done),
-                        &online.to_kernel_map(),
-                        &online.rho(),
-                        m,
-                        contacts,
-                        threads,
-                    );
-                    point.body = world.index_at(done - 1);
-                    growth.push(point);
-                }
+                measure(&online, m, if exact(m) { m } else { done }, contacts, &mut growth);
                 next_milestone += 1;
             }
         },
