@@ -12,7 +12,7 @@ use crate::eval;
 use crate::map::{self, online::OnlineMapper, KernelMap};
 use crate::metric;
 use crate::world;
-use crate::world::Body;
+use crate::world::{Body, BodySchedule};
 
 use super::{perceive_contacts, target_truth, PipelineError, Progress};
 
@@ -28,6 +28,9 @@ pub struct GrowthPoint {
     /// Of the MDS embedding of rho~ against the truth (k = 10).
     pub trustworthiness: f64,
     pub continuity: f64,
+    /// The body the point was measured against, the one in force: 0 the first, k after the
+    /// k-th scheduled change.
+    pub body: usize,
 }
 
 /// Measures a map for growth.csv (MDS only: it is the cheap one).
@@ -73,6 +76,7 @@ pub fn growth_point_with_mds(
         rho_edges,
         trustworthiness: f64::NAN,
         continuity: f64::NAN,
+        body: 0,
     };
     if n <= 25 {
         return (point, None);
@@ -105,10 +109,36 @@ pub struct BuiltMap {
     pub contacts: usize,
 }
 
-/// Algorithm 1 on the whole exploration, with growth points on its prefixes.
-pub fn build_batch(config: &Config, body: &Body, contacts: &Contacts, threads: usize) -> BuiltMap {
+/// [`growth_point`] against the body in force once `samples` samples are executed (the truth of
+/// a changing world is the current body's), marked with that body.
+pub fn growth_point_in_world(
+    config: &Config,
+    world: &BodySchedule,
+    map: &KernelMap,
+    rho: &metric::SquareMatrix,
+    samples: u64,
+    contacts: usize,
+    threads: usize,
+) -> GrowthPoint {
+    let mut point = growth_point(config, world.body_after(samples), map, rho, samples, contacts, threads);
+    point.body = world.index_at(samples.saturating_sub(1));
+    point
+}
+
+/// Contacts `start..end` of `c`, in order.
+fn contacts_between(c: &Contacts, start: usize, end: usize) -> Contacts {
+    let mut out = Contacts::new(c.fields);
+    for i in start..end {
+        out.push(c.motor[i], c.sensation_of(i), c.sample_index[i]);
+    }
+    out
+}
+
+/// Algorithm 1 on the whole exploration, with growth points on its prefixes (each against the
+/// body in force at its milestone).
+pub fn build_batch(config: &Config, world: &BodySchedule, contacts: &Contacts, threads: usize) -> BuiltMap {
     let mut growth = Vec::new();
-    for m in config.explore.growth_milestones() {
+    for m in config.growth_milestones() {
         // Contacts are in arrival order: a prefix is the exploration up to m samples.
         let c = contacts.sample_index.partition_point(|&i| i < m);
         if c < 2 || m == config.explore.samples() {
@@ -118,7 +148,7 @@ pub fn build_batch(config: &Config, body: &Body, contacts: &Contacts, threads: u
         let map = map::build_kernel_sets(&prefix, config.map.targets, config.map.delta);
         // A growth point is a picture of the trend: rho over at most 16 members per set.
         let rho = metric::compute(&map, Some(GROWTH_RHO_MEMBERS), threads).rho;
-        growth.push(growth_point(config, body, &map, &rho, m, c, threads));
+        growth.push(growth_point_in_world(config, world, &map, &rho, m, c, threads));
     }
     let map = map::build_kernel_sets(contacts, config.map.targets, config.map.delta);
     let delta_rule = match config.map.delta {
@@ -134,10 +164,12 @@ pub fn build_batch(config: &Config, body: &Body, contacts: &Contacts, threads: u
 
 /// Explores and maps at once: each walk's contacts go to the online mapper as soon as the walk
 /// is done, in walk order, so memory holds the map and the walks in flight, not the exploration.
-/// With `snapshot`, the final state of the mapper is saved there (a restartable map).
+/// With `snapshot`, the final state of the mapper is saved there (a restartable map). A growth
+/// point of a decade milestone is taken at the end of the walk that holds it, one of a change's
+/// milestones at its sample exactly; each against the body in force then.
 pub fn explore_online(
     config: &Config,
-    body: &Body,
+    world: &BodySchedule,
     threads: usize,
     progress: &Progress,
     snapshot: Option<&Path>,
@@ -146,33 +178,73 @@ pub fn explore_online(
     let mut online = OnlineMapper::new(config)?;
     online.set_record_events(false);
     online.set_threads(threads);
-    let milestones = config.explore.growth_milestones();
+    let milestones = config.growth_milestones();
+    // The milestones of a change are taken at their sample exactly (the chunk that holds one is
+    // ingested in two parts); the decade ones, as always, at the end of the walk that holds them.
+    let decades = config.explore.growth_milestones();
+    let exact = |m: u64| !decades.contains(&m);
     let mut next_milestone = 0;
     let mut growth = Vec::new();
     let mut contacts = 0usize;
     let mut failure = None;
-    world::explore_each(body, config.seed, &config.explore, threads, &progress.samples_done, |walk, mut c, last| {
-        if failure.is_some() {
-            return;
+    let measure = |online: &OnlineMapper, m: u64, at: u64, contacts: usize, growth: &mut Vec<GrowthPoint>| {
+        if m < config.explore.samples() && online.len() >= 2 {
+            let mut point = growth_point(
+                config,
+                world.body_after(at),
+                &online.to_kernel_map(),
+                &online.rho(),
+                m,
+                contacts,
+                threads,
+            );
+            point.body = world.index_at(at.saturating_sub(1));
+            growth.push(point);
         }
-        perceive_contacts(config, &mut c);
-        contacts += c.len();
-        if let Err(e) = online.ingest_contacts(&c, 4096) {
-            failure = Some(e);
-            return;
-        }
-        if !last {
-            return;
-        }
-        let done = (walk + 1) * config.explore.steps;
-        while next_milestone < milestones.len() && milestones[next_milestone] <= done {
-            let m = milestones[next_milestone];
-            if m < config.explore.samples() && online.len() >= 2 {
-                growth.push(growth_point(config, body, &online.to_kernel_map(), &online.rho(), m, contacts, threads));
+    };
+    world::explore_each_world(
+        world,
+        config.seed,
+        &config.explore,
+        threads,
+        &progress.samples_done,
+        |walk, mut c, last| {
+            if failure.is_some() {
+                return;
             }
-            next_milestone += 1;
-        }
-    });
+            perceive_contacts(config, &mut c);
+            let mut start = 0;
+            while next_milestone < milestones.len() && exact(milestones[next_milestone]) {
+                let m = milestones[next_milestone];
+                let cut = c.sample_index.partition_point(|&i| i < m);
+                if cut == c.len() {
+                    break;
+                }
+                if let Err(e) = online.ingest_contacts(&contacts_between(&c, start, cut), 4096) {
+                    failure = Some(e);
+                    return;
+                }
+                measure(&online, m, m, contacts + cut, &mut growth);
+                start = cut;
+                next_milestone += 1;
+            }
+            let rest = if start == 0 { None } else { Some(contacts_between(&c, start, c.len())) };
+            if let Err(e) = online.ingest_contacts(rest.as_ref().unwrap_or(&c), 4096) {
+                failure = Some(e);
+                return;
+            }
+            contacts += c.len();
+            if !last {
+                return;
+            }
+            let done = (walk + 1) * config.explore.steps;
+            while next_milestone < milestones.len() && milestones[next_milestone] <= done {
+                let m = milestones[next_milestone];
+                measure(&online, m, if exact(m) { m } else { done }, contacts, &mut growth);
+                next_milestone += 1;
+            }
+        },
+    );
     if let Some(e) = failure {
         return Err(e.into());
     }

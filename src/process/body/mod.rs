@@ -14,17 +14,25 @@
 //! Flow control (see `process`): a sample batch is published only within the mapper's credit; every
 //! batch is retained until the mapper reports it durable (in a snapshot on disk) and replayed to a
 //! restarted mapper; without credit the body takes no new command, so the babbler stops too.
+//!
+//! The world may change under the agent (`world.rs`): the scenario's scheduled changes at their
+//! sample positions, and changes asked for while it runs (`change.rs`, `sm-body change`), at the
+//! next batch; the agent is never told.
 
+mod change;
 mod executor;
 mod step;
 mod stream;
+mod world;
 
 use crate::config::Config;
 use crate::ipc::service::Role;
 use crate::process::startup;
 use crate::process::{AgentError, CommonOptions};
 
+pub use change::{ask as ask_change, ChangeAnswer};
 pub use executor::{Executed, Executor, RESYNC_COMMANDS};
+pub use world::WorldState;
 
 /// Options of `sm-body`.
 #[derive(Debug, Clone)]
@@ -75,7 +83,8 @@ pub struct BodyCounters {
 pub fn run(config: &Config, options: &BodyOptions) -> Result<BodyCounters, AgentError> {
     let (mut rt, mut peers) = startup::join(Role::Body, config, &options.common)?;
     let ports = step::Ports::open(&rt.node)?;
-    let mut body = stream::BodyState::new(config, options.retain_contacts, rt.incarnation);
+    let mut body =
+        stream::BodyState::new(config, &options.common.config_source, options.retain_contacts, rt.incarnation);
     startup::announce_ready(&rt, &format!("incarnation {:016x}", rt.incarnation));
     let stop = loop {
         if let Some(stop) = rt.should_stop() {

@@ -27,6 +27,7 @@ impl CollectState<'_> {
             config,
             options,
             started,
+            world,
             body,
             total,
             mut growth,
@@ -55,7 +56,7 @@ impl CollectState<'_> {
         let metric =
             Metric { rho_tilde: metric::shortest_paths(&rho, options.threads), rho, members_used: map.members.len() };
         timings.insert("rho_tilde".into(), t.elapsed().as_secs_f64());
-        growth.push(pipeline::growth_point(
+        let mut last = pipeline::growth_point(
             config,
             &body,
             &map,
@@ -63,8 +64,12 @@ impl CollectState<'_> {
             total,
             snapshot.contacts as usize,
             options.threads,
-        ));
+        );
+        last.body = world.len() - 1;
+        growth.push(last);
         let evaluation = pipeline::evaluate(config, &body, &map, &metric, &mut timings);
+        let world_fit = (!config.changes.is_empty() || counter(body_status.as_ref(), "world_changes") > 0)
+            .then(|| pipeline::world_fit(config, &body, &map));
         let plan_run = result
             .as_ref()
             .filter(|(h, _)| h.status == plan_status::REACHED || h.status == plan_status::NOT_REACHED)
@@ -104,6 +109,9 @@ impl CollectState<'_> {
         extra.insert("agent".into(), json!(rt.agent.name));
         extra.insert("outcome".into(), json!("complete"));
         extra.insert("lost".into(), json!(lost));
+        if let Some(fit) = world_fit {
+            extra.insert("world".into(), fit);
+        }
         extra.insert("restarts".into(), lives.to_json());
         extra.insert("ledger".into(), json!(ledger));
         extra.insert(
