@@ -346,7 +346,8 @@ fn one_agent_name_one_launch() {
         cmd
     };
     let agent = agent_name("one-launch");
-    let first = launch(&agent, "first", &["explore.walks=40", "explore.steps=100000", "map.targets=200"])
+    // Long enough (4·10^7 samples, several seconds) to be running still when the second comes.
+    let first = launch(&agent, "first", &["explore.walks=400", "explore.steps=100000", "map.targets=200"])
         .spawn()
         .expect("run.sh");
     let until = Instant::now() + Duration::from_secs(30);
