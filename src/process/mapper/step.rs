@@ -24,6 +24,13 @@ use crate::map::online::OnlineMapper;
 use crate::process::ledger::StreamLedger;
 use crate::process::{peak_memory_kib, AgentError, Peers, Runtime, Stop, INFO, WARN};
 
+/// Contacts after which a snapshot is due before `snapshot_every` (2^16: ~0.6 s of the one-tip
+/// reference at 16 M samples/s; the body then holds at most about twice as many, ~15 MiB).
+pub(super) const SNAPSHOT_CONTACTS: u64 = 1 << 16;
+/// The shortest time between two snapshots (a snapshot of N = 1000 sets is ~9 MB, written and
+/// synced).
+pub(super) const SNAPSHOT_MIN_INTERVAL: Duration = Duration::from_millis(250);
+
 /// Contacts ingested before rho is brought up to date (see [`MapperState::ingest`]).
 const INGEST_CONTACTS: usize = 4096;
 
@@ -73,6 +80,8 @@ pub(super) struct MapperState {
     pub(super) last_save: Instant,
     /// The next batch to ingest as of the last snapshot on disk (the one before it is kept too).
     pub(super) saved_at: u64,
+    /// The mapper's contacts at the last snapshot.
+    pub(super) contacts_at_save: u64,
     pub(super) served: Vec<Served>,
     pub(super) records: Vec<MapChange>,
     /// Growth milestones recorded or passed.
@@ -112,6 +121,7 @@ impl MapperState {
             feed: FeedOut::new(),
             last_save: Instant::now(),
             saved_at: mapper.next_sequence(),
+            contacts_at_save: mapper.stats().contacts,
             served: Vec::new(),
             records: Vec::new(),
             growth_recorded: 0,
@@ -265,12 +275,18 @@ impl MapperState {
         self.publish_changes(rt, ports);
     }
 
-    /// Durability: a snapshot on disk every `snapshot_every` if the map moved on. (Without a
-    /// snapshot file a restarted mapper starts from nothing: there is nothing to replay to it, so
+    /// Durability: a snapshot on disk every `snapshot_every` if the map moved on, or sooner once
+    /// [`SNAPSHOT_CONTACTS`] contacts arrived since the last (at most every
+    /// [`SNAPSHOT_MIN_INTERVAL`]): the body holds every batch after the older of the two
+    /// snapshots kept, so its memory follows the contacts between snapshots, not the time. (Without
+    /// a snapshot file a restarted mapper starts from nothing: there is nothing to replay to it, so
     /// whatever was received counts as settled.)
     fn save_if_due(&mut self) -> Result<(), AgentError> {
         if let Some(path) = &self.snapshot {
-            if self.mapper.next_sequence() != self.saved_at && self.last_save.elapsed() >= self.snapshot_every {
+            let since = self.last_save.elapsed();
+            let contacts = self.mapper.stats().contacts - self.contacts_at_save;
+            let due = since >= self.snapshot_every || (contacts >= SNAPSHOT_CONTACTS && since >= SNAPSHOT_MIN_INTERVAL);
+            if self.mapper.next_sequence() != self.saved_at && due {
                 save(
                     &self.mapper,
                     path,
@@ -285,6 +301,7 @@ impl MapperState {
                 self.saved_at = self.mapper.next_sequence();
                 self.rx.shared.durable.store(before, Ordering::Relaxed);
                 self.last_save = Instant::now();
+                self.contacts_at_save = self.mapper.stats().contacts;
             }
         }
         Ok(())
