@@ -90,7 +90,10 @@ impl OnlineMapper {
         for i in 0..n {
             w.f32s(&self.rho.values[i * self.rho.n..i * self.rho.n + n]);
             for j in 0..n {
-                w.u32(self.closest[i * self.rho.n + j]);
+                // Under the net the closest pairs serve nothing (no member is replaced) and which of
+                // two pairs holds an entry may follow the flushes: not saved, so that the same
+                // experience saves the same bytes.
+                w.u32(if self.net_members.is_some() { u32::MAX } else { self.closest[i * self.rho.n + j] });
             }
         }
         let mut bytes = w.into_bytes();
