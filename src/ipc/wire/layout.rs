@@ -121,6 +121,7 @@ pub fn constants() -> std::collections::BTreeMap<String, u64> {
         ("MEMBER", change::MEMBER),
         ("RHO", change::RHO),
         ("RHO_ROW", change::RHO_ROW),
+        ("REMOVE_MEMBER", change::REMOVE_MEMBER),
     ];
     for (name, value) in changes {
         put(&format!("change::{name}"), value as u64);
