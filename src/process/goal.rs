@@ -10,7 +10,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use crate::config::{Config, MAX_FIELDS};
 use crate::ipc::service::{self, names, qos, Agent, Role, Wakers};
 use crate::ipc::wire::{self, goal, plan_status, Goal, Kind, PlanResultHeader, PlanStep, Status};
-use crate::process::{quiet_iceoryx, AgentError, CommonOptions, Latencies};
+use crate::process::{quiet_iceoryx, role_status, AgentError, CommonOptions, Latencies};
 
 /// What to ask.
 #[derive(Debug, Clone)]
@@ -62,26 +62,7 @@ pub fn run(
     // Refuse to talk to a planner of another scenario.
     let status_factory = service::open_single::<Status>(&node, &names::status(Role::Planner), qos::STATUS)?;
     let status = service::subscriber(&node, &status_factory, &names::status(Role::Planner), qos::STATUS)?;
-    let mut planner: Option<Status> = None;
-    let until = Instant::now() + Duration::from_secs(2);
-    while planner.is_none() && Instant::now() < until {
-        while let Ok(Some(s)) = status.receive() {
-            planner = Some(*s.payload());
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let Some(p) = planner else {
-        return Err(AgentError::NotRunning { role: "planner", agent: agent.name.clone() });
-    };
-    if p.envelope.fingerprint != fingerprint {
-        return Err(AgentError::ScenarioMismatch {
-            agent: agent.name.clone(),
-            role: "planner",
-            found: p.envelope.fingerprint,
-            expected: fingerprint,
-            config: common.config_source.clone(),
-        });
-    }
+    let p = role_status::of_this_scenario(&status, "planner", &agent.name, fingerprint, common)?;
     let sets = p.counter("map_kernel_sets").unwrap_or(0) as u32;
     let goals_factory = service::open_single::<Goal>(&node, names::GOALS, qos::GOALS)?;
     let goals = service::single_publisher(&node, &goals_factory, names::GOALS)?;

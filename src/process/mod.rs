@@ -42,6 +42,7 @@ pub mod planner;
 pub mod record;
 pub mod replay;
 pub mod replica;
+pub mod role_status;
 mod runtime;
 mod sequence;
 pub mod soak;

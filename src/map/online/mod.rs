@@ -50,6 +50,7 @@ use crate::metric::{SetColumns, SquareMatrix};
 use crate::motor::JOINTS;
 
 pub use events::MapEvent;
+pub use net::rho_error_bound;
 pub use rho_tilde::{TildeCounts, TILDE_INCREMENTAL_EDGES};
 pub use snapshot::{previous_path, SNAPSHOT_VERSION};
 

@@ -23,6 +23,12 @@ use crate::motor::{chordal, chordal_distance2, CHORDAL};
 
 use super::{MapEvent, OnlineMapper};
 
+/// [`OnlineMapper::rho_error_bound`] of a mapper with `member_cap` and the largest net radius
+/// `net_radius` (what a reader of the mapper's status knows).
+pub fn rho_error_bound(member_cap: Option<usize>, net_radius: f64) -> Option<f64> {
+    member_cap.is_none().then_some(2.0 * net_radius)
+}
+
 impl OnlineMapper {
     /// Whether the net keeps a new member of `set` at chordal point `c`; a member it does not
     /// keep is counted and widens the set's radius.
@@ -133,7 +139,7 @@ impl OnlineMapper {
     /// R_j at most, so twice the largest net radius (0 without a net); None with a member cap
     /// (dropping or replacing members past it bounds nothing).
     pub fn rho_error_bound(&self) -> Option<f64> {
-        self.member_cap.is_none().then(|| 2.0 * self.net_radius() as f64)
+        rho_error_bound(self.member_cap, self.net_radius() as f64)
     }
 
     /// Each set's net radius R: every member that arrived lies within R of a kept one.

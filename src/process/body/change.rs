@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use crate::config::{apply_world_change, parse_assignments, Config};
 use crate::ipc::service::{self, names, qos, Agent, Role, Wakers};
 use crate::ipc::wire::{self, Kind, Status, WorldChange};
-use crate::process::{quiet_iceoryx, AgentError, CommonOptions};
+use crate::process::{quiet_iceoryx, role_status, AgentError, CommonOptions};
 
 /// What the body made of a change.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -49,31 +49,7 @@ pub fn ask(
     let status_name = names::status(Role::Body);
     let status_factory = service::open_single::<Status>(&node, &status_name, qos::STATUS)?;
     let status = service::subscriber(&node, &status_factory, &status_name, qos::STATUS)?;
-    let latest = |wait: Duration| {
-        let until = Instant::now() + wait;
-        let mut last: Option<Status> = None;
-        loop {
-            while let Ok(Some(s)) = status.receive() {
-                last = Some(*s.payload());
-            }
-            if last.is_some() || Instant::now() >= until {
-                return last;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    };
-    let Some(body) = latest(Duration::from_secs(2)) else {
-        return Err(AgentError::NotRunning { role: "body", agent: agent.name.clone() });
-    };
-    if body.envelope.fingerprint != fingerprint {
-        return Err(AgentError::ScenarioMismatch {
-            agent: agent.name.clone(),
-            role: "body",
-            found: body.envelope.fingerprint,
-            expected: fingerprint,
-            config: common.config_source.clone(),
-        });
-    }
+    let body = role_status::of_this_scenario(&status, "body", &agent.name, fingerprint, common)?;
     let count = |s: &Status, name: &str| s.counter(name).unwrap_or(0);
     let (asked, refused) = (count(&body, "world_changes_asked"), count(&body, "world_changes_refused"));
     let factory = service::open_single::<WorldChange>(&node, names::WORLD_CHANGES, qos::WORLD_CHANGES)?;
@@ -88,7 +64,7 @@ pub fn ask(
     wake.notify();
     let until = Instant::now() + timeout;
     while Instant::now() < until {
-        if let Some(s) = latest(Duration::from_millis(100)) {
+        if let Some(s) = role_status::latest(&status, Duration::from_millis(100)) {
             if count(&s, "world_changes_asked") > asked {
                 return Ok(ChangeAnswer { asked: count(&s, "world_changes_asked") });
             }

@@ -149,7 +149,7 @@ impl CollectState<'_> {
                 "thinned_by_net": counter(mapper_status.as_ref(), "thinned_by_net"),
                 "net_members": config.map.net_members.unwrap_or(0),
                 "net_radius": net_radius,
-                "rho_error_bound": config.map.member_cap.is_none().then_some(2.0 * net_radius),
+                "rho_error_bound": crate::map::online::rho_error_bound(config.map.member_cap, net_radius),
                 "dropped_by_cap": counter(mapper_status.as_ref(), "dropped_by_cap"),
                 "replaced_by_cap": counter(mapper_status.as_ref(), "replaced_by_cap"),
                 "rho_updates": counter(mapper_status.as_ref(), "rho_updates"),
